@@ -1,0 +1,152 @@
+"""The `cspr` command line."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import math
+import operator
+import sys
+
+from cspr_gym.core.errors import InfeasibleTrajectoryError
+from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
+
+_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+        ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
+        ast.UAdd: operator.pos}
+
+
+def _number(text: str):
+    """A number or an arithmetic expression in pi (e.g. pi/4); anything else stays a string."""
+    def ev(node):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+            return float(node.value)
+        if isinstance(node, ast.Name) and node.id == "pi":
+            return math.pi
+        if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
+            return _OPS[type(node.op)](ev(node.left), ev(node.right))
+        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
+            return _OPS[type(node.op)](ev(node.operand))
+        raise ValueError
+    try:
+        return ev(ast.parse(text, mode="eval").body)
+    except (SyntaxError, ValueError, ZeroDivisionError):
+        if text.lower() in ("nan", "inf", "-inf", "+inf"):
+            return float(text)
+        return text
+
+
+def parse_sets(items: list[str] | None) -> dict:
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ValueError(f"--set expects key=value; got {item!r}")
+        key, value = item.split("=", 1)
+        out[key.strip()] = _number(value.strip())
+    return out
+
+
+def build_reference(name: str, sets: list[str] | None, transition_periods: int) -> TransitionFromRest:
+    return TransitionFromRest(make_trajectory(name, **parse_sets(sets)), n_periods=transition_periods)
+
+
+def _add_trajectory_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", help=f"trajectory family: {', '.join(FAMILIES)}")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="design or robot parameter (e.g. mu=1.0, theta0=pi/6, d=0); repeatable")
+    p.add_argument("--transition-periods", type=int, default=4,
+                   help="periods of the blend from rest (default 4)")
+    p.add_argument("--allow-infeasible", action="store_true",
+                   help="go on when a sufficient condition or an exact tension fails")
+
+
+def cmd_trajectory(args) -> int:
+    from cspr_gym.core.report import trajectory_report
+
+    ref = build_reference(args.name, args.set, args.transition_periods)
+    rep = trajectory_report(ref, allow_infeasible=args.allow_infeasible)
+    if args.plot:
+        from cspr_gym.plotting import plot_trajectory
+
+        plot_trajectory(ref, args.plot)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return 0
+    print(f"trajectory {rep['trajectory']}: period {rep['period_s']:.4f} s, "
+          f"omega {rep['omega_rad_s']:.4f} rad/s, transition {rep['transition_s']:.3f} s "
+          f"({rep['transition_periods']} periods)")
+    print("parameters: " + ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
+                                       for k, v in rep["parameters"].items() if v is not None))
+    print("sufficient conditions:")
+    for name, c in rep["conditions"].items():
+        print(f"  {name:<16} {c['value']:>11.5g} {c['relation']:>2} {c['bound']:<11.5g} "
+              f"{'holds' if c['holds'] else 'VIOLATED'}   {c['description']}")
+    for key in ("NK_max_N", "DK_max_m", "zeta_r_min_m2", "eta_bound_m2", "NKn_min", "mu_m"):
+        if key in rep:
+            print(f"  {key:<16} {rep[key]:.5g}")
+    print(f"exact tensions: {rep['tension_min_N']:.4f} .. {rep['tension_max_N']:.4f} N "
+          f"(periodic {rep['periodic_tension_min_N']:.4f} .. {rep['periodic_tension_max_N']:.4f} N)")
+    print(f"closed form vs exact solve: max relative error {rep['closed_form_max_rel_error']:.3g}")
+    sw = rep["static_workspace"]
+    print(f"static workspace: {100 * sw['outside_fraction']:.1f}% of the period outside, "
+          f"up to {sw['max_distance_m']:.4f} m beyond its boundary")
+    if args.plot:
+        print(f"plot written to {args.plot}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from cspr_gym.core.report import export_csv
+
+    ref = build_reference(args.name, args.set, args.transition_periods)
+    from cspr_gym.core.feasibility import assert_feasible
+
+    assert_feasible(ref, allow_infeasible=args.allow_infeasible)
+    n = export_csv(args.out, ref, args.rate, args.periods)
+    print(f"wrote {n} rows ({ref.duration:.3f} s transition + {args.periods} periods at "
+          f"{args.rate:g} Hz) to {args.out}")
+    return 0
+
+
+def cmd_errata(args) -> int:
+    from cspr_gym.core.errata import report
+
+    print(json.dumps(report(), indent=2))
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cspr", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("trajectory", help="plan a trajectory: feasibility, tensions, workspace")
+    _add_trajectory_args(p)
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--plot", metavar="OUT.png", help="write the path and tension figure")
+    p.set_defaults(func=cmd_trajectory)
+
+    p = sub.add_parser("export", help="write set-points (pose, cable lengths, tensions) as CSV")
+    _add_trajectory_args(p)
+    p.add_argument("--rate", type=float, required=True, metavar="HZ", help="sample rate")
+    p.add_argument("--periods", type=int, required=True, metavar="N", help="periods after the transition")
+    p.add_argument("--out", required=True, metavar="FILE.csv")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("errata", help="measure where the paper's printed formulas are wrong")
+    p.set_defaults(func=cmd_errata)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, InfeasibleTrajectoryError, FileNotFoundError) as e:
+        print(f"cspr {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

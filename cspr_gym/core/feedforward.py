@@ -1,0 +1,214 @@
+"""Feedforward cable tensions: the exact inverse dynamics (eqs. 4-8) and the paper's closed forms.
+
+The exact solve M k = gamma is unique wherever M is invertible, so it is the truth every
+closed form is checked against (tests/test_feedforward.py, docs/errata.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from cspr_gym.core.robot import Robot
+from cspr_gym.core.trajectories import (
+    Combined,
+    Ellipse,
+    NaturalCombined,
+    NaturalTranslation,
+    Trajectory,
+    TrajectorySample,
+)
+
+
+@dataclass(frozen=True)
+class Feedforward:
+    """Exact inverse dynamics at N samples."""
+
+    k: np.ndarray  # (N, 6) tension-to-length ratios k_j = f_j / rho_j [N/m] (eq. 6)
+    tension: np.ndarray  # (N, 6) tau_j = k_j rho_j [N] (eq. 8)
+    cable_length: np.ndarray  # (N, 6) rho_j [m] (eq. 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _inverse_dynamics_kernel(p, Q, p_ddot, omega, omega_dot, a, b, mass, inertia, g, k_out, rho_out):
+    """Per sample: build M (eq. 7) and gamma (eq. 5), solve M k = gamma by Gaussian elimination
+    with partial pivoting. A singular M gives NaN."""
+    n = p.shape[0]
+    A = np.empty((6, 7))
+    Qa = np.empty((6, 3))
+    for s in range(n):
+        for j in range(6):
+            for i in range(3):
+                Qa[j, i] = Q[s, i, 0] * a[j, 0] + Q[s, i, 1] * a[j, 1] + Q[s, i, 2] * a[j, 2]
+            r0 = p[s, 0] + Qa[j, 0] - b[j, 0]
+            r1 = p[s, 1] + Qa[j, 1] - b[j, 1]
+            r2 = p[s, 2] + Qa[j, 2] - b[j, 2]
+            rho_out[s, j] = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            A[0, j] = r0
+            A[1, j] = r1
+            A[2, j] = r2
+            A[3, j] = r1 * Qa[j, 2] - r2 * Qa[j, 1]
+            A[4, j] = r2 * Qa[j, 0] - r0 * Qa[j, 2]
+            A[5, j] = r0 * Qa[j, 1] - r1 * Qa[j, 0]
+        A[0, 6] = -mass * p_ddot[s, 0]
+        A[1, 6] = -mass * p_ddot[s, 1]
+        A[2, 6] = mass * (-g - p_ddot[s, 2])
+        w0, w1, w2 = omega[s, 0], omega[s, 1], omega[s, 2]
+        L0, L1, L2 = inertia[0] * w0, inertia[1] * w1, inertia[2] * w2
+        t0 = inertia[0] * omega_dot[s, 0] + (w1 * L2 - w2 * L1)
+        t1 = inertia[1] * omega_dot[s, 1] + (w2 * L0 - w0 * L2)
+        t2 = inertia[2] * omega_dot[s, 2] + (w0 * L1 - w1 * L0)
+        for i in range(3):
+            A[3 + i, 6] = Q[s, i, 0] * t0 + Q[s, i, 1] * t1 + Q[s, i, 2] * t2
+        singular = False
+        for c in range(6):
+            piv = c
+            big = abs(A[c, c])
+            for i in range(c + 1, 6):
+                v = abs(A[i, c])
+                if v > big:
+                    big = v
+                    piv = i
+            if big < 1e-300:
+                singular = True
+                break
+            if piv != c:
+                for j in range(c, 7):
+                    tmp = A[c, j]
+                    A[c, j] = A[piv, j]
+                    A[piv, j] = tmp
+            inv = 1.0 / A[c, c]
+            for i in range(c + 1, 6):
+                f = A[i, c] * inv
+                if f != 0.0:
+                    for j in range(c + 1, 7):
+                        A[i, j] -= f * A[c, j]
+        if singular:
+            for j in range(6):
+                k_out[s, j] = np.nan
+            continue
+        for i in range(5, -1, -1):
+            acc = A[i, 6]
+            for j in range(i + 1, 6):
+                acc -= A[i, j] * k_out[s, j]
+            k_out[s, i] = acc / A[i, i]
+
+
+def inverse_dynamics(robot: Robot, sample: TrajectorySample) -> Feedforward:
+    """Exact feedforward: solve M k = gamma (eqs. 4-8) at every sample, batched."""
+    return inverse_dynamics_arrays(robot, sample.p, sample.Q, sample.p_ddot, sample.omega,
+                                   sample.omega_dot)
+
+
+def inverse_dynamics_arrays(robot: Robot, p, Q, p_ddot, omega, omega_dot) -> Feedforward:
+    p = np.ascontiguousarray(p, dtype=float).reshape(-1, 3)
+    n = p.shape[0]
+    Q = np.ascontiguousarray(Q, dtype=float).reshape(n, 3, 3)
+    arrs = [np.ascontiguousarray(x, dtype=float).reshape(n, 3) for x in (p_ddot, omega, omega_dot)]
+    k = np.empty((n, 6))
+    rho = np.empty((n, 6))
+    _inverse_dynamics_kernel(p, Q, *arrs, robot.a, robot.b, float(robot.mass),
+                             np.ascontiguousarray(robot.inertia), float(robot.g), k, rho)
+    return Feedforward(k=k, tension=k * rho, cable_length=rho)
+
+
+def static_stiffness(robot: Robot, p, Q) -> np.ndarray:
+    """k holding the platform at rest at (p, Q) against gravity alone; (N, 6)."""
+    p = np.asarray(p, float).reshape(-1, 3)
+    z = np.zeros_like(p)
+    return inverse_dynamics_arrays(robot, p, Q, z, z, z).k
+
+
+# ---------------------------------------------------------------- closed forms of Section IV
+
+
+def closed_form_stiffness(traj: Trajectory, t, printed: bool = False) -> np.ndarray:
+    """The paper's closed-form k_j on the periodic trajectory at times t; (N, 6).
+
+    natural-translation: k_sj = -m g / (6 z_s) (Section IV-B-1);
+    natural-combined: eq. (65); ellipse: eq. (66); combined: eq. (76).
+    printed=True uses the printed h_1 of eq. (76), which is wrong (docs/errata.md).
+    """
+    t = np.atleast_1d(np.asarray(t, float))
+    m, g = traj.robot.mass, traj.robot.g
+    if isinstance(traj, NaturalTranslation):
+        return np.full((len(t), 6), -m * g / (6 * traj.z_s))
+    if isinstance(traj, NaturalCombined):
+        d = traj.robot.d
+        return np.full((len(t), 6), -m * g / (6 * (traj.z_s + d * math.cos(traj.theta0))))
+    if isinstance(traj, Ellipse):
+        s = traj.sample(t)
+        return ellipse_stiffness_66(traj.robot, traj.omega, s.p)
+    if isinstance(traj, Combined):
+        return combined_stiffness_76(traj, t, printed=printed)
+    raise TypeError(f"no closed form for {type(traj).__name__}")
+
+
+def ellipse_stiffness_66(robot: Robot, omega_n: float, p) -> np.ndarray:
+    """Eq. (66): k_j = m w_n^2 k'_j / (6 r (z + d)), k_j = k_{j+3}, for pure translation."""
+    x, y, z = np.moveaxis(np.asarray(p, float), -1, 0)
+    d, r = robot.d, robot.r
+    s3 = math.sqrt(3.0)
+    k1 = 2 * d * y + r * z
+    k2 = d * (s3 * x - y) + r * z
+    k3 = -d * (s3 * x + y) + r * z
+    scale = robot.mass * omega_n**2 / (6 * r * (z + d))
+    kp = np.stack([k1, k2, k3, k1, k2, k3], axis=-1)
+    return scale[..., None] * kp
+
+
+def ellipse_stiffness_68(traj: Ellipse, t) -> np.ndarray:
+    """Eq. (68): eq. (66) with the ellipse (67) substituted, as printed."""
+    t = np.atleast_1d(np.asarray(t, float))
+    rob = traj.robot
+    d, r, w = rob.d, rob.r, traj.omega
+    mu1, mu2, mzc, zs, al = traj.mu1, traj.mu2, traj.mu_zc, traj.z_s, traj.alpha
+    cw, sw = np.cos(w * t), np.sin(w * t)
+    a2, a3 = al - math.pi / 3, al + math.pi / 3
+    k1 = (2 * d * mu1 * math.sin(al) + r * mzc) * cw + 2 * d * mu2 * math.cos(al) * sw + r * zs
+    k2 = (-2 * d * mu1 * math.sin(a2) + r * mzc) * cw - 2 * d * mu2 * math.cos(a2) * sw + r * zs
+    k3 = (-2 * d * mu1 * math.sin(a3) + r * mzc) * cw - 2 * d * mu2 * math.cos(a3) * sw + r * zs
+    scale = rob.mass * w**2 / (6 * r * (zs + d + mzc * cw))
+    return scale[:, None] * np.stack([k1, k2, k3, k1, k2, k3], axis=-1)
+
+
+def combined_terms(traj: Combined, t) -> dict:
+    """K (eq. 83), c_w1 (eq. 71), zeta (eq. 73), eta = c_w1 / K, phi, z along the trajectory."""
+    t = np.atleast_1d(np.asarray(t, float))
+    rob = traj.robot
+    m, g, d = rob.mass, rob.g, rob.d
+    w, mu, th = traj.omega, traj.mu, traj.theta0
+    c0, s0 = math.cos(th), math.sin(th)
+    cI = rob.inertia_coefficient(th)
+    z = traj.z_s + traj.mu_zs * np.sin(w * t)
+    z_ddot = -traj.mu_zs * w**2 * np.sin(w * t)
+    phi = w * t - math.pi / 2
+    N_K = -m * (g + z_ddot) * c0 - m * mu * w**2 * s0
+    D_K = z * c0 - mu * s0 + d
+    K = N_K / D_K
+    c_w1 = w**2 * cI * s0 - d * K * (z * s0 + mu * c0)
+    zeta = mu * s0 - z * c0
+    return dict(K=K, N_K=N_K, D_K=D_K, c_w1=c_w1, zeta=zeta, eta=c_w1 / K, phi=phi, z=z)
+
+
+def combined_stiffness_76(traj: Combined, t, printed: bool = False) -> np.ndarray:
+    """Eq. (76): k_j = (K + h_j) / 6, k_{j+3} = k_j, with xi = c_w1 / (zeta r).
+
+    Correct h_1 = 2 xi cos(phi), from eqs. (72) and (75); the printed
+    h_1 = -2 sqrt(7) xi cos(phi + delta_phi1) (printed=True) does not satisfy sum h_j = 0.
+    """
+    c = combined_terms(traj, t)
+    xi = c["c_w1"] / (c["zeta"] * traj.robot.r)
+    phi = c["phi"]
+    if printed:
+        delta = math.atan2(math.sqrt(3) / math.sqrt(7), 2 / math.sqrt(7))
+        h1 = -2 * math.sqrt(7) * xi * np.cos(phi + delta)
+    else:
+        h1 = 2 * xi * np.cos(phi)
+    h2 = -2 * xi * np.cos(phi - math.pi / 3)
+    h3 = -2 * xi * np.cos(phi + math.pi / 3)
+    k = (c["K"][:, None] + np.stack([h1, h2, h3], axis=-1)) / 6
+    return np.concatenate([k, k], axis=-1)

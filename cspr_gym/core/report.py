@@ -1,0 +1,97 @@
+"""A planned trajectory's report (feasibility, tensions, closed-form error, static workspace) and
+its export as the set-points a real controller would stream."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.feasibility import assert_feasible, combined_eta_over_period, combined_figures
+from cspr_gym.core.feedforward import closed_form_stiffness, inverse_dynamics
+from cspr_gym.core.trajectories import Combined, NaturalCombined, TransitionFromRest
+from cspr_gym.core.workspace import static_workspace_report
+
+
+def trajectory_report(reference: TransitionFromRest, allow_infeasible: bool = False,
+                      n_per_period: int = 2000) -> dict:
+    traj = reference.trajectory
+    conds = assert_feasible(reference, allow_infeasible=allow_infeasible)
+    t_per = np.linspace(0, traj.period, n_per_period, endpoint=False)
+    ff_per = inverse_dynamics(traj.robot, traj.sample(t_per))
+    t_all = np.linspace(0, reference.duration + traj.period, (reference.n_periods + 1) * n_per_period + 1)
+    ff_all = inverse_dynamics(traj.robot, reference.sample(t_all))
+    k_cf = closed_form_stiffness(traj, t_per)
+    rel = np.abs(k_cf - ff_per.k) / np.abs(ff_per.k)
+    out = {
+        "trajectory": traj.name,
+        "parameters": traj.parameters(),
+        "robot": traj.robot.as_dict(),
+        "period_s": traj.period,
+        "omega_rad_s": traj.omega,
+        "transition_periods": reference.n_periods,
+        "transition_s": reference.duration,
+        "conditions": {c.name: c.as_dict() for c in conds},
+        "all_conditions_hold": all(c.holds for c in conds),
+        "tension_min_N": float(np.min(ff_all.tension)),
+        "tension_max_N": float(np.max(ff_all.tension)),
+        "periodic_tension_min_N": float(np.min(ff_per.tension)),
+        "periodic_tension_max_N": float(np.max(ff_per.tension)),
+        "transition_tension_min_N": float(np.min(ff_all.tension[t_all < reference.duration]))
+        if reference.duration > 0 else None,
+        "closed_form_max_rel_error": float(rel.max()),
+        "static_workspace": static_workspace_report(traj).as_dict(),
+    }
+    if isinstance(traj, Combined):
+        fig = combined_figures(traj)
+        eta = combined_eta_over_period(traj)
+        out.update(NK_max_N=fig["NK_max_N"], DK_max_m=fig["DK_max_m"],
+                   zeta_r_min_m2=fig["zeta_r_min_m2"], eta_bound_m2=fig["eta_bound_m2"],
+                   NKn_min=fig["NKn_min"], NK1_N=fig["NK1_N"],
+                   eta_bound_tight_m2=2 * eta["max_abs_eta_m2"],
+                   symmetric_stiffness_max_rel_error=float(
+                       np.max(np.abs(ff_per.k[:, :3] / ff_per.k[:, 3:] - 1))))
+    if isinstance(traj, NaturalCombined):
+        out["mu_m"] = traj.mu
+    return _plain(out)
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def setpoints(reference: TransitionFromRest, rate_hz: float, periods: int):
+    """t, pose, cable lengths and exact tensions from rest through the transition and N periods."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate must be a positive number of Hz; got {rate_hz!r}")
+    if int(periods) != periods or periods < 1:
+        raise ValueError(f"periods must be a whole number >= 1; got {periods!r}")
+    T = reference.duration + periods * reference.trajectory.period
+    n = int(math.floor(T * rate_hz + 1e-9)) + 1
+    t = np.arange(n) / rate_hz
+    s = reference.sample(t)
+    ff = inverse_dynamics(reference.robot, s)
+    return s, ff
+
+
+def export_csv(path: str, reference: TransitionFromRest, rate_hz: float, periods: int) -> int:
+    """Write t,x,y,z,qw,qx,qy,qz,l1..l6,f1..f6 (12 significant digits) atomically; return rows."""
+    s, ff = setpoints(reference, rate_hz, periods)
+    header = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] + [f"l{j}" for j in range(1, 7)] + [
+        f"f{j}" for j in range(1, 7)]
+    data = np.column_stack([s.t, s.p, s.quat, ff.cable_length, ff.tension])
+    atomic_write(path, lambda f: np.savetxt(f, data, delimiter=",", fmt="%.12g",
+                                                 header=",".join(header), comments=""))
+    return len(data)
+

@@ -1,0 +1,88 @@
+"""The `cspr trajectory`, `cspr export` and `cspr errata` commands."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cspr_gym.cli import main
+from cspr_gym.core.orientation import quaternion_to_matrix
+from cspr_gym.core.robot import Robot
+
+
+def run(capsys, *argv):
+    rc = main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_trajectory_combined_json_shows_paper_figures(capsys):
+    rc, out, _ = run(capsys, "trajectory", "combined", "--json")
+    assert rc == 0
+    rep = json.loads(out)
+    for key in ("period_s", "omega_rad_s", "conditions", "tension_min_N", "tension_max_N",
+                "closed_form_max_rel_error", "static_workspace"):
+        assert key in rep
+    assert round(rep["omega_rad_s"], 4) == 2.5573
+    assert round(rep["NK_max_N"], 3) == -2.893
+    assert round(rep["DK_max_m"], 3) == -1.365
+    assert round(rep["zeta_r_min_m2"], 2) == 0.14
+    assert round(rep["eta_bound_m2"], 3) == 0.119
+    assert round(rep["NKn_min"], 3) == 1.636
+    assert all(c["holds"] for c in rep["conditions"].values())
+    assert rep["tension_min_N"] > 0
+    assert set(rep["static_workspace"]) >= {"outside_fraction", "max_distance_m"}
+
+
+def test_trajectory_text_and_plot(capsys, tmp_path):
+    out_png = tmp_path / "fig.png"
+    rc, out, _ = run(capsys, "trajectory", "natural-combined", "--set", "theta0=pi/8",
+                     "--plot", str(out_png))
+    assert rc == 0 and "(59)" in out and "holds" in out
+    assert out_png.stat().st_size > 10_000
+
+
+def test_export_csv(capsys, tmp_path):
+    path = tmp_path / "ellipse.csv"
+    rc, out, _ = run(capsys, "export", "ellipse", "--rate", "100", "--periods", "2", "--out", str(path))
+    assert rc == 0
+    header = path.read_text().splitlines()[0].split(",")
+    assert header == ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] + [f"l{j}" for j in range(1, 7)] + [
+        f"f{j}" for j in range(1, 7)]
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    period = 2 * np.pi / np.sqrt(9.81 / 1.5)
+    assert len(data) == int(np.floor(6 * period * 100 + 1e-9)) + 1  # 4 transition + 2 periods
+    np.testing.assert_allclose(data[0, 1:4], [0, 0, -1.5], atol=1e-12)  # starts at rest at p_s
+    rob = Robot.prototype()
+    Q = quaternion_to_matrix(data[:, 4:8])
+    np.testing.assert_allclose(data[:, 8:14], rob.cable_lengths(data[:, 1:4], Q), rtol=1e-10)
+    assert data[:, 14:20].min() > 0
+    first = path.read_text().splitlines()[200].split(",")
+    assert max(len(v.replace("-", "").replace(".", "").lstrip("0")) for v in first[1:]) >= 9
+
+
+def test_errata_command(capsys):
+    rc, out, _ = run(capsys, "errata")
+    assert rc == 0 and "eq76_h1" in json.loads(out)
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["trajectory", "spiral"], "unknown trajectory 'spiral'"),
+    (["trajectory", "ellipse", "--set", "radius=2"], r"unknown parameter(s) ['radius']"),
+    (["trajectory", "ellipse", "--set", "z_s=0.2"], "z_s must be in (-inf, 0); got 0.2"),
+    (["trajectory", "ellipse", "--set", "mu1=nan"], "mu1 must be finite; got nan"),
+    (["trajectory", "combined", "--set", "theta0=2"], "theta0 must be in (-1.5708, 1.5708); got 2"),
+    (["trajectory", "ellipse", "--set", "mu1=2.5"], "condition (69)"),
+    (["trajectory", "ellipse", "--set", "mu1"], "--set expects key=value; got 'mu1'"),
+    (["export", "ellipse", "--rate", "0", "--periods", "1", "--out", "x.csv"],
+     "rate must be a positive number of Hz; got 0"),
+])
+def test_bad_input_gives_clear_error(capsys, argv, msg):
+    rc, _, err = run(capsys, *argv)
+    assert rc == 2
+    assert msg in err
+
+
+def test_allow_infeasible_flag(capsys):
+    rc, out, _ = run(capsys, "trajectory", "ellipse", "--set", "mu1=2.5", "--allow-infeasible", "--json")
+    assert rc == 0 and not json.loads(out)["all_conditions_hold"]
