@@ -109,6 +109,29 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_baseline(args) -> int:
+    from cspr_gym.control.budget import BUDGET_KEYS, error_budget
+
+    ref = build_reference(args.name, args.set, args.transition_periods)
+    from cspr_gym.core.feasibility import assert_feasible
+
+    assert_feasible(ref, allow_infeasible=args.allow_infeasible)
+    seed = None if args.nominal else args.seed
+    rep = error_budget(ref, periods=args.periods, seed=seed, closed_form=args.closed_form)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return 0
+    plant = "default parameters" if seed is None else f"plant seed {seed}"
+    print(f"baseline on {rep['trajectory']}: transition {rep['transition_s']:.2f} s + {args.periods} periods, "
+          f"{plant}, feedforward {'closed form' if args.closed_form else 'exact'}")
+    cols = ("condition",) + BUDGET_KEYS
+    print(" ".join(f"{c:>20}" for c in cols))
+    for cond, m in rep["conditions"].items():
+        print(" ".join([f"{cond:>20}"] + [f"{m[k]:>20.4g}" for k in BUDGET_KEYS]))
+    print(f"ideal plant, feedforward only, first period: {rep['ideal_open_loop_rms_mm']:.3f} mm RMS")
+    return 0
+
+
 def cmd_errata(args) -> int:
     from cspr_gym.core.errata import report
 
@@ -132,6 +155,15 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--periods", type=int, required=True, metavar="N", help="periods after the transition")
     p.add_argument("--out", required=True, metavar="FILE.csv")
     p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("baseline", help="error budget of the analytic baseline on each plant condition")
+    _add_trajectory_args(p)
+    p.add_argument("--seed", type=int, default=0, help="plant randomisation seed (default 0)")
+    p.add_argument("--nominal", action="store_true", help="default plant parameters instead of a seeded draw")
+    p.add_argument("--periods", type=int, default=3, help="periods after the transition (default 3)")
+    p.add_argument("--closed-form", action="store_true", help="the paper's closed-form feedforward")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_baseline)
 
     p = sub.add_parser("errata", help="measure where the paper's printed formulas are wrong")
     p.set_defaults(func=cmd_errata)

@@ -1,0 +1,275 @@
+"""The MuJoCo plant: platform, cables (spatial tendons), pulleys, drums and their drives; no rewards.
+
+The drives take set-points streamed by a controller (feedforward tension, cable length and its
+rate) and close a PD loop on what they measure at the control rate (500 Hz by default, as on
+the paper's prototype); `step(command)` drives them with a plain command instead. On the
+ideal plant the drive output is the cable tension itself (a cable cannot push: a command
+below zero gives zero tension and counts as slack); on the realistic plant it commands the
+drum motor, torque = drum_radius x command, limited to torque_limit when spools are on.
+Every force on the platform comes from the tendons, computed by MuJoCo at every substep;
+the loop between substeps is compiled (cspr_gym/plant/servo.py).
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from cspr_gym.core.robot import Robot
+from cspr_gym.plant import servo
+from cspr_gym.plant.config import PlantConfig
+from cspr_gym.plant.mjcf import DRUM_RAIL, FREE_LENGTH_OFFSET, pulley_local, robot_xml, scene_xml
+
+
+@dataclass(frozen=True)
+class ServoResult:
+    tension: np.ndarray  # (n, 6) actual tensions after each control step [N]
+    slack: np.ndarray  # (n,) any cable slack
+    saturated: np.ndarray  # (n,) any drum torque-limited
+    command: np.ndarray  # (n, 6) drive outputs u [N]
+    pose: np.ndarray  # (n, 7) platform position and quaternion [w, x, y, z] after each step
+
+
+class CablePlant:
+    """MuJoCo model of the CSPR at one fidelity, stepped at the control rate."""
+
+    def __init__(self, robot: Robot | None = None, config: PlantConfig | None = None,
+                 control_dt: float = 0.002, model_path: str | None = None):
+        self.robot = robot or Robot.prototype()
+        self.config = config or PlantConfig()
+        if not (isinstance(control_dt, (int, float)) and math.isfinite(control_dt) and control_dt > 0):
+            raise ValueError(f"control_dt must be a positive number of seconds; got {control_dt!r}")
+        self.ideal = self.config.fidelity == "ideal"
+        self.model = self._load(model_path)
+        self.data = mujoco.MjData(self.model)
+        n_sub = control_dt / self.model.opt.timestep
+        if abs(n_sub - round(n_sub)) > 1e-6 or round(n_sub) < 1:
+            raise ValueError(f"control_dt must be a whole multiple of the physics timestep "
+                             f"{self.model.opt.timestep:g} s; got {control_dt:g} s")
+        self.n_substeps = int(round(n_sub))
+        self.control_dt = float(control_dt)
+        m = self.model
+        idx = np.zeros(servo.N_IDX, dtype=np.int64)
+        idx[servo.I_QP] = m.jnt_qposadr[m.joint("platform").id]
+        idx[servo.I_QV] = m.jnt_dofadr[m.joint("platform").id]
+        idx[servo.I_NSUB] = self.n_substeps
+        idx[servo.I_IDEAL] = int(self.ideal)
+        kind = "tension" if self.ideal else "cable"
+        idx[servo.I_CABLE_ACT:servo.I_CABLE_ACT + 6] = [m.actuator(f"{kind}{j}").id for j in range(1, 7)]
+        if not self.ideal:
+            idx[servo.I_PULLEYS] = int(self.config.pulleys)
+            idx[servo.I_DRUM_ACT:servo.I_DRUM_ACT + 6] = [m.actuator(f"drum{j}").id for j in range(1, 7)]
+            joints = [m.joint(f"drum{j}").id for j in range(1, 7)]
+            idx[servo.I_DRUM_QP:servo.I_DRUM_QP + 6] = m.jnt_qposadr[joints]
+            idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6] = m.jnt_dofadr[joints]
+            self._drum_body = np.array([m.body(f"drum{j}").id for j in range(1, 7)])
+            if self.config.pulleys:
+                idx[servo.I_MOCAP:servo.I_MOCAP + 6] = [m.body_mocapid[m.body(f"pulley{j}").id]
+                                                        for j in range(1, 7)]
+        self._idx = idx
+        self._qp, self._qv = int(idx[servo.I_QP]), int(idx[servo.I_QV])
+        self._cable_act = idx[servo.I_CABLE_ACT:servo.I_CABLE_ACT + 6].copy()
+        self._tendon = np.array([m.tendon(f"cable{j}").id for j in range(1, 7)])
+        self._par = np.zeros((servo.N_PAR, 6))
+        self._scal = np.array([self.config.drum_radius, DRUM_RAIL + FREE_LENGTH_OFFSET, FREE_LENGTH_OFFSET])
+        self._b = np.ascontiguousarray(self.robot.b)
+        self._a = np.ascontiguousarray(self.robot.a)
+        self._q_state = np.zeros(6)
+        self._swivel = np.zeros(6)
+        self._length = np.zeros(6)
+        self._rate = np.zeros(6)
+        self._zeros = np.zeros((1, 6))
+        self.set_config(self.config)
+
+    # ------------------------------------------------------------------ model
+
+    def _load(self, model_path):
+        if model_path is not None:
+            path = pathlib.Path(model_path)
+            if not path.is_file():
+                raise FileNotFoundError(f"model_path {str(path)!r} does not exist or is not a file")
+            model = mujoco.MjModel.from_xml_path(str(path))
+        else:
+            r_p = self.config.pulley_radius[0] if (self.config.pulleys and not self.ideal) else 0.0
+            text = robot_xml(self.robot, "ideal" if self.ideal else "realistic", pulley_radius=r_p)
+            model = mujoco.MjModel.from_xml_string(scene_xml("cspr.xml"), assets={"cspr.xml": text.encode()})
+        need = [("tendon", f"cable{j}") for j in range(1, 7)] + [("body", "platform"), ("joint", "platform")]
+        if self.ideal:
+            need += [("actuator", f"tension{j}") for j in range(1, 7)]
+        else:
+            need += [("actuator", f"cable{j}") for j in range(1, 7)] + [("actuator", f"drum{j}") for j in range(1, 7)]
+            need += [("joint", f"drum{j}") for j in range(1, 7)]
+            if self.config.pulleys:
+                need += [("body", f"pulley{j}") for j in range(1, 7)] + [("geom", f"pulley{j}") for j in range(1, 7)]
+        for kind, name in need:
+            if mujoco.mj_name2id(model, getattr(mujoco.mjtObj, f"mjOBJ_{kind.upper()}"), name) < 0:
+                raise ValueError(f"model {model_path or '(generated)'} lacks {kind} {name!r} needed by fidelity "
+                                 f"{self.config.fidelity!r} (pulleys={self.config.pulleys})")
+        return model
+
+    def set_config(self, config: PlantConfig) -> None:
+        """Apply a (randomised) configuration of the same fidelity and pulley switch."""
+        if config.fidelity != self.config.fidelity or (not self.ideal and config.pulleys != self.config.pulleys):
+            raise ValueError("set_config needs the same fidelity and pulley switch as the plant was built with; "
+                             f"built {self.config.fidelity}/pulleys={self.config.pulleys}, "
+                             f"got {config.fidelity}/pulleys={config.pulleys}")
+        self.config = config
+        if self.ideal:
+            return
+        m, c = self.model, config
+        r = c.drum_radius
+        if c.spools:
+            m.body_mass[self._drum_body] = np.asarray(c.drum_inertia) / r**2
+            m.dof_damping[self._idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6]] = np.asarray(c.drum_friction) / r**2
+        else:
+            m.body_mass[self._drum_body] = c.nominal_drum_mass
+            m.dof_damping[self._idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6]] = 0.0
+        if c.pulleys:
+            for j in range(6):
+                g = pulley_local(c.pulley_radius[j])
+                m.geom_size[m.geom(f"pulley{j + 1}").id, 0] = c.pulley_radius[j]
+                m.geom_pos[m.geom(f"pulley{j + 1}").id] = g["center"]
+                m.site_pos[m.site(f"pulley{j + 1}_side").id] = g["side"]
+        p = self._par
+        p[servo.P_EA] = c.EA if c.elasticity else c.EA_rigid
+        p[servo.P_DAMP] = c.EA_damping if c.elasticity else c.EA_rigid_damping
+        p[servo.P_WSCALE] = c.winding_scale if c.spools else 0.0
+        p[servo.P_WAMP] = c.winding_amplitude if c.spools else 0.0
+        p[servo.P_WPHASE] = c.winding_phase
+        p[servo.P_TLIM] = c.torque_limit
+        self._idx[servo.I_SPOOLS] = int(c.spools)
+        self._idx[servo.I_ELASTIC] = int(c.elasticity)
+        self._scal[0] = c.drum_radius
+        # MuJoCo 4 uses body masses and positions through constants that only mj_setConst refreshes
+        mujoco.mj_setConst(m, mujoco.MjData(m))
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.data.qpos[self._qp:self._qp + 3]
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return self.data.qpos[self._qp + 3:self._qp + 7]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Linear velocity of the centre of mass, fixed frame."""
+        return self.data.qvel[self._qv:self._qv + 3]
+
+    @property
+    def angular_velocity(self) -> np.ndarray:
+        """Angular velocity, platform frame (MuJoCo's free-joint convention, as omega in eq. 3)."""
+        return self.data.qvel[self._qv + 3:self._qv + 6]
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Platform-to-fixed rotation from the current quaternion (xmat lags one substep after mj_step)."""
+        return _quat_to_mat(self.data.qpos[self._qp + 3:self._qp + 7])
+
+    @property
+    def cable_tension(self) -> np.ndarray:
+        """Actual tension of each cable [N], from the MuJoCo actuator forces."""
+        f = self.data.actuator_force[self._cable_act]
+        return f.copy() if self.ideal else 0.0 - f
+
+    @property
+    def tendon_length(self) -> np.ndarray:
+        """MuJoCo's tendon lengths as of the last forward pass."""
+        return self.data.ten_length[self._tendon].copy()
+
+    def free_length(self) -> np.ndarray:
+        """Unstretched cable paid out below B_j [m] (realistic plant)."""
+        return FREE_LENGTH_OFFSET + self.data.qpos[self._idx[servo.I_DRUM_QP:servo.I_DRUM_QP + 6]]
+
+    def measured_cable_length(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the drives measure, and its rate: the cable length itself on the ideal plant; on
+        the realistic one the encoder's paid-out length (zeroed at reset to the nominal model's
+        unstretched length, encoder angle x nominal drum radius), blind to the winding error."""
+        servo.measure(self._idx, self._par, self._scal, self.data.qpos, self.data.qvel, self._b, self._a,
+                      self._q_state, self._length, self._rate)
+        return self._length.copy(), self._rate.copy()
+
+    # ------------------------------------------------------------------ stepping
+
+    def reset(self, p, quat, v=(0, 0, 0), omega=(0, 0, 0), tension=None, nominal_EA: float | None = None):
+        """Put the platform at pose (p, quat [w,x,y,z]) with velocity v (fixed frame) and angular
+        velocity omega (platform frame). On the realistic plant each cable is paid out so that it
+        carries `tension` [N] (the cables' true EA) with zero stretch rate, and the encoder is
+        zeroed to the nominal model's unstretched length l EA_nom / (EA_nom + tension)."""
+        for name, val, n in (("p", p, 3), ("quat", quat, 4), ("v", v, 3), ("omega", omega, 3)):
+            arr = np.asarray(val, float)
+            if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"reset {name} must be {n} finite numbers; got {val!r}")
+        d, m = self.data, self.model
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._qp:self._qp + 3] = p
+        d.qpos[self._qp + 3:self._qp + 7] = np.asarray(quat, float) / np.linalg.norm(quat)
+        d.qvel[self._qv:self._qv + 3] = v
+        d.qvel[self._qv + 3:self._qv + 6] = omega
+        self._q_state[:] = 0.0
+        if not self.ideal:
+            T = np.zeros(6) if tension is None else np.asarray(tension, float)
+            if T.shape != (6,) or not np.all(np.isfinite(T)) or np.any(T < 0):
+                raise ValueError(f"reset tension must be 6 finite numbers >= 0; got {tension!r}")
+            if self.config.pulleys:
+                self._swivel[:] = 0.0
+                servo.swivel_pulleys(self._idx, d.qpos, self._b, self._a, self._swivel, d.mocap_quat)
+            mujoco.mj_forward(m, d)
+            dqp = self._idx[servo.I_DRUM_QP:servo.I_DRUM_QP + 6]
+            L_path = d.ten_length[self._tendon] - DRUM_RAIL  # drum joints at zero
+            EA = self._par[servo.P_EA]
+            d.qpos[dqp] = L_path * EA / (EA + T) - FREE_LENGTH_OFFSET
+            d.qvel[self._idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6]] = d.ten_velocity[self._tendon]
+            self._par[servo.P_SIGMA_HOME] = d.qpos[dqp]
+            l_point = self.robot.cable_lengths(np.asarray(p, float), _quat_to_mat(np.asarray(quat, float)))
+            ea = self.config.nominal_EA if nominal_EA is None else nominal_EA
+            self._par[servo.P_ENC_HOME] = l_point * ea / (ea + T)
+            servo.set_elastics(self._idx, self._par, self._scal, d.qpos, m.actuator_biasprm)
+        mujoco.mj_forward(m, d)
+
+    def servo(self, ff, length_ref, rate_ref, kp: float, kd: float) -> ServoResult:
+        """Run len(ff) control steps: the drives track the set-points (n, 6) with PD gains kp
+        [N/m] and kd [N s/m] on their measurements, adding the feedforward ff [N]."""
+        ff = np.ascontiguousarray(ff, dtype=float)
+        n = ff.shape[0]
+        for name, arr in (("ff", ff), ("length_ref", length_ref), ("rate_ref", rate_ref)):
+            if np.shape(arr) != (n, 6):
+                raise ValueError(f"{name} must have shape ({n}, 6); got {np.shape(arr)}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be finite")
+        out_t = np.empty((n, 6))
+        out_f = np.empty((n, 2))
+        out_u = np.empty((n, 6))
+        out_p = np.empty((n, 7))
+        m, d = self.model, self.data
+        servo.run_servo(m._address, d._address, self._idx, self._par, self._scal, d.qpos, d.qvel, d.ctrl,
+                        d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a, self._q_state,
+                        self._swivel, ff, np.ascontiguousarray(length_ref, dtype=float),
+                        np.ascontiguousarray(rate_ref, dtype=float), float(kp), float(kd), out_t, out_f, out_u, out_p)
+        return ServoResult(tension=out_t, slack=out_f[:, 0] > 0, saturated=out_f[:, 1] > 0, command=out_u,
+                           pose=out_p)
+
+    def step(self, command) -> ServoResult:
+        """Hold six drive commands [N] for one control period, with no feedback."""
+        u = np.asarray(command, dtype=float)
+        if u.shape != (6,):
+            raise ValueError(f"command must have shape (6,); got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"command must be finite; got {u.tolist()}")
+        return self.servo(u[None], self._zeros, self._zeros, 0.0, 0.0)
+
+
+def _quat_to_mat(q):
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(q, float) / np.linalg.norm(q))
+    return m.reshape(3, 3)

@@ -1,0 +1,80 @@
+"""Offscreen rendering of a plant, with the reference path drawn into the scene."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+
+class PlantRenderer:
+    """mujoco.Renderer around a plant's model; draws the reference path as a polyline."""
+
+    def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 480, max_geom: int = 4000):
+        self.renderer = mujoco.Renderer(model, height=height, width=width, max_geom=max_geom)
+        self.path: np.ndarray | None = None
+
+    def set_path(self, points: np.ndarray, max_points: int = 400) -> None:
+        pts = np.asarray(points, float)
+        step = max(1, len(pts) // max_points)
+        self.path = pts[::step]
+
+    def render(self, data: mujoco.MjData, camera: str | int = "oblique") -> np.ndarray:
+        r = self.renderer
+        r.update_scene(data, camera=camera)
+        if self.path is not None and len(self.path) > 1:
+            scn = r.scene
+            for a, b in zip(self.path[:-1], self.path[1:]):
+                if scn.ngeom >= scn.maxgeom:
+                    break
+                g = scn.geoms[scn.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3), np.zeros(9),
+                                    np.array([0.2, 0.9, 0.3, 0.8], dtype=np.float32))
+                mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, 2.0, a, b)
+                scn.ngeom += 1
+        return r.render()
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def save_png(path: str, image: np.ndarray) -> None:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cspr_gym.core.atomic import atomic_write
+
+    buf = io.BytesIO()
+    plt.imsave(buf, image, format="png")
+    atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
+
+
+def render_model_picture(path: str, width: int = 960, height: int = 720) -> None:
+    """The realistic plant on the extended combined trajectory, 1.2 m out and tilted by 45 deg."""
+    from cspr_gym.core.feedforward import inverse_dynamics
+    from cspr_gym.core.trajectories import Combined
+    from cspr_gym.plant.config import PlantConfig
+    from cspr_gym.plant.plant import CablePlant
+
+    traj = Combined()
+    plant = CablePlant(config=PlantConfig())
+    s = traj.sample(np.linspace(0, traj.period, 361))
+    i = 40
+    plant.reset(s.p[i], s.quat[i], tension=inverse_dynamics(traj.robot, s).tension[i])
+    ref = plant.model.body_mocapid[plant.model.body("reference").id]
+    plant.data.mocap_pos[ref] = s.p[i]
+    plant.data.mocap_quat[ref] = s.quat[i]
+    mujoco.mj_kinematics(plant.model, plant.data)
+    rend = PlantRenderer(plant.model, width, height)
+    rend.set_path(s.p)
+    save_png(path, rend.render(plant.data, camera="oblique"))
+    rend.close()
+
+
+if __name__ == "__main__":
+    import sys
+
+    render_model_picture(sys.argv[1] if len(sys.argv) > 1 else "models/cspr/cspr.png")

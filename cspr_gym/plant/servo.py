@@ -1,0 +1,194 @@
+"""The drives' 500 Hz servo loop, compiled: encoder, PD, drum motor, cable elastics, pulley swivel,
+and MuJoCo's own mj_step (called through its C API), with no Python between substeps.
+
+One call runs n control steps. At each step the drive reads its encoder (realistic plant) or
+the cable length (ideal plant), computes
+
+    u = ff + kp (l_meas - l_ref) + kd (l_meas_dot - l_ref_dot)
+
+and holds it for n_substeps physics steps. On the realistic plant u drives the drum motor
+(torque drum_radius u, saturated at torque_limit when spools are on, divided by the true
+effective radius); on the ideal plant u is the cable tension, and a cable cannot push
+(u < 0 gives zero tension and counts as slack).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import math
+import os
+
+import mujoco
+import numba
+import numpy as np
+
+
+def _mj_step_c():
+    folder = os.path.dirname(mujoco.__file__)
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
+        hits = sorted(glob.glob(os.path.join(folder, pattern)))
+        if hits:
+            fn = ctypes.CDLL(hits[0]).mj_step
+            fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+            fn.restype = None
+            return fn
+    raise ImportError(f"cannot find the MuJoCo shared library in {folder}")
+
+
+_MJ_STEP = _mj_step_c()
+
+# integer layout of the `idx` array passed to the kernel
+I_QP, I_QV, I_NSUB, I_IDEAL, I_PULLEYS, I_SPOOLS, I_ELASTIC = range(7)
+I_CABLE_ACT, I_DRUM_ACT, I_DRUM_QP, I_DRUM_QV, I_MOCAP = 7, 13, 19, 25, 31
+N_IDX = 37
+# rows of the per-cable `par` array
+P_EA, P_DAMP, P_WSCALE, P_WAMP, P_WPHASE, P_TLIM, P_SIGMA_HOME, P_ENC_HOME = range(8)
+N_PAR = 8
+
+
+@numba.njit(nogil=True)
+def _quat_rotate(q, v):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    # v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+    cx = y * v[2] - z * v[1]
+    cy = z * v[0] - x * v[2]
+    cz = x * v[1] - y * v[0]
+    return (v[0] + 2 * (w * cx + y * cz - z * cy),
+            v[1] + 2 * (w * cy + z * cx - x * cz),
+            v[2] + 2 * (w * cz + x * cy - y * cx))
+
+
+@numba.njit(nogil=True)
+def _drum_angle(ds, rs, a, psi, q0):
+    """Encoder angle q with rs q + a (sin(q + psi) - sin psi) = ds, Newton from q0."""
+    q = q0
+    for _ in range(3):
+        f = rs * q + a * (math.sin(q + psi) - math.sin(psi)) - ds
+        q -= f / (rs + a * math.cos(q + psi))
+    return q, rs + a * math.cos(q + psi)
+
+
+@numba.njit(nogil=True)
+def measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate):
+    """Cable lengths and rates as the drives measure them (see CablePlant.measured_cable_length)."""
+    qp, qv = idx[I_QP], idx[I_QV]
+    if idx[I_IDEAL] == 1:
+        quat = qpos[qp + 3:qp + 7]
+        wx, wy, wz = _quat_rotate(quat, qvel[qv + 3:qv + 6])  # body -> world angular velocity
+        for j in range(6):
+            ax, ay, az = _quat_rotate(quat, a[j])
+            rx = qpos[qp] + ax - b[j, 0]
+            ry = qpos[qp + 1] + ay - b[j, 1]
+            rz = qpos[qp + 2] + az - b[j, 2]
+            L = math.sqrt(rx * rx + ry * ry + rz * rz)
+            vx = qvel[qv] + wy * az - wz * ay
+            vy = qvel[qv + 1] + wz * ax - wx * az
+            vz = qvel[qv + 2] + wx * ay - wy * ax
+            length[j] = L
+            rate[j] = (rx * vx + ry * vy + rz * vz) / L
+        return
+    r = scal[0]
+    for j in range(6):
+        sigma = qpos[idx[I_DRUM_QP + j]]
+        sigma_dot = qvel[idx[I_DRUM_QV + j]]
+        rs = r * (1.0 + par[P_WSCALE, j])
+        q, r_eff = _drum_angle(sigma - par[P_SIGMA_HOME, j], rs, par[P_WAMP, j], par[P_WPHASE, j], q_state[j])
+        q_state[j] = q
+        length[j] = par[P_ENC_HOME, j] + r * q
+        rate[j] = r * sigma_dot / r_eff
+
+
+@numba.njit(nogil=True)
+def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biasprm, act_force,
+              b, a, q_state, swivel, ff, l_ref, r_ref, kp, kd, out_tension, out_flags, out_command, out_pose):
+    """n = len(ff) control steps. out_tension (n, 6): tensions after each step; out_flags (n, 2):
+    any cable slack, any drum torque-limited; out_command (n, 6): the drive commands u;
+    out_pose (n, 7): platform position and quaternion after each step."""
+    n = ff.shape[0]
+    nsub = idx[I_NSUB]
+    ideal = idx[I_IDEAL] == 1
+    length = np.empty(6)
+    rate = np.empty(6)
+    r = scal[0]
+    for k in range(n):
+        measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate)
+        sat = False
+        for j in range(6):
+            u = ff[k, j] + kp * (length[j] - l_ref[k, j]) + kd * (rate[j] - r_ref[k, j])
+            out_command[k, j] = u
+            if ideal:
+                ctrl[idx[I_CABLE_ACT + j]] = u if u > 0.0 else 0.0
+                continue
+            if idx[I_SPOOLS] == 1:
+                torque = r * u
+                lim = par[P_TLIM, j]
+                if torque > lim:
+                    torque = lim
+                    sat = True
+                elif torque < -lim:
+                    torque = -lim
+                    sat = True
+                sigma = qpos[idx[I_DRUM_QP + j]]
+                rs = r * (1.0 + par[P_WSCALE, j])
+                _, r_eff = _drum_angle(sigma - par[P_SIGMA_HOME, j], rs, par[P_WAMP, j], par[P_WPHASE, j],
+                                       q_state[j])
+                ctrl[idx[I_DRUM_ACT + j]] = torque / r_eff
+            else:
+                ctrl[idx[I_DRUM_ACT + j]] = u
+        if not ideal:
+            set_elastics(idx, par, scal, qpos, biasprm)
+            if idx[I_PULLEYS] == 1:
+                swivel_pulleys(idx, qpos, b, a, swivel, mocap_quat)
+        for _ in range(nsub):
+            _MJ_STEP(m_ptr, d_ptr)
+        slack = False
+        for j in range(6):
+            f = act_force[idx[I_CABLE_ACT + j]]
+            t = f if ideal else -f
+            out_tension[k, j] = t + 0.0
+            if ideal:
+                if out_command[k, j] <= 0.0:
+                    slack = True
+            elif t <= 1e-6:
+                slack = True
+        out_flags[k, 0] = 1.0 if slack else 0.0
+        out_flags[k, 1] = 1.0 if sat else 0.0
+        qp = idx[I_QP]
+        for i in range(7):
+            out_pose[k, i] = qpos[qp + i]
+
+
+@numba.njit(nogil=True)
+def set_elastics(idx, par, scal, qpos, biasprm):
+    """Cable j: force = -k (L - rest) - c L_dot, k = EA / s, c = EA_damping / s (rigid cable: c
+    as given), s the free length; L - rest is the stretch, so c damps the stretch rate only."""
+    rest, free_off = scal[1], scal[2]
+    for j in range(6):
+        s = free_off + qpos[idx[I_DRUM_QP + j]]
+        if s < 0.05:
+            s = 0.05
+        kc = par[P_EA, j] / s
+        c = par[P_DAMP, j] / s if idx[I_ELASTIC] == 1 else par[P_DAMP, j]
+        ia = idx[I_CABLE_ACT + j]
+        biasprm[ia, 0] = kc * rest
+        biasprm[ia, 1] = -kc
+        biasprm[ia, 2] = -c
+
+
+@numba.njit(nogil=True)
+def swivel_pulleys(idx, qpos, b, a, swivel, mocap_quat):
+    """Turn each pulley about the vertical through B_j to face its attachment point A_j."""
+    qp = idx[I_QP]
+    quat = qpos[qp + 3:qp + 7]
+    for j in range(6):
+        ax, ay, _ = _quat_rotate(quat, a[j])
+        hx = qpos[qp] + ax - b[j, 0]
+        hy = qpos[qp + 1] + ay - b[j, 1]
+        if hx * hx + hy * hy > 1e-18:
+            swivel[j] = math.atan2(hy, hx)
+        im = idx[I_MOCAP + j]
+        mocap_quat[im, 0] = math.cos(swivel[j] / 2)
+        mocap_quat[im, 1] = 0.0
+        mocap_quat[im, 2] = 0.0
+        mocap_quat[im, 3] = math.sin(swivel[j] / 2)
