@@ -79,9 +79,12 @@ class CablePlant:
         self._b = np.ascontiguousarray(self.robot.b)
         self._a = np.ascontiguousarray(self.robot.a)
         self._q_state = np.zeros(6)
-        self._swivel = np.zeros(6)
+        self._q_scratch = np.zeros(6)
+        self._swivel = np.zeros(12)
         self._length = np.zeros(6)
         self._rate = np.zeros(6)
+        self._r_eff = np.zeros(6)
+        self._buffers = {}
         self._zeros = np.zeros((1, 6))
         self.set_config(self.config)
 
@@ -195,8 +198,9 @@ class CablePlant:
         """What the drives measure, and its rate: the cable length itself on the ideal plant; on
         the realistic one the encoder's paid-out length (zeroed at reset to the nominal model's
         unstretched length, encoder angle x nominal drum radius), blind to the winding error."""
+        self._q_scratch[:] = self._q_state  # reading the encoders must not change the drives' state
         servo.measure(self._idx, self._par, self._scal, self.data.qpos, self.data.qvel, self._b, self._a,
-                      self._q_state, self._length, self._rate)
+                      self._q_scratch, self._length, self._rate, self._r_eff)
         return self._length.copy(), self._rate.copy()
 
     # ------------------------------------------------------------------ stepping
@@ -222,7 +226,7 @@ class CablePlant:
             if T.shape != (6,) or not np.all(np.isfinite(T)) or np.any(T < 0):
                 raise ValueError(f"reset tension must be 6 finite numbers >= 0; got {tension!r}")
             if self.config.pulleys:
-                self._swivel[:] = 0.0
+                self._swivel[0::2], self._swivel[1::2] = 1.0, 0.0
                 servo.swivel_pulleys(self._idx, d.qpos, self._b, self._a, self._swivel, d.mocap_quat)
             mujoco.mj_forward(m, d)
             dqp = self._idx[servo.I_DRUM_QP:servo.I_DRUM_QP + 6]
@@ -247,15 +251,22 @@ class CablePlant:
                 raise ValueError(f"{name} must have shape ({n}, 6); got {np.shape(arr)}")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} must be finite")
-        out_t = np.empty((n, 6))
-        out_f = np.empty((n, 2))
-        out_u = np.empty((n, 6))
-        out_p = np.empty((n, 7))
+        res = self.servo_unchecked(ff, np.ascontiguousarray(length_ref, dtype=float),
+                                   np.ascontiguousarray(rate_ref, dtype=float), float(kp), float(kd))
+        return ServoResult(*(x.copy() for x in (res.tension, res.slack, res.saturated, res.command, res.pose)))
+
+    def servo_unchecked(self, ff, length_ref, rate_ref, kp: float, kd: float) -> ServoResult:
+        """servo() for callers that pass C-contiguous float64 (n, 6) arrays they have checked;
+        the result's arrays are buffers reused by the next call of the same length."""
+        n = ff.shape[0]
+        buf = self._buffers.get(n)
+        if buf is None:
+            buf = self._buffers[n] = (np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 6)), np.empty((n, 7)))
+        out_t, out_f, out_u, out_p = buf
         m, d = self.model, self.data
         servo.run_servo(m._address, d._address, self._idx, self._par, self._scal, d.qpos, d.qvel, d.ctrl,
                         d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a, self._q_state,
-                        self._swivel, ff, np.ascontiguousarray(length_ref, dtype=float),
-                        np.ascontiguousarray(rate_ref, dtype=float), float(kp), float(kd), out_t, out_f, out_u, out_p)
+                        self._swivel, ff, length_ref, rate_ref, kp, kd, out_t, out_f, out_u, out_p)
         return ServoResult(tension=out_t, slack=out_f[:, 0] > 0, saturated=out_f[:, 1] > 0, command=out_u,
                            pose=out_p)
 

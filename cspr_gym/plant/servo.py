@@ -70,7 +70,7 @@ def _drum_angle(ds, rs, a, psi, q0):
 
 
 @numba.njit(nogil=True)
-def measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate):
+def measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate, r_eff_out):
     """Cable lengths and rates as the drives measure them (see CablePlant.measured_cable_length)."""
     qp, qv = idx[I_QP], idx[I_QV]
     if idx[I_IDEAL] == 1:
@@ -95,6 +95,7 @@ def measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate):
         rs = r * (1.0 + par[P_WSCALE, j])
         q, r_eff = _drum_angle(sigma - par[P_SIGMA_HOME, j], rs, par[P_WAMP, j], par[P_WPHASE, j], q_state[j])
         q_state[j] = q
+        r_eff_out[j] = r_eff
         length[j] = par[P_ENC_HOME, j] + r * q
         rate[j] = r * sigma_dot / r_eff
 
@@ -110,9 +111,10 @@ def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biaspr
     ideal = idx[I_IDEAL] == 1
     length = np.empty(6)
     rate = np.empty(6)
+    r_eff = np.empty(6)
     r = scal[0]
     for k in range(n):
-        measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate)
+        measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate, r_eff)
         sat = False
         for j in range(6):
             u = ff[k, j] + kp * (length[j] - l_ref[k, j]) + kd * (rate[j] - r_ref[k, j])
@@ -129,11 +131,7 @@ def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biaspr
                 elif torque < -lim:
                     torque = -lim
                     sat = True
-                sigma = qpos[idx[I_DRUM_QP + j]]
-                rs = r * (1.0 + par[P_WSCALE, j])
-                _, r_eff = _drum_angle(sigma - par[P_SIGMA_HOME, j], rs, par[P_WAMP, j], par[P_WPHASE, j],
-                                       q_state[j])
-                ctrl[idx[I_DRUM_ACT + j]] = torque / r_eff
+                ctrl[idx[I_DRUM_ACT + j]] = torque / r_eff[j]
             else:
                 ctrl[idx[I_DRUM_ACT + j]] = u
         if not ideal:
@@ -178,17 +176,22 @@ def set_elastics(idx, par, scal, qpos, biasprm):
 
 @numba.njit(nogil=True)
 def swivel_pulleys(idx, qpos, b, a, swivel, mocap_quat):
-    """Turn each pulley about the vertical through B_j to face its attachment point A_j."""
+    """Turn each pulley about the vertical through B_j to face its attachment point A_j.
+    swivel (12,): each pulley's heading as (cos, sin)."""
     qp = idx[I_QP]
     quat = qpos[qp + 3:qp + 7]
     for j in range(6):
         ax, ay, _ = _quat_rotate(quat, a[j])
         hx = qpos[qp] + ax - b[j, 0]
         hy = qpos[qp + 1] + ay - b[j, 1]
-        if hx * hx + hy * hy > 1e-18:
-            swivel[j] = math.atan2(hy, hx)
+        h = math.sqrt(hx * hx + hy * hy)
+        if h > 1e-9:  # directly below B_j the swivel keeps its last heading
+            swivel[2 * j] = hx / h
+            swivel[2 * j + 1] = hy / h
+        c, s = swivel[2 * j], swivel[2 * j + 1]
+        # rotation about z by the heading angle, from its cosine and sine (half-angle formulas)
         im = idx[I_MOCAP + j]
-        mocap_quat[im, 0] = math.cos(swivel[j] / 2)
+        mocap_quat[im, 0] = math.sqrt(max(0.0, 0.5 * (1.0 + c)))
         mocap_quat[im, 1] = 0.0
         mocap_quat[im, 2] = 0.0
-        mocap_quat[im, 3] = math.sin(swivel[j] / 2)
+        mocap_quat[im, 3] = math.copysign(math.sqrt(max(0.0, 0.5 * (1.0 - c))), s)

@@ -1,0 +1,351 @@
+"""Residual tracking of the paper's periodic trajectories on the MuJoCo plant.
+
+The analytic baseline (exact feedforward tensions and stretch-compensated cable lengths,
+tracked by the drives' 500 Hz PD loop) runs underneath; the policy adds a correction to the
+drives' cable-length set-points. See README.md, "Environments", for the observation table,
+the action, the reward and every keyword.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numba
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from cspr_gym.control.baseline import baseline_setpoints, reference_table
+from cspr_gym.core.feasibility import assert_feasible
+from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
+from cspr_gym.plant.config import PlantConfig, randomize
+from cspr_gym.plant.plant import CablePlant
+
+# [low, high) of the plant seeds each set draws from; disjoint, so training never meets a
+# validation plant (model selection) and neither meets a test plant (reported results).
+PLANT_SEED_SETS = {"train": (0, 1_000_000), "validation": (1_000_000, 1_001_000), "test": (2_000_000, 2_001_000)}
+
+# (name, size, unit, bound, meaning): the observation space is [-bound, bound] per entry; an
+# episode whose observation would leave it terminates ("diverged"), its last observation clipped.
+OBSERVATION_LAYOUT = (
+    ("position_error", 3, "mm", 1e4, "measured minus reference centre-of-mass position, fixed frame"),
+    ("orientation_error", 3, "deg", 360.0, "rotation vector of Q_ref^T Q_measured, platform frame"),
+    ("velocity_error", 3, "m/s", 1e3, "measured minus reference velocity, fixed frame"),
+    ("angular_velocity_error", 3, "rad/s", 1e4, "measured minus reference angular velocity, platform frame"),
+    ("phase", 2, "-", 1.0, "cos and sin of the periodic motion's phase omega t"),
+    ("transition", 1, "-", 1.0, "progress of the blend from rest: 0 at rest, 1 on the periodic motion"),
+    ("feedforward_tension", 6, "N", 1e3, "analytic feedforward tension of each cable, this step"),
+    ("cable_length", 6, "m", 1e2, "cable lengths as the drives measure them (encoders)"),
+    ("cable_length_error", 6, "mm", 1e5, "measured cable length minus the baseline's set-point"),
+    ("previous_action", 6, "-", 1.0, "the previous action, in [-1, 1]"),
+)
+OBS_DIM = sum(n for _, n, _, _, _ in OBSERVATION_LAYOUT)
+OBS_BOUND = np.concatenate([np.full(n, b) for _, n, _, b, _ in OBSERVATION_LAYOUT]).astype(np.float32)
+
+
+@numba.njit(nogil=True, cache=True)
+def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, phase, blend, ff, length,
+                      length_ref, prev_action, noise):
+    """The observation (OBSERVATION_LAYOUT) into obs; returns the true position error [mm] and
+    orientation error [deg]. noise: 18 draws already scaled (p, orientation, v, omega, lengths)."""
+    e2 = 0.0
+    for i in range(3):
+        e = pos[i] - ref_p[i]
+        e2 += e * e
+        obs[i] = 1000.0 * (e + noise[i])
+        obs[6 + i] = vel[i] - ref_v[i] + noise[6 + i]
+        obs[9 + i] = omega[i] - ref_w[i] + noise[9 + i]
+    w1, x1, y1, z1 = ref_q[0], ref_q[1], ref_q[2], ref_q[3]
+    w2, x2, y2, z2 = quat[0], quat[1], quat[2], quat[3]
+    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2  # conj(q_ref) * q
+    x = w1 * x2 - x1 * w2 - y1 * z2 + z1 * y2
+    y = w1 * y2 + x1 * z2 - y1 * w2 - z1 * x2
+    z = w1 * z2 - x1 * y2 + y1 * x2 - z1 * w2
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    scale = 2.0 if s < 1e-12 else 2.0 * math.atan2(s, w) / s
+    obs[3] = math.degrees(x * scale + noise[3])
+    obs[4] = math.degrees(y * scale + noise[4])
+    obs[5] = math.degrees(z * scale + noise[5])
+    obs[12] = phase[0]
+    obs[13] = phase[1]
+    obs[14] = blend
+    for j in range(6):
+        lm = length[j] + noise[12 + j]
+        obs[15 + j] = ff[j]
+        obs[21 + j] = lm
+        obs[27 + j] = 1000.0 * (lm - length_ref[j])
+        obs[33 + j] = prev_action[j]
+    return 1000.0 * math.sqrt(e2), math.degrees(s * scale)
+
+
+def _positive(name, v, allow_zero=False):
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number; got {v!r}") from None
+    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
+        raise ValueError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0; got {v!r}")
+    return x
+
+
+class CsprTrackingEnv(gym.Env, EzPickle):
+    """Track a periodic CSPR trajectory with a residual on the analytic baseline.
+
+    Keywords (defaults in brackets):
+      trajectory ["ellipse"]: natural-translation, natural-combined, ellipse or combined;
+      trajectory_params [None]: dict of design/robot parameters (as `cspr trajectory --set`);
+      fidelity ["realistic"]: "ideal" or "realistic"; elasticity, pulleys, spools [True]:
+        the realistic plant's error sources; randomize [True]: draw every plant parameter per
+        episode from its range (cspr_gym.plant.config.RANDOMIZATION_RANGES);
+      plant_seeds ["train"]: "train" (seeds in [0, 1e6)), "validation" ([1e6, 1e6+1000)),
+        "test" ([2e6, 2e6+1000)) or a list of seeds; reset(options={"plant_seed": s}) picks one;
+      control_rate_hz [50]: policy rate; drive_rate_hz [500]: the drives' PD rate (a whole
+        multiple of the policy rate and a whole fraction of the 2 kHz physics);
+      transition_periods [4], periods [3]: episode = blend from rest + periods;
+      action_scale_mm [10]: cable-length correction per unit action;
+      kp [150], kd [12]: the drives' PD gains (N/m, N s/m);
+      w_position [1], w_orientation [0.5], w_action_rate [0.05], w_slack [1]: reward weights;
+      position_scale_mm [5], orientation_scale_deg [1]: widths of the tracking terms;
+      position_noise_mm [0.1], orientation_noise_deg [0.05], velocity_noise [0.005 m/s and rad/s],
+        length_noise_mm [0.01]: observation noise (std), drawn from the env's np_random;
+      divergence_mm [250]: terminate past this position error; max_slack_s [0.5]: terminate
+        after a cable stays slack this long; closed_form [False]: the paper's closed-form
+        feedforward on the periodic phase; allow_infeasible [False];
+      render_mode [None]: "rgb_array" or "human"; width [640], height [480], camera ["oblique"].
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(self, trajectory: str = "ellipse", trajectory_params: dict | None = None,
+                 fidelity: str = "realistic", elasticity: bool = True, pulleys: bool = True,
+                 spools: bool = True, randomize: bool = True, plant_seeds="train",
+                 control_rate_hz: float = 50.0, drive_rate_hz: float = 500.0,
+                 transition_periods: int = 4, periods: int = 3, action_scale_mm: float = 10.0,
+                 kp: float = 150.0, kd: float = 12.0, w_position: float = 1.0, w_orientation: float = 0.5,
+                 w_action_rate: float = 0.05, w_slack: float = 1.0, position_scale_mm: float = 5.0,
+                 orientation_scale_deg: float = 1.0, position_noise_mm: float = 0.1,
+                 orientation_noise_deg: float = 0.05, velocity_noise: float = 0.005,
+                 length_noise_mm: float = 0.01, divergence_mm: float = 250.0, max_slack_s: float = 0.5,
+                 closed_form: bool = False, allow_infeasible: bool = False, render_mode: str | None = None,
+                 width: int = 640, height: int = 480, camera: str = "oblique"):
+        EzPickle.__init__(self, trajectory, trajectory_params, fidelity, elasticity, pulleys, spools, randomize,
+                          plant_seeds, control_rate_hz, drive_rate_hz, transition_periods, periods,
+                          action_scale_mm, kp, kd, w_position, w_orientation, w_action_rate, w_slack,
+                          position_scale_mm, orientation_scale_deg, position_noise_mm, orientation_noise_deg,
+                          velocity_noise, length_noise_mm, divergence_mm, max_slack_s, closed_form,
+                          allow_infeasible, render_mode, width, height, camera)
+        if trajectory not in FAMILIES:
+            raise ValueError(f"unknown trajectory {trajectory!r}; choose one of {sorted(FAMILIES)}")
+        if render_mode not in (None, "human", "rgb_array"):
+            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array'; got {render_mode!r}")
+        for name, w in (("w_position", w_position), ("w_orientation", w_orientation),
+                        ("w_action_rate", w_action_rate), ("w_slack", w_slack)):
+            _positive(name, w, allow_zero=True)
+        for name, v in (("position_noise_mm", position_noise_mm), ("orientation_noise_deg", orientation_noise_deg),
+                        ("velocity_noise", velocity_noise), ("length_noise_mm", length_noise_mm),
+                        ("action_scale_mm", action_scale_mm)):
+            _positive(name, v, allow_zero=True)
+        self.dt = 1.0 / _positive("control_rate_hz", control_rate_hz)
+        drive_dt = 1.0 / _positive("drive_rate_hz", drive_rate_hz)
+        ratio = self.dt / drive_dt
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"drive_rate_hz ({drive_rate_hz:g}) must be a whole multiple of control_rate_hz "
+                             f"({control_rate_hz:g})")
+        self.drive_steps = int(round(ratio))
+        if int(periods) != periods or periods < 1:
+            raise ValueError(f"periods must be a whole number >= 1; got {periods!r}")
+        if isinstance(plant_seeds, str) and plant_seeds not in PLANT_SEED_SETS:
+            raise ValueError(f"plant_seeds must be one of {list(PLANT_SEED_SETS)} or a list of seeds; "
+                             f"got {plant_seeds!r}")
+        self.reference = TransitionFromRest(make_trajectory(trajectory, **(trajectory_params or {})),
+                                            n_periods=transition_periods)
+        assert_feasible(self.reference, allow_infeasible=allow_infeasible)
+        if fidelity == "ideal":
+            self.base_config = PlantConfig.condition("ideal")
+        else:
+            self.base_config = PlantConfig(fidelity=fidelity, elasticity=bool(elasticity), pulleys=bool(pulleys),
+                                           spools=bool(spools))
+        self.randomize = bool(randomize) and fidelity != "ideal"
+        self.plant_seeds = plant_seeds
+        self.plant = CablePlant(self.reference.robot, self.base_config, control_dt=drive_dt)
+        self.model = self.plant.model
+        self.data = self.plant.data
+        traj = self.reference.trajectory
+        self.n_steps = int(round((self.reference.duration + periods * traj.period) / self.dt))
+        n_drive = self.n_steps * self.drive_steps
+        self.table = reference_table(self.reference, drive_dt, n_drive, closed_form=closed_form)
+        self.setpoints = baseline_setpoints(self.table, self.base_config.nominal_EA,
+                                            self.base_config.nominal_drum_mass, kp=kp, kd=kd)
+        k = np.arange(self.n_steps + 1) * self.drive_steps
+        self._ref_p, self._ref_v = self.table.p[k], self.table.v[k]
+        self._ref_quat, self._ref_omega = self.table.quat[k], self.table.omega[k]
+        self._ref_phase = np.stack([np.cos(self.table.phase[k]), np.sin(self.table.phase[k])], 1)
+        self._ref_blend = np.clip(self.table.t[k] / max(self.reference.duration, 1e-12), 0.0, 1.0)
+        self._ref_ff = self.table.tension_at_t[k]
+        self._ref_len = np.vstack([self.setpoints.length, self.setpoints.length[-1:]])[k]
+        self._ramp = (np.arange(1, self.drive_steps + 1) / self.drive_steps)[:, None]
+        self.action_scale = action_scale_mm / 1000.0
+        self.weights = dict(position=w_position, orientation=w_orientation, action_rate=w_action_rate,
+                            slack=w_slack)
+        self.position_scale = _positive("position_scale_mm", position_scale_mm)
+        self.orientation_scale = _positive("orientation_scale_deg", orientation_scale_deg)
+        self._noise_scale = np.repeat([position_noise_mm / 1000.0, math.radians(orientation_noise_deg), velocity_noise,
+                                       velocity_noise, length_noise_mm / 1000.0], [3, 3, 3, 3, 6])
+        self.divergence_mm = _positive("divergence_mm", divergence_mm)
+        self.max_slack_steps = int(math.ceil(_positive("max_slack_s", max_slack_s) / drive_dt))
+        self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
+        self.metadata = {**self.metadata, "render_fps": int(round(control_rate_hz))}
+        self.render_mode = render_mode
+        self._render_args = (width, height, camera)
+        self._renderer = None
+        self._viewer = None
+        self._k = 0
+        self._prev_action = np.zeros(6)
+        self._slack_run = 0
+        self.plant_seed = None
+
+    # ------------------------------------------------------------------ gym API
+
+    def _draw_seed(self) -> int:
+        s = self.plant_seeds
+        if isinstance(s, str):
+            lo, hi = PLANT_SEED_SETS[s]
+            return int(self.np_random.integers(lo, hi))
+        seeds = list(s)
+        return int(seeds[int(self.np_random.integers(len(seeds)))])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"plant_seed"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: ['plant_seed']")
+        if self.randomize:
+            self.plant_seed = int(options["plant_seed"]) if "plant_seed" in options else self._draw_seed()
+            self.plant.set_config(randomize(self.base_config, self.plant_seed))
+        else:
+            self.plant_seed = None
+        t = self.table
+        self.plant.reset(t.p[0], t.quat[0], t.v[0], t.omega[0], tension=t.tension_at_t[0],
+                         nominal_EA=self.base_config.nominal_EA)
+        self._k = 0
+        self._prev_action = np.zeros(6)
+        self._slack_run = 0
+        obs = self._observation()
+        return obs, {"plant_seed": self.plant_seed}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (6,):
+            raise ValueError(f"action must have shape (6,); got {np.shape(action)}")
+        if not (np.abs(a) <= 1.0 + 1e-6).all():  # also False for NaN
+            if not np.isfinite(a).all():
+                raise ValueError(f"action must be finite; got {a.tolist()}")
+            raise ValueError(f"action must lie in the action space [-1, 1]^6; got {a.tolist()}")
+        if self._k >= self.n_steps:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        sp, n = self.setpoints, self.drive_steps
+        i0 = self._k * n
+        prev = self._prev_action * self.action_scale
+        corr = a * self.action_scale
+        if corr.any() or prev.any():
+            length = sp.length[i0:i0 + n] + prev + self._ramp * (corr - prev)
+            rate = sp.rate[i0:i0 + n] + (corr - prev) / self.dt
+        else:  # exactly the baseline's set-points
+            length, rate = sp.length[i0:i0 + n], sp.rate[i0:i0 + n]
+        res = self.plant.servo_unchecked(sp.ff[i0:i0 + n], length, rate, sp.kp, sp.kd)
+        self._k += 1
+        slack = res.slack
+        slack_steps = int(slack.sum())
+        trailing = n if slack_steps == n else int(np.argmin(slack[::-1]))  # slack drive steps at the end
+        self._slack_run = self._slack_run + n if trailing == n else trailing
+        da = a - self._prev_action
+        action_rate = float(da @ da)
+        self._prev_action = a
+        obs, p_err_mm, o_err_deg = self._observe()
+        terms = {
+            "reward_position": self.weights["position"] * math.exp(-(p_err_mm / self.position_scale) ** 2),
+            "reward_orientation": self.weights["orientation"] * math.exp(-(o_err_deg / self.orientation_scale) ** 2),
+            "reward_action_rate": -self.weights["action_rate"] * action_rate,
+            "reward_slack": -self.weights["slack"] * slack_steps / n,
+        }
+        reward = float(sum(terms.values()))
+        reason = None
+        if not np.isfinite(obs).all() or not np.isfinite(p_err_mm):
+            reason = "nan"
+        elif p_err_mm > self.divergence_mm or not (np.abs(obs) <= OBS_BOUND).all():
+            reason = "diverged"
+            obs = np.clip(obs, -OBS_BOUND, OBS_BOUND)
+        elif self._slack_run >= self.max_slack_steps:
+            reason = "sustained_slack"
+        terminated = reason is not None
+        if terminated and reason == "nan":
+            obs = np.zeros(OBS_DIM, np.float32)
+            reward = -1.0
+        truncated = (not terminated) and self._k >= self.n_steps
+        info = {**terms, "position_error_mm": p_err_mm, "orientation_error_deg": o_err_deg,
+                "tension_min_N": float(res.tension.min()), "tension_max_N": float(res.tension.max()),
+                "slack_time_s": slack_steps * self.plant.control_dt,
+                "saturated_time_s": int(res.saturated.sum()) * self.plant.control_dt,
+                "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
+                "plant_seed": self.plant_seed, "termination_reason": reason, "t": self._k * self.dt}
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, bool(terminated), bool(truncated), info
+
+    def _observation(self) -> np.ndarray:
+        return self._observe()[0]
+
+    def _observe(self):
+        """Observation (noisy) and the true position [mm] and orientation [deg] errors."""
+        k, pl = self._k, self.plant
+        noise = self.np_random.normal(0.0, 1.0, 18) * self._noise_scale
+        length, _ = pl.measured_cable_length()
+        obs = np.empty(OBS_DIM, np.float32)
+        p_err, o_err = _fill_observation(obs, pl.position, pl.quaternion, pl.velocity, pl.angular_velocity,
+                                         self._ref_p[k], self._ref_quat[k], self._ref_v[k], self._ref_omega[k],
+                                         self._ref_phase[k], self._ref_blend[k], self._ref_ff[k], length,
+                                         self._ref_len[k], self._prev_action, noise)
+        return obs, p_err, o_err
+
+    # ------------------------------------------------------------------ rendering
+
+    def _sync_reference_marker(self):
+        import mujoco
+
+        mid = self.model.body_mocapid[self.model.body("reference").id]
+        self.data.mocap_pos[mid] = self._ref_p[self._k]
+        self.data.mocap_quat[mid] = self.table.quat[self._k * self.drive_steps]
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        self._sync_reference_marker()
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                from cspr_gym.plant.rendering import PlantRenderer
+
+                w, h, _ = self._render_args
+                self._renderer = PlantRenderer(self.model, w, h)
+                self._renderer.set_path(self.table.p)
+            return self._renderer.render(self.data, camera=self._render_args[2])
+        if self._viewer is None:
+            import mujoco.viewer
+
+            self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+        self._viewer.sync()
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
