@@ -132,6 +132,63 @@ def cmd_baseline(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from cspr_gym.training.train import train
+
+    out = train(args.config, timesteps=args.timesteps, seed=args.seed, out=args.out, resume=args.resume,
+                progress_bar=not args.no_progress)
+    print(f"agent written to {out}")
+    return 0
+
+
+def default_agent() -> str:
+    import importlib.resources
+
+    return str(importlib.resources.files("cspr_gym") / "data" / "agents" / "combined")
+
+
+def cmd_evaluate(args) -> int:
+    from cspr_gym.training.evaluate import evaluate, format_table, write_report
+
+    agent = args.agent or default_agent()
+    rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot)
+    if args.write_report:
+        write_report(agent, rep)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return 0
+    print(f"{rep['env_id']}: residual PPO policy vs analytic baseline on {rep['episodes']} held-out test plants "
+          f"(seeds {rep['plant_seeds'][0]}..{rep['plant_seeds'][-1]}), agent {agent}")
+    print(format_table(rep))
+    if args.plot:
+        print(f"plots written to {args.plot}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    import gymnasium as gym
+    import numpy as np
+
+    import cspr_gym  # noqa: F401
+    from cspr_gym.plant.rendering import save_png
+
+    env = gym.make(args.env_id, render_mode="rgb_array", width=args.width, height=args.height, camera=args.camera,
+                   periods=1)
+    env.reset(seed=args.seed)
+    n = env.unwrapped.n_steps
+    picks = set(np.linspace(0, n - 1, args.frames).astype(int)[1:])
+    frames = [env.render()]
+    zero = np.zeros(6, np.float32)
+    for k in range(n):
+        env.step(zero)
+        if k in picks:
+            frames.append(env.render())
+    env.close()
+    save_png(args.out, np.concatenate(frames, axis=1))
+    print(f"wrote {len(frames)} frames of a baseline episode of {args.env_id} to {args.out}")
+    return 0
+
+
 def cmd_errata(args) -> int:
     from cspr_gym.core.errata import report
 
@@ -165,6 +222,34 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_baseline)
 
+    p = sub.add_parser("train", help="train a residual PPO agent from a config (RL Zoo format)")
+    p.add_argument("config", help="YAML config, e.g. configs/combined.yaml")
+    p.add_argument("--timesteps", type=int, help="override n_timesteps")
+    p.add_argument("--seed", type=int, help="override the config's seed")
+    p.add_argument("--out", help="run folder (default runs/<env>_s<seed>_<time>)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="compare an agent with the analytic baseline on held-out plants")
+    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0, help="which held-out test plants (default 0)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")
+    p.add_argument("--write-report", action="store_true", help="save report.json in the agent folder")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("render", help="picture of an episode (baseline, headless: MUJOCO_GL=egl)")
+    p.add_argument("env_id", nargs="?", default="cspr_gym/Combined-v0")
+    p.add_argument("--out", default="episode.png")
+    p.add_argument("--frames", type=int, default=4)
+    p.add_argument("--width", type=int, default=400)
+    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--camera", default="oblique")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_render)
+
     p = sub.add_parser("errata", help="measure where the paper's printed formulas are wrong")
     p.set_defaults(func=cmd_errata)
     return parser
@@ -175,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, InfeasibleTrajectoryError, FileNotFoundError) as e:
+    except (ValueError, InfeasibleTrajectoryError, FileNotFoundError, FileExistsError) as e:
         print(f"cspr {args.command}: error: {e}", file=sys.stderr)
         return 2
 

@@ -289,6 +289,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         truncated = (not terminated) and self._k >= self.n_steps
         info = {**terms, "position_error_mm": p_err_mm, "orientation_error_deg": o_err_deg,
                 "tension_min_N": float(res.tension.min()), "tension_max_N": float(res.tension.max()),
+                "tension_N": res.tension[-1].copy(),
                 "slack_time_s": slack_steps * self.plant.control_dt,
                 "saturated_time_s": int(res.saturated.sum()) * self.plant.control_dt,
                 "control_effort_N": float(np.sqrt(np.mean(res.command**2))),

@@ -53,7 +53,7 @@ def _platform_body(robot: Robot, z0: float) -> list[str]:
         f'      <inertial pos="0 0 0" mass="{robot.mass:.10g}" diaginertia="{Ixx:.10g} {Iyy:.10g} {Izz:.10g}"/>',
         f'      <geom name="platform_plate" type="cylinder" size="{r:.10g} 0.004" pos="0 0 {robot.d:.10g}" '
         'rgba="0.3 0.45 0.7 1" mass="0"/>',
-        f'      <geom name="platform_cm" type="sphere" size="0.012" rgba="0.9 0.8 0.2 1" mass="0"/>',
+        '      <geom name="platform_cm" type="sphere" size="0.012" rgba="0.9 0.8 0.2 1" mass="0"/>',
     ]
     for j in range(6):
         lines.append(f'      <site name="A{j + 1}" pos="{_fmt(robot.a[j])}" size="0.006" rgba="0.1 0.1 0.1 1"/>')

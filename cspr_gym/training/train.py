@@ -1,0 +1,228 @@
+"""`cspr train`: Stable-Baselines3 PPO on the residual tracking env, resumable and atomic.
+
+Reads like the method: make the vectorised, normalised env; make PPO from the config; learn
+with a validation EvalCallback (held-out plant seeds), an atomic checkpoint callback, a
+progress bar and TensorBoard; on Ctrl-C save a resumable checkpoint; finally write the agent.
+
+Agent folder (written by `save_agent`, manifest `agent.json` last):
+    model.zip  vecnormalize.pkl  config.yaml  agent.json  (+ report.json from `cspr evaluate`)
+Run folder: the agent files, checkpoint/ (resumable: state.json names the newest complete
+model/normalisation pair), best/ (the best validation model), tb/ (TensorBoard).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pathlib
+import pickle
+import platform
+import time
+
+import numpy as np
+
+from cspr_gym.core.atomic import atomic_write
+from cspr_gym.training.config import load_config
+
+MANIFEST = "agent.json"
+
+
+def _atomic_model(model, path: pathlib.Path) -> None:
+    buf = io.BytesIO()
+    model.save(buf)
+    atomic_write(str(path), lambda f: f.write(buf.getvalue()), binary=True)
+
+
+def _atomic_pickle(obj, path: pathlib.Path) -> None:
+    atomic_write(str(path), lambda f: pickle.dump(obj, f), binary=True)
+
+
+def _atomic_json(obj, path: pathlib.Path) -> None:
+    atomic_write(str(path), lambda f: json.dump(obj, f, indent=2))
+
+
+def machine() -> str:
+    return f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, " \
+           f"Python {platform.python_version()}"
+
+
+def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str = "dummy",
+             plant_seeds: str = "train"):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    kwargs = {**env_kwargs, "plant_seeds": plant_seeds}
+    cls = SubprocVecEnv if vec_env == "subproc" else DummyVecEnv
+    # "cspr_gym:<id>" imports cspr_gym (registering the ids) in every worker process
+    return make_vec_env(f"cspr_gym:{env_id}", n_envs=n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=cls)
+
+
+def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int) -> None:
+    """Files named by step count, then state.json pointing at them: a kill at any moment leaves
+    state.json naming a complete pair."""
+    folder.mkdir(parents=True, exist_ok=True)
+    steps = int(model.num_timesteps)
+    _atomic_model(model, folder / f"model_{steps}.zip")
+    _atomic_pickle(vecnorm, folder / f"vecnormalize_{steps}.pkl")
+    _atomic_json({"num_timesteps": steps, "total_timesteps": int(total_timesteps),
+                  "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.pkl"},
+                 folder / "state.json")
+    for old in list(folder.glob("model_*.zip")) + list(folder.glob("vecnormalize_*.pkl")):
+        if not old.name.endswith(f"_{steps}{old.suffix}"):
+            old.unlink(missing_ok=True)
+
+
+def save_agent(model, vecnorm, folder: pathlib.Path, config_text: str, info: dict) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    _atomic_model(model, folder / "model.zip")
+    _atomic_pickle(vecnorm, folder / "vecnormalize.pkl")
+    atomic_write(str(folder / "config.yaml"), lambda f: f.write(config_text))
+    _atomic_json({"model": "model.zip", "vecnormalize": "vecnormalize.pkl", "config": "config.yaml", **info},
+                 folder / MANIFEST)
+
+
+def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int):
+    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+
+    n_envs = int(cfg["zoo"].get("n_envs", 1))
+
+    class AtomicCheckpoint(CheckpointCallback):
+        """SB3's CheckpointCallback, but every save is atomic and resumable."""
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq == 0:
+                save_checkpoint(self.model, self.model.get_vec_normalize_env(), out / "checkpoint", total_timesteps)
+            return True
+
+    class SaveBest(BaseCallback):
+        def _on_step(self) -> bool:
+            save_agent(self.model, self.model.get_vec_normalize_env(), out / "best", cfg["text"],
+                       {"num_timesteps": int(self.model.num_timesteps),
+                        "validation_mean_reward": float(self.parent.best_mean_reward)})
+            return True
+
+    every = max(1, cfg["cspr"]["eval_freq"] // n_envs)
+    evalcb = EvalCallback(eval_env, callback_on_new_best=SaveBest(), n_eval_episodes=cfg["cspr"]["eval_episodes"],
+                          eval_freq=every, log_path=str(out / "eval"), deterministic=True, verbose=0)
+    ckpt = AtomicCheckpoint(save_freq=max(1, cfg["cspr"]["checkpoint_freq"] // n_envs), save_path=str(out))
+    return [evalcb, ckpt]
+
+
+def train(config_path: str, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
+          resume: str | None = None, progress_bar: bool = True) -> pathlib.Path:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if resume is not None:
+        run = pathlib.Path(resume)
+        state_path = run / "checkpoint" / "state.json"
+        if not state_path.is_file():
+            raise FileNotFoundError(f"--resume {str(run)!r}: no checkpoint/state.json there to resume from")
+        cfg = load_config(run / "config.yaml")
+        state = json.loads(state_path.read_text())
+        out_dir = run
+    else:
+        cfg = load_config(config_path)
+        state = None
+    zoo, cs = cfg["zoo"], cfg["cspr"]
+    seed = int(cs["seed"] if seed is None else seed)
+    total = int(zoo["n_timesteps"] if timesteps is None else timesteps)
+    if state is not None and timesteps is None:
+        total = int(state["total_timesteps"])
+    if total < 1:
+        raise ValueError(f"--timesteps must be >= 1; got {total}")
+    if resume is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out_dir = pathlib.Path(out) if out else pathlib.Path("runs") / f"{cfg['env_id'].split('/')[-1]}_s{seed}_{stamp}"
+        if (out_dir / "checkpoint" / "state.json").exists():
+            raise FileExistsError(f"--out {str(out_dir)!r} already holds a run; use --resume {str(out_dir)!r} "
+                                  "or another --out")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write(str(out_dir / "config.yaml"), lambda f: f.write(cfg["text"]))
+    torch.set_num_threads(int(cs["torch_threads"]))
+
+    n_envs = int(zoo.get("n_envs", 1))
+    env_kwargs = dict(zoo.get("env_kwargs") or {})
+    venv = make_env(cfg["env_id"], n_envs, env_kwargs, seed, cs["vec_env"], "train")
+    norm = zoo.get("normalize", False)
+    norm_kwargs = norm if isinstance(norm, dict) else ({"norm_obs": True, "norm_reward": True} if norm else None)
+    eval_env = make_env(cfg["env_id"], 1, env_kwargs, seed + 10_000, "dummy", "validation")
+    if state is not None:
+        venv = VecNormalize.load(str(out_dir / "checkpoint" / state["vecnormalize"]), venv)
+        model = PPO.load(str(out_dir / "checkpoint" / state["model"]), env=venv, device="cpu",
+                         tensorboard_log=str(out_dir / "tb"))
+    else:
+        venv = VecNormalize(venv, **(norm_kwargs or {"norm_obs": False, "norm_reward": False}))
+        ppo_kwargs = {k: v for k, v in zoo.items() if k not in
+                      {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "normalize_kwargs"}}
+        model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
+                    **ppo_kwargs)
+    eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
+                            norm_obs=bool(venv.norm_obs))
+    callbacks = _callbacks(cfg, out_dir, eval_env, total)
+    remaining = total - int(model.num_timesteps)
+    t0 = time.time()
+    steps0 = int(model.num_timesteps)
+    interrupted = False
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress_bar,
+                        reset_num_timesteps=state is None, tb_log_name="ppo")
+    except KeyboardInterrupt:
+        interrupted = True
+    wall = time.time() - t0
+    save_checkpoint(model, venv, out_dir / "checkpoint", total)
+    prev = json.loads((out_dir / MANIFEST).read_text()) if (out_dir / MANIFEST).exists() else {}
+    done_steps = int(model.num_timesteps) - steps0
+    info = {
+        "env_id": cfg["env_id"], "seed": seed, "num_timesteps": int(model.num_timesteps),
+        "total_timesteps": total, "interrupted": interrupted,
+        "wall_time_s": float(prev.get("wall_time_s", 0.0)) + wall,
+        "env_steps_per_s": done_steps / wall if wall > 0 else None,
+        "machine": machine(), "n_envs": n_envs, "vec_env": cs["vec_env"],
+    }
+    save_agent(model, venv, out_dir, cfg["text"], info)
+    venv.close()
+    eval_env.close()
+    if interrupted:
+        print(f"interrupted at {model.num_timesteps} steps; checkpoint saved. Continue with: "
+              f"cspr train {config_path} --resume {out_dir}")
+    return out_dir
+
+
+def load_agent(agent_dir: str | pathlib.Path, env_kwargs_override: dict | None = None):
+    """(model, vecnormalize stats, config) of an agent folder, checked against the env."""
+    from stable_baselines3 import PPO
+
+    folder = pathlib.Path(agent_dir)
+    manifest = folder / MANIFEST
+    if not folder.is_dir():
+        raise FileNotFoundError(f"agent folder {str(folder)!r} does not exist")
+    if not manifest.is_file():
+        raise FileNotFoundError(f"agent folder {str(folder)!r} has no {MANIFEST} (not an agent, or its save was cut "
+                                "short)")
+    meta = json.loads(manifest.read_text())
+    for key in ("model", "vecnormalize", "config"):
+        if not (folder / meta[key]).is_file():
+            raise FileNotFoundError(f"agent folder {str(folder)!r} lacks {meta[key]!r} named in {MANIFEST}")
+    cfg = load_config(folder / meta["config"])
+    model = PPO.load(str(folder / meta["model"]), device="cpu")
+    with open(folder / meta["vecnormalize"], "rb") as f:
+        vecnorm = pickle.load(f)
+    from cspr_gym.envs.tracking import OBS_DIM
+
+    if model.observation_space.shape != (OBS_DIM,):
+        raise ValueError(f"agent {str(folder)!r} was trained for observations of shape "
+                         f"{model.observation_space.shape}; this cspr_gym's env gives ({OBS_DIM},)")
+    if model.action_space.shape != (6,):
+        raise ValueError(f"agent {str(folder)!r} has actions of shape {model.action_space.shape}; the env takes (6,)")
+    return model, vecnorm, cfg, meta
+
+
+def normalize_obs(vecnorm, obs: np.ndarray) -> np.ndarray:
+    if not getattr(vecnorm, "norm_obs", False):
+        return obs
+    rms = vecnorm.obs_rms
+    return np.clip((obs - rms.mean) / np.sqrt(rms.var + vecnorm.epsilon), -vecnorm.clip_obs, vecnorm.clip_obs)

@@ -1,0 +1,163 @@
+"""Training, saving, loading, evaluating and resuming; shipped agents; bad input."""
+
+import json
+import pathlib
+import pickle
+
+import numpy as np
+import pytest
+
+from cspr_gym.training import train as train_mod
+from cspr_gym.training.config import ConfigError, load_config
+from cspr_gym.training.evaluate import evaluate, held_out_plant_seeds
+from cspr_gym.training.train import load_agent, save_agent, train
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TINY = """cspr_gym/Ellipse-v0:
+  n_timesteps: 1024
+  policy: MlpPolicy
+  n_envs: 1
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[16], vf=[16]))"
+  n_steps: 256
+  batch_size: 128
+  n_epochs: 1
+  env_kwargs:
+    periods: 1
+cspr:
+  eval_freq: 512
+  eval_episodes: 1
+  checkpoint_freq: 512
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("runs")
+    cfg = folder / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = train(str(cfg), out=str(folder / "run"), progress_bar=False)
+    return cfg, out
+
+
+def test_train_save_load_evaluate(tiny_run):
+    _, out = tiny_run
+    for name in ("model.zip", "vecnormalize.pkl", "config.yaml", "agent.json", "checkpoint/state.json"):
+        assert (out / name).is_file(), name
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["num_timesteps"] == 1024 and meta["env_steps_per_s"] > 0 and not meta["interrupted"]
+    model, vecnorm, cfg, _ = load_agent(out)
+    assert cfg["env_id"] == "cspr_gym/Ellipse-v0" and vecnorm.norm_obs
+    rep = evaluate(str(out), episodes=1)
+    for side in ("baseline", "policy"):
+        for key in ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N",
+                    "tension_max_N", "slack_time_s"):
+            assert np.isfinite(rep[side][key])
+    assert rep["ratio_rms_position"] == pytest.approx(rep["policy"]["rms_position_mm"] / rep["baseline"]["rms_position_mm"])
+    assert rep["plant_seeds"] == held_out_plant_seeds(1, 0)
+
+
+def test_resume_continues_from_the_checkpoint(tiny_run):
+    cfg, out = tiny_run
+    train(str(cfg), timesteps=1536, resume=str(out), progress_bar=False)
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert state["num_timesteps"] == 1536
+    assert json.loads((out / "agent.json").read_text())["num_timesteps"] == 1536
+
+
+def test_ctrl_c_saves_a_resumable_checkpoint(tmp_path, monkeypatch):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Interrupt(BaseCallback):
+        def _on_step(self):
+            if self.num_timesteps >= 300:
+                raise KeyboardInterrupt
+            return True
+
+    orig = train_mod._callbacks
+    monkeypatch.setattr(train_mod, "_callbacks", lambda *a: orig(*a) + [Interrupt()])
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = train(str(cfg), out=str(tmp_path / "run"), progress_bar=False)
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["interrupted"] and 300 <= meta["num_timesteps"] < 1024
+    monkeypatch.setattr(train_mod, "_callbacks", orig)
+    train(str(cfg), resume=str(out), progress_bar=False)
+    steps = json.loads((out / "agent.json").read_text())["num_timesteps"]
+    assert 1024 <= steps < 1024 + 256  # PPO stops at the end of a rollout of n_steps = 256
+
+
+def test_a_save_cut_short_leaves_the_previous_agent_whole(tiny_run, monkeypatch):
+    _, out = tiny_run
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    model, vecnorm, cfg, _ = load_agent(out)
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(pickle, "dump", boom)
+    with pytest.raises(OSError, match="disk full"):
+        save_agent(model, vecnorm, out, cfg["text"], {})
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert set(after) == set(before)  # no temporary file left behind
+    assert after["vecnormalize.pkl"] == before["vecnormalize.pkl"] and after["agent.json"] == before["agent.json"]
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("cspr_gym/Ellipse-v0: [1, 2", "is not valid YAML"),
+    ("cspr_gym/Ellipse-v0:\n  n_timesteps: 10\n  policy: MlpPolicy\n  learning_rat: 0.1\n",
+     r"unknown config key\(s\) \['learning_rat'\]"),
+    ("Pendulum-v1:\n  n_timesteps: 10\n  policy: MlpPolicy\n", "is not a cspr_gym id"),
+    ("cspr_gym/Ellipse-v0:\n  policy: MlpPolicy\n", "lacks the required key 'n_timesteps'"),
+    ("cspr_gym/Ellipse-v0:\n  n_timesteps: 10\n  policy: MlpPolicy\ncspr:\n  vec_env: ray\n",
+     "cspr.vec_env must be 'dummy' or 'subproc'; got 'ray'"),
+])
+def test_malformed_configs(tmp_path, text, msg):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=msg):
+        load_config(path)
+
+
+def test_missing_config_and_agent_files(tmp_path, tiny_run):
+    with pytest.raises(ConfigError, match="config file .*nope.yaml' does not exist"):
+        load_config(tmp_path / "nope.yaml")
+    with pytest.raises(FileNotFoundError, match="agent folder .* does not exist"):
+        load_agent(tmp_path / "no_agent")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="has no agent.json"):
+        load_agent(tmp_path / "empty")
+    _, out = tiny_run
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for name in ("agent.json", "config.yaml", "vecnormalize.pkl"):
+        (broken / name).write_bytes((out / name).read_bytes())
+    with pytest.raises(FileNotFoundError, match="lacks 'model.zip' named in agent.json"):
+        load_agent(broken)
+    with pytest.raises(FileNotFoundError, match="no checkpoint/state.json there to resume from"):
+        train("unused.yaml", resume=str(tmp_path / "empty"), progress_bar=False)
+
+
+def test_agent_for_another_observation_space_is_refused(tmp_path, tiny_run):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    class Other(gym.Env):
+        observation_space = gym.spaces.Box(-1, 1, (10,), np.float32)
+        action_space = gym.spaces.Box(-1, 1, (6,), np.float32)
+
+    _, out = tiny_run
+    other = tmp_path / "other"
+    other.mkdir()
+    for name in ("agent.json", "config.yaml", "vecnormalize.pkl"):
+        (other / name).write_bytes((out / name).read_bytes())
+    PPO("MlpPolicy", Other(), n_steps=64, device="cpu").save(other / "model.zip")
+    with pytest.raises(ValueError, match=r"was trained for observations of shape \(10,\); this cspr_gym's env gives \(39,\)"):
+        load_agent(tmp_path / "other")
+
+
+@pytest.mark.parametrize("name", ["ellipse", "combined"])
+def test_shipped_agents_load_and_beat_the_baseline(name):
+    rep = evaluate(str(ROOT / "agents" / name), episodes=1, seed=7)
+    assert rep["ratio_rms_position"] < 1.0
+    assert rep["policy"]["slack_time_s"] <= rep["baseline"]["slack_time_s"] + 1e-9
