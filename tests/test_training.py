@@ -53,7 +53,8 @@ def test_train_save_load_evaluate(tiny_run):
         for key in ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N",
                     "tension_max_N", "slack_time_s"):
             assert np.isfinite(rep[side][key])
-    assert rep["ratio_rms_position"] == pytest.approx(rep["policy"]["rms_position_mm"] / rep["baseline"]["rms_position_mm"])
+    ratio = rep["policy"]["rms_position_mm"] / rep["baseline"]["rms_position_mm"]
+    assert rep["ratio_rms_position"] == pytest.approx(ratio)
     assert rep["plant_seeds"] == held_out_plant_seeds(1, 0)
 
 
@@ -152,7 +153,8 @@ def test_agent_for_another_observation_space_is_refused(tmp_path, tiny_run):
     for name in ("agent.json", "config.yaml", "vecnormalize.pkl"):
         (other / name).write_bytes((out / name).read_bytes())
     PPO("MlpPolicy", Other(), n_steps=64, device="cpu").save(other / "model.zip")
-    with pytest.raises(ValueError, match=r"was trained for observations of shape \(10,\); this cspr_gym's env gives \(39,\)"):
+    msg = r"was trained for observations of shape \(10,\); this cspr_gym's env gives \(39,\)"
+    with pytest.raises(ValueError, match=msg):
         load_agent(tmp_path / "other")
 
 
