@@ -16,6 +16,9 @@ cspr_gym/Combined-v0:
   ent_coef: 0.0
   env_kwargs:
     periods: 3
+    w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
+    position_scale_mm: 15.0       # the baseline's error here is 10-15 mm RMS: keep the reward's slope there
+    orientation_scale_deg: 3.0
 cspr:
   vec_env: dummy
   seed: 0

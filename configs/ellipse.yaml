@@ -16,6 +16,7 @@ cspr_gym/Ellipse-v0:
   ent_coef: 0.0
   env_kwargs:
     periods: 3
+    w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
 cspr:
   vec_env: dummy
   seed: 0

@@ -86,3 +86,21 @@ def test_bad_input_gives_clear_error(capsys, argv, msg):
 def test_allow_infeasible_flag(capsys):
     rc, out, _ = run(capsys, "trajectory", "ellipse", "--set", "mu1=2.5", "--allow-infeasible", "--json")
     assert rc == 0 and not json.loads(out)["all_conditions_hold"]
+
+
+def test_baseline_json_has_the_error_budget(capsys):
+    rc, out, _ = run(capsys, "baseline", "ellipse", "--periods", "1", "--json")
+    assert rc == 0
+    rep = json.loads(out)
+    assert set(rep["conditions"]) == {"ideal", "drums", "elasticity", "pulleys", "winding", "all"}
+    for m in rep["conditions"].values():
+        for key in ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N",
+                    "tension_max_N", "slack_time_s"):
+            assert np.isfinite(m[key])
+    assert 0 < rep["ideal_open_loop_rms_mm"] < 2
+    assert rep["conditions"]["ideal"]["rms_position_mm"] < 1
+
+
+def test_evaluate_missing_agent_is_a_clear_error(capsys, tmp_path):
+    rc, _, err = run(capsys, "evaluate", str(tmp_path / "nothing"))
+    assert rc == 2 and "agent folder" in err and "does not exist" in err
