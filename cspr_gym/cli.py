@@ -141,6 +141,13 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_ship(args) -> int:
+    from cspr_gym.training.train import ship_agent
+
+    print(f"agent written to {ship_agent(args.run, args.agent)}")
+    return 0
+
+
 def default_agent() -> str:
     import importlib.resources
 
@@ -230,6 +237,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("ship", help="copy a run's best validation model into an agent folder")
+    p.add_argument("run", help="run folder written by cspr train")
+    p.add_argument("agent", help="agent folder to write, e.g. agents/combined")
+    p.set_defaults(func=cmd_ship)
 
     p = sub.add_parser("evaluate", help="compare an agent with the analytic baseline on held-out plants")
     p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")

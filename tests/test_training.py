@@ -163,3 +163,16 @@ def test_shipped_agents_load_and_beat_the_baseline(name):
     rep = evaluate(str(ROOT / "agents" / name), episodes=1, seed=7)
     assert rep["ratio_rms_position"] < 1.0
     assert rep["policy"]["slack_time_s"] <= rep["baseline"]["slack_time_s"] + 1e-9
+
+
+def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
+    from cspr_gym.training.train import ship_agent
+
+    _, out = tiny_run
+    agent = ship_agent(out, tmp_path / "agent")
+    meta = json.loads((agent / "agent.json").read_text())
+    assert meta["num_timesteps"] <= meta["run_num_timesteps"] and meta["machine"]
+    assert (agent / "learning_curve.csv").read_text().startswith("timesteps,validation_mean_reward")
+    load_agent(agent)
+    with pytest.raises(FileNotFoundError, match="not a finished run"):
+        ship_agent(tmp_path, tmp_path / "x")

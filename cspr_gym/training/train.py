@@ -82,6 +82,18 @@ def save_agent(model, vecnorm, folder: pathlib.Path, config_text: str, info: dic
                  folder / MANIFEST)
 
 
+def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None:
+    """The validation curve (EvalCallback's eval/evaluations.npz) as learning_curve.csv."""
+    path = pathlib.Path(run_dir) / "eval" / "evaluations.npz"
+    if not path.is_file():
+        return
+    d = np.load(path)
+    rows = ["timesteps,validation_mean_reward,validation_std_reward,validation_mean_length"]
+    for t, r, n in zip(d["timesteps"], d["results"], d["ep_lengths"]):
+        rows.append(f"{int(t)},{float(np.mean(r)):.6g},{float(np.std(r)):.6g},{float(np.mean(n)):.6g}")
+    atomic_write(str(pathlib.Path(agent_dir) / "learning_curve.csv"), lambda f: f.write("\n".join(rows) + "\n"))
+
+
 def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int):
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 
@@ -184,6 +196,7 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
         "machine": machine(), "n_envs": n_envs, "vec_env": cs["vec_env"],
     }
     save_agent(model, venv, out_dir, cfg["text"], info)
+    write_learning_curve(out_dir, out_dir)
     venv.close()
     eval_env.close()
     if interrupted:
@@ -226,3 +239,34 @@ def normalize_obs(vecnorm, obs: np.ndarray) -> np.ndarray:
         return obs
     rms = vecnorm.obs_rms
     return np.clip((obs - rms.mean) / np.sqrt(rms.var + vecnorm.epsilon), -vecnorm.clip_obs, vecnorm.clip_obs)
+
+
+def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path) -> pathlib.Path:
+    """Copy a run's best validation model into an agent folder, with the run's training record
+    (steps, wall time, throughput, machine), the step of the best model and the learning curve."""
+    run, out = pathlib.Path(run_dir), pathlib.Path(agent_dir)
+    best = run / "best"
+    for folder in (run, best):
+        if not (folder / MANIFEST).is_file():
+            raise FileNotFoundError(f"{str(folder)!r} has no {MANIFEST}: not a finished run with a best model")
+    final = json.loads((run / MANIFEST).read_text())
+    chosen = json.loads((best / MANIFEST).read_text())
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("model.zip", "vecnormalize.pkl", "config.yaml"):
+        data = (best / name).read_bytes()
+        atomic_write(str(out / name), lambda f, d=data: f.write(d), binary=True)
+    steps_best, steps_all = int(chosen["num_timesteps"]), int(final["num_timesteps"])
+    info = {
+        "env_id": final["env_id"], "seed": final["seed"], "num_timesteps": steps_best,
+        "run_num_timesteps": steps_all, "run_wall_time_s": final["wall_time_s"],
+        "wall_time_to_this_model_s_estimate": final["wall_time_s"] * steps_best / max(steps_all, 1),
+        "env_steps_per_s": final["env_steps_per_s"], "machine": final["machine"],
+        "n_envs": final["n_envs"], "vec_env": final["vec_env"],
+        "validation_mean_reward": chosen.get("validation_mean_reward"),
+        "selected_by": "best mean reward on validation plants (EvalCallback)",
+        "wall_time_s": final["wall_time_s"],
+    }
+    write_learning_curve(run, out)
+    _atomic_json({"model": "model.zip", "vecnormalize": "vecnormalize.pkl", "config": "config.yaml", **info},
+                 out / MANIFEST)
+    return out
