@@ -1,7 +1,7 @@
 # Residual PPO for the paper's extended combined trajectory on the realistic randomised plant.
 # RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Combined-v0 --gym-packages cspr_gym -conf configs/combined.yaml`
 cspr_gym/Combined-v0:
-  n_timesteps: 1500000
+  n_timesteps: 5000000
   policy: MlpPolicy
   n_envs: 4
   normalize: "dict(norm_obs=True, norm_reward=False)"

@@ -1,7 +1,7 @@
 # Residual PPO for the paper's extended ellipse trajectory on the realistic randomised plant.
 # RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf configs/ellipse.yaml`
 cspr_gym/Ellipse-v0:
-  n_timesteps: 1500000
+  n_timesteps: 3000000
   policy: MlpPolicy
   n_envs: 4
   normalize: "dict(norm_obs=True, norm_reward=False)"

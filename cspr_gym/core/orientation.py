@@ -94,8 +94,3 @@ def quaternion_to_matrix(q) -> np.ndarray:
         np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
 
-
-def rotation_angle_between(Q1, Q2) -> np.ndarray:
-    """Angle [rad] of the rotation Q1^T Q2, shape (...)."""
-    tr = np.einsum("...ji,...ji->...", np.asarray(Q1, float), np.asarray(Q2, float))
-    return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))

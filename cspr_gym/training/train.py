@@ -18,6 +18,7 @@ import os
 import pathlib
 import pickle
 import platform
+import signal
 import time
 
 import numpy as np
@@ -178,12 +179,22 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
     t0 = time.time()
     steps0 = int(model.num_timesteps)
     interrupted = False
+
+    def _stop(signum, frame):
+        raise KeyboardInterrupt
+
+    # Ctrl-C and `kill` both end in a resumable save, also where SIGINT came in ignored (a
+    # background job of a non-interactive shell)
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress_bar,
                         reset_num_timesteps=state is None, tb_log_name="ppo")
     except KeyboardInterrupt:
         interrupted = True
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     wall = time.time() - t0
     save_checkpoint(model, venv, out_dir / "checkpoint", total)
     prev = json.loads((out_dir / MANIFEST).read_text()) if (out_dir / MANIFEST).exists() else {}
@@ -192,7 +203,7 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
         "env_id": cfg["env_id"], "seed": seed, "num_timesteps": int(model.num_timesteps),
         "total_timesteps": total, "interrupted": interrupted,
         "wall_time_s": float(prev.get("wall_time_s", 0.0)) + wall,
-        "env_steps_per_s": done_steps / wall if wall > 0 else None,
+        "env_steps_per_s": done_steps / wall if done_steps > 0 else prev.get("env_steps_per_s"),
         "machine": machine(), "n_envs": n_envs, "vec_env": cs["vec_env"],
     }
     save_agent(model, venv, out_dir, cfg["text"], info)
@@ -241,6 +252,28 @@ def normalize_obs(vecnorm, obs: np.ndarray) -> np.ndarray:
     return np.clip((obs - rms.mean) / np.sqrt(rms.var + vecnorm.epsilon), -vecnorm.clip_obs, vecnorm.clip_obs)
 
 
+def _tensorboard_record(run: pathlib.Path, steps: int) -> dict:
+    """Wall time of the whole run and up to `steps`, and the throughput, from SB3's own
+    TensorBoard log (time/fps at every rollout), which spans resumed sessions."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = []
+    for folder in sorted((run / "tb").glob("*")):
+        acc = EventAccumulator(str(folder))
+        acc.Reload()
+        if "time/fps" in acc.Tags()["scalars"]:
+            events += acc.Scalars("time/fps")
+    if not events:
+        return {}
+    events.sort(key=lambda e: e.step)
+    t0 = events[0].wall_time
+    reach = next((e for e in events if e.step >= steps), events[-1])
+    span = events[-1].wall_time - t0
+    return {"wall_time_s": span, "wall_time_to_this_model_s": reach.wall_time - t0,
+            "env_steps_per_s": (events[-1].step - events[0].step) / span if span > 0 else None,
+            "record": "wall times and throughput from the run's TensorBoard log (time/fps)"}
+
+
 def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path) -> pathlib.Path:
     """Copy a run's best validation model into an agent folder, with the run's training record
     (steps, wall time, throughput, machine), the step of the best model and the learning curve."""
@@ -256,15 +289,14 @@ def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path) -> pa
         data = (best / name).read_bytes()
         atomic_write(str(out / name), lambda f, d=data: f.write(d), binary=True)
     steps_best, steps_all = int(chosen["num_timesteps"]), int(final["num_timesteps"])
+    tb = _tensorboard_record(run, steps_best)
     info = {
         "env_id": final["env_id"], "seed": final["seed"], "num_timesteps": steps_best,
-        "run_num_timesteps": steps_all, "run_wall_time_s": final["wall_time_s"],
-        "wall_time_to_this_model_s_estimate": final["wall_time_s"] * steps_best / max(steps_all, 1),
-        "env_steps_per_s": final["env_steps_per_s"], "machine": final["machine"],
+        "run_num_timesteps": steps_all, "machine": final["machine"],
         "n_envs": final["n_envs"], "vec_env": final["vec_env"],
         "validation_mean_reward": chosen.get("validation_mean_reward"),
         "selected_by": "best mean reward on validation plants (EvalCallback)",
-        "wall_time_s": final["wall_time_s"],
+        **tb,
     }
     write_learning_curve(run, out)
     _atomic_json({"model": "model.zip", "vecnormalize": "vecnormalize.pkl", "config": "config.yaml", **info},
