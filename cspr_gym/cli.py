@@ -245,7 +245,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="compare an agent with the analytic baseline on held-out plants")
     p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
-    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--episodes", type=int, default=10, help="held-out test plants (default 10)")
     p.add_argument("--seed", type=int, default=0, help="which held-out test plants (default 0)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")

@@ -61,7 +61,7 @@ def _summary(episodes: list[dict], dt: float) -> dict:
     }
 
 
-def evaluate(agent_dir: str, episodes: int = 5, seed: int = 0, plot_dir: str | None = None) -> dict:
+def evaluate(agent_dir: str, episodes: int = 10, seed: int = 0, plot_dir: str | None = None) -> dict:
     if int(episodes) != episodes or episodes < 1:
         raise ValueError(f"--episodes must be a whole number >= 1; got {episodes!r}")
     if int(seed) != seed or seed < 0:
