@@ -90,9 +90,6 @@ class Trajectory:
     def parameters(self) -> dict:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "robot"}
 
-    def replace(self, **changes):
-        return dataclasses.replace(self, **changes)
-
 
 def _assemble(t, p, v, a, angles, rates, accels) -> TrajectorySample:
     Q, omega, omega_dot = tilt_torsion_rates(angles, rates, accels)

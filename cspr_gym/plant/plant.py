@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from cspr_gym.core.orientation import quaternion_to_matrix
 from cspr_gym.core.robot import Robot
 from cspr_gym.plant import servo
 from cspr_gym.plant.config import PlantConfig
@@ -177,7 +178,7 @@ class CablePlant:
     @property
     def rotation(self) -> np.ndarray:
         """Platform-to-fixed rotation from the current quaternion (xmat lags one substep after mj_step)."""
-        return _quat_to_mat(self.data.qpos[self._qp + 3:self._qp + 7])
+        return quaternion_to_matrix(self.data.qpos[self._qp + 3:self._qp + 7])
 
     @property
     def cable_tension(self) -> np.ndarray:
@@ -235,7 +236,7 @@ class CablePlant:
             d.qpos[dqp] = L_path * EA / (EA + T) - FREE_LENGTH_OFFSET
             d.qvel[self._idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6]] = d.ten_velocity[self._tendon]
             self._par[servo.P_SIGMA_HOME] = d.qpos[dqp]
-            l_point = self.robot.cable_lengths(np.asarray(p, float), _quat_to_mat(np.asarray(quat, float)))
+            l_point = self.robot.cable_lengths(np.asarray(p, float), quaternion_to_matrix(np.asarray(quat, float)))
             ea = self.config.nominal_EA if nominal_EA is None else nominal_EA
             self._par[servo.P_ENC_HOME] = l_point * ea / (ea + T)
             servo.set_elastics(self._idx, self._par, self._scal, d.qpos, m.actuator_biasprm)
@@ -278,9 +279,3 @@ class CablePlant:
         if not np.all(np.isfinite(u)):
             raise ValueError(f"command must be finite; got {u.tolist()}")
         return self.servo(u[None], self._zeros, self._zeros, 0.0, 0.0)
-
-
-def _quat_to_mat(q):
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, np.asarray(q, float) / np.linalg.norm(q))
-    return m.reshape(3, 3)

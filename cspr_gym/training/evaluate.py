@@ -44,7 +44,7 @@ def _episode(env, policy, plant_seed: int, noise_seed: int) -> dict:
     return out
 
 
-def _summary(episodes: list[dict], dt: float) -> dict:
+def _summary(episodes: list[dict]) -> dict:
     pe = np.concatenate([e["position_error_mm"] for e in episodes])
     oe = np.concatenate([e["orientation_error_deg"] for e in episodes])
     eff = np.concatenate([e["control_effort_N"] for e in episodes])
@@ -80,7 +80,7 @@ def evaluate(agent_dir: str, episodes: int = 10, seed: int = 0, plot_dir: str | 
 
     runs = {name: [_episode(env, pol, s, 1000 * seed + i) for i, s in enumerate(seeds)]
             for name, pol in (("baseline", lambda obs: zero), ("policy", policy))}
-    report = {name: _summary(eps, env.dt) for name, eps in runs.items()}
+    report = {name: _summary(eps) for name, eps in runs.items()}
     report["ratio_rms_position"] = report["policy"]["rms_position_mm"] / report["baseline"]["rms_position_mm"]
     report["env_id"] = cfg["env_id"]
     report["plant_seeds"] = seeds
