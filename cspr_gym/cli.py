@@ -136,7 +136,7 @@ def cmd_train(args) -> int:
     from cspr_gym.training.train import train
 
     out = train(args.config, timesteps=args.timesteps, seed=args.seed, out=args.out, resume=args.resume,
-                progress_bar=not args.no_progress)
+                progress_bar=not args.no_progress, init_from=args.init_from)
     print(f"agent written to {out}")
     return 0
 
@@ -158,13 +158,16 @@ def cmd_evaluate(args) -> int:
     from cspr_gym.training.evaluate import evaluate, format_table, write_report
 
     agent = args.agent or default_agent()
-    rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot)
+    if args.write_report and args.plants != "test":
+        raise SystemExit("cspr evaluate: --write-report records the test-set figures; drop --plants validation")
+    rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot, plant_set=args.plants)
     if args.write_report:
         write_report(agent, rep)
     if args.json:
         print(json.dumps(rep, indent=2))
         return 0
-    print(f"{rep['env_id']}: residual PPO policy vs analytic baseline on {rep['episodes']} held-out test plants "
+    print(f"{rep['env_id']}: residual PPO policy vs analytic baseline on {rep['episodes']} held-out "
+          f"{rep['plant_set']} plants "
           f"(seeds {rep['plant_seeds'][0]}..{rep['plant_seeds'][-1]}), agent {agent}")
     print(format_table(rep))
     if args.plot:
@@ -235,6 +238,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="override the config's seed")
     p.add_argument("--out", help="run folder (default runs/<env>_s<seed>_<time>)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--init-from", metavar="AGENT", help="start from this agent's weights and normalisation "
+                   "(fine-tuning; overrides the config's cspr.init_from)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
@@ -249,6 +254,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="which held-out test plants (default 0)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")
+    p.add_argument("--plants", choices=("test", "validation"), default="test",
+                   help="held-out plant set (default test; validation to choose between models)")
     p.add_argument("--write-report", action="store_true", help="save report.json in the agent folder")
     p.set_defaults(func=cmd_evaluate)
 

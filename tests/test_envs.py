@@ -89,9 +89,10 @@ def test_reward_terms_in_info_and_truncation():
     for i in range(n):
         obs, r, term, trunc, info = env.step(np.zeros(6, np.float32))
         terms = [v for k, v in info.items() if k.startswith("reward_")]
-        assert r == pytest.approx(sum(terms)) and len(terms) == 4
+        assert r == pytest.approx(sum(terms)) and len(terms) == 5
         assert not term and trunc == (i == n - 1)
-    for key in ("position_error_mm", "orientation_error_deg", "tension_min_N", "slack_time_s"):
+    for key in ("position_error_mm", "orientation_error_deg", "tension_min_N", "slack_time_s",
+                "residual_limited_time_s"):
         assert key in info
     with pytest.raises(RuntimeError, match="after the episode ended"):
         env.step(np.zeros(6, np.float32))
@@ -121,6 +122,10 @@ def test_terminates_on_divergence_and_sustained_slack():
     (dict(control_rate_hz=0), ValueError, "control_rate_hz must be a finite number > 0; got 0"),
     (dict(control_rate_hz=30), ValueError, r"drive_rate_hz \(500\) must be a whole multiple of control_rate_hz \(30\)"),
     (dict(trajectory="spiral"), ValueError, "unknown trajectory 'spiral'"),
+    (dict(residual_tension_floor_N="0.1"), ValueError,
+     "residual_tension_floor_N must be a finite number of newtons or None; got '0.1'"),
+    (dict(tension_margin_N=0.0), ValueError, "tension_margin_N must be a finite number > 0; got 0.0"),
+    (dict(w_tension_margin=-2.0), ValueError, "w_tension_margin must be a finite number >= 0; got -2.0"),
     (dict(plant_seeds="holdout"), ValueError, "plant_seeds must be one of"),
     (dict(render_mode="ascii"), ValueError, "render_mode must be None, 'human' or 'rgb_array'"),
     (dict(trajectory="ellipse", trajectory_params={"mu1": 2.5}), ValueError, r"condition \(69\)"),
@@ -167,3 +172,31 @@ def test_pickle_and_subprocess_vectorisation():
     obs, rew, done, info = venv.step(np.zeros((2, 6), np.float32))
     assert obs.shape == (2, venv.observation_space.shape[0]) and np.all(np.isfinite(rew))
     venv.close()
+
+
+def test_tension_floor_and_margin_penalty():
+    """The floor keeps a pay-out correction from slackening cables: with every cable paid out
+    by the full 10 mm (1.5 N less command at kp = 150 N/m), the unguarded env goes slack and
+    the guarded one limits the residual instead. The margin term is -w mean(max(0, 1 - T_min /
+    margin)): with a margin far above every tension it is -w (1 - mean T_min / margin)."""
+    kw = dict(periods=1, randomize=False)
+    runs = {}
+    for floor in (None, 0.1):
+        env = gym.make("cspr_gym/Ellipse-v0", residual_tension_floor_N=floor, w_tension_margin=2.0,
+                       tension_margin_N=1e4, **kw).unwrapped
+        env.reset(seed=0)
+        slack = limited = 0.0
+        for _ in range(100):
+            _, _, term, _, info = env.step(np.ones(6, np.float32))
+            slack += info["slack_time_s"]
+            limited += info["residual_limited_time_s"]
+            assert -2.0 <= info["reward_tension_margin"] <= -2.0 * (1 - info["tension_max_N"] / 1e4)
+            assert info["reward_tension_margin"] >= -2.0 * (1 - info["tension_min_N"] / 1e4)
+            if term:
+                break
+        runs[floor] = slack, limited
+    assert runs[None][0] > 0.0 and runs[None][1] == 0.0
+    assert runs[0.1][1] > 0.0 and runs[0.1][0] < runs[None][0]
+    env = gym.make("cspr_gym/Ellipse-v0", **kw).unwrapped
+    env.reset(seed=0)
+    assert env.step(np.zeros(6, np.float32))[4]["reward_tension_margin"] == 0.0

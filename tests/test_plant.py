@@ -273,3 +273,40 @@ def test_shipped_model_loads_as_plant():
     p, quat = POSE
     plant.reset(p, quat, tension=static_tension(p, quat))
     np.testing.assert_allclose(plant.cable_tension, static_tension(p, quat), rtol=1e-9)
+
+
+def test_residual_tension_floor_cuts_only_the_residual():
+    """One drive step from one state, with and without a residual: the command is the
+    baseline's plus -kp dl - kd dr, except where that residual would take it below
+    min(floor, baseline command); there it is exactly that bound, and the step is flagged.
+    On the ideal plant the command is the tension, so no cable falls below the bound."""
+    p, quat = POSE
+    T = static_tension(p, quat)
+    plant = CablePlant(config=PlantConfig.condition("ideal"))
+    kp, kd = 150.0, 12.0
+    ff = np.tile(T, (1, 1))
+    lengths = ROBOT.cable_lengths(p, quaternion_to_matrix(quat))[None]
+
+    def run(dl, dr, floor):
+        plant.reset(p, quat, tension=T)
+        return plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl, dr, floor)
+
+    base = run(None, None, None)
+    dl = np.array([[0.004, -0.004, 0.0, 0.02, 0.001, 0.0]])  # pay out 4 mm, take in 4 mm, ... [m]
+    dr = np.array([[0.0, 0.0, 0.1, 0.0, 0.0, 0.0]])
+    free = run(dl, dr, None)
+    u_res = -kp * dl[0] - kd * dr[0]
+    np.testing.assert_allclose(free.command[0], base.command[0] + u_res, atol=1e-12)
+    assert not free.residual_limited.any()
+    floor = 0.5 * T.min()
+    cut = run(dl, dr, floor)
+    bound = np.minimum(floor, base.command[0])
+    expect = np.where(u_res < 0, np.maximum(base.command[0] + u_res, bound), base.command[0] + u_res)
+    np.testing.assert_allclose(cut.command[0], expect, atol=1e-12)
+    assert (expect != base.command[0] + u_res).any() and cut.residual_limited[0]
+    assert (cut.tension[0] >= bound - 1e-9).all()
+    np.testing.assert_array_equal(run(np.zeros((1, 6)), np.zeros((1, 6)), floor).command, base.command)
+    with pytest.raises(ValueError, match="residual_floor_N must be a finite number of newtons or None; got nan"):
+        plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl, dr, float("nan"))
+    with pytest.raises(ValueError, match=r"length_residual must have shape \(1, 6\)"):
+        plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl[:, :3], dr, None)

@@ -203,3 +203,31 @@ def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
     load_agent(agent)
     with pytest.raises(FileNotFoundError, match="not a finished run"):
         ship_agent(tmp_path, tmp_path / "x")
+
+
+def test_init_from_starts_from_the_agents_weights_and_statistics(tiny_run, tmp_path):
+    """Fine-tuning with a zero learning rate leaves the initial agent's network as it was, and
+    the normalisation continues from its statistics; the run records where it started."""
+    import torch
+
+    _, out = tiny_run
+    cfg = tmp_path / "ft.yaml"
+    cfg.write_text(TINY.replace("n_epochs: 1", "n_epochs: 1\n  learning_rate: 0.0").replace(
+        "checkpoint_freq: 512", f"checkpoint_freq: 512\n  init_from: {out}"))
+    run = train(str(cfg), timesteps=256, out=str(tmp_path / "ft"), progress_bar=False)
+    parent, parent_norm, _, parent_meta = load_agent(out)
+    child, child_norm, _, meta = load_agent(run)
+    for (name, a), (_, b) in zip(parent.policy.state_dict().items(), child.policy.state_dict().items()):
+        assert torch.equal(a, b), name
+    assert child_norm.obs_rms.count == pytest.approx(parent_norm.obs_rms.count + 257)  # the reset and 256 steps
+    assert meta["init_from"]["agent"] == str(out)
+    assert meta["init_from"]["num_timesteps"] == parent_meta["num_timesteps"]
+    with pytest.raises(ValueError, match="pass one of them"):
+        train(str(cfg), resume=str(run), init_from=str(out), progress_bar=False)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        train(str(cfg), timesteps=256, out=str(tmp_path / "ft2"), init_from=str(tmp_path / "nowhere"),
+              progress_bar=False)
+    wide = tmp_path / "wide.yaml"
+    wide.write_text(cfg.read_text().replace("pi=[16], vf=[16]", "pi=[32], vf=[32]"))
+    with pytest.raises(ValueError, match="its network does not match this config's policy_kwargs"):
+        train(str(wide), timesteps=256, out=str(tmp_path / "ft3"), progress_bar=False)

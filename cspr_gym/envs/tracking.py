@@ -106,9 +106,14 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         multiple of the policy rate and a whole fraction of the 2 kHz physics);
       transition_periods [4], periods [3]: episode = blend from rest + periods;
       action_scale_mm [10]: cable-length correction per unit action;
+      residual_tension_floor_N [None]: the correction may not take a drive command below
+        min(this, the baseline drive's command) (a slack guard; None: off); info's
+        residual_limited_time_s says how long it cut the correction;
       kp [150], kd [12]: the drives' PD gains (N/m, N s/m);
       w_position [1], w_orientation [0.5], w_action_rate [0.05], w_slack [1]: reward weights;
       position_scale_mm [5], orientation_scale_deg [1]: widths of the tracking terms;
+      w_tension_margin [0], tension_margin_N [0.1]: a dense slack penalty, the mean over the
+        step's drive steps of max(0, 1 - lowest cable tension / tension_margin_N) (1 when slack);
       position_noise_mm [0.1], orientation_noise_deg [0.05], velocity_noise [0.005 m/s and rad/s],
         length_noise_mm [0.01]: observation noise (std), drawn from the env's np_random;
       divergence_mm [250]: terminate past this position error; max_slack_s [0.5]: terminate
@@ -130,19 +135,23 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  orientation_noise_deg: float = 0.05, velocity_noise: float = 0.005,
                  length_noise_mm: float = 0.01, divergence_mm: float = 250.0, max_slack_s: float = 0.5,
                  closed_form: bool = False, allow_infeasible: bool = False, render_mode: str | None = None,
-                 width: int = 640, height: int = 480, camera: str = "oblique"):
+                 width: int = 640, height: int = 480, camera: str = "oblique",
+                 residual_tension_floor_N: float | None = None, w_tension_margin: float = 0.0,
+                 tension_margin_N: float = 0.1):
         EzPickle.__init__(self, trajectory, trajectory_params, fidelity, elasticity, pulleys, spools, randomize,
                           plant_seeds, control_rate_hz, drive_rate_hz, transition_periods, periods,
                           action_scale_mm, kp, kd, w_position, w_orientation, w_action_rate, w_slack,
                           position_scale_mm, orientation_scale_deg, position_noise_mm, orientation_noise_deg,
                           velocity_noise, length_noise_mm, divergence_mm, max_slack_s, closed_form,
-                          allow_infeasible, render_mode, width, height, camera)
+                          allow_infeasible, render_mode, width, height, camera, residual_tension_floor_N,
+                          w_tension_margin, tension_margin_N)
         if trajectory not in FAMILIES:
             raise ValueError(f"unknown trajectory {trajectory!r}; choose one of {sorted(FAMILIES)}")
         if render_mode not in (None, "human", "rgb_array"):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array'; got {render_mode!r}")
         for name, w in (("w_position", w_position), ("w_orientation", w_orientation),
-                        ("w_action_rate", w_action_rate), ("w_slack", w_slack)):
+                        ("w_action_rate", w_action_rate), ("w_slack", w_slack),
+                        ("w_tension_margin", w_tension_margin)):
             _positive(name, w, allow_zero=True)
         for name, v in (("position_noise_mm", position_noise_mm), ("orientation_noise_deg", orientation_noise_deg),
                         ("velocity_noise", velocity_noise), ("length_noise_mm", length_noise_mm),
@@ -188,8 +197,19 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._ref_len = np.vstack([self.setpoints.length, self.setpoints.length[-1:]])[k]
         self._ramp = (np.arange(1, self.drive_steps + 1) / self.drive_steps)[:, None]
         self.action_scale = action_scale_mm / 1000.0
+        if residual_tension_floor_N is None:
+            self.residual_floor = -math.inf
+        else:
+            if isinstance(residual_tension_floor_N, bool) or not isinstance(residual_tension_floor_N, (int, float)) \
+                    or not math.isfinite(residual_tension_floor_N):
+                raise ValueError("residual_tension_floor_N must be a finite number of newtons or None; "
+                                 f"got {residual_tension_floor_N!r}")
+            self.residual_floor = float(residual_tension_floor_N)
+        self._dl = np.zeros((self.drive_steps, 6))
+        self._dr = np.zeros((self.drive_steps, 6))
         self.weights = dict(position=w_position, orientation=w_orientation, action_rate=w_action_rate,
-                            slack=w_slack)
+                            slack=w_slack, tension_margin=w_tension_margin)
+        self.tension_margin = _positive("tension_margin_N", tension_margin_N)
         self.position_scale = _positive("position_scale_mm", position_scale_mm)
         self.orientation_scale = _positive("orientation_scale_deg", orientation_scale_deg)
         self._noise_scale = np.repeat([position_noise_mm / 1000.0, math.radians(orientation_noise_deg), velocity_noise,
@@ -252,12 +272,12 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         i0 = self._k * n
         prev = self._prev_action * self.action_scale
         corr = a * self.action_scale
-        if corr.any() or prev.any():
-            length = sp.length[i0:i0 + n] + prev + self._ramp * (corr - prev)
-            rate = sp.rate[i0:i0 + n] + (corr - prev) / self.dt
-        else:  # exactly the baseline's set-points
-            length, rate = sp.length[i0:i0 + n], sp.rate[i0:i0 + n]
-        res = self.plant.servo_unchecked(sp.ff[i0:i0 + n], length, rate, sp.kp, sp.kd)
+        dl, dr = self._dl, self._dr  # the correction, ramped from the previous one over the step
+        np.multiply(self._ramp, corr - prev, out=dl)
+        dl += prev
+        dr[:] = (corr - prev) / self.dt
+        res = self.plant.servo_unchecked(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp, sp.kd,
+                                         dl, dr, self.residual_floor)
         self._k += 1
         slack = res.slack
         slack_steps = int(slack.sum())
@@ -272,6 +292,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             "reward_orientation": self.weights["orientation"] * math.exp(-(o_err_deg / self.orientation_scale) ** 2),
             "reward_action_rate": -self.weights["action_rate"] * action_rate,
             "reward_slack": -self.weights["slack"] * slack_steps / n,
+            "reward_tension_margin": -self.weights["tension_margin"] * float(
+                np.maximum(0.0, 1.0 - res.tension.min(axis=1) / self.tension_margin).mean()),
         }
         reward = float(sum(terms.values()))
         reason = None
@@ -292,6 +314,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                 "tension_N": res.tension[-1].copy(),
                 "slack_time_s": slack_steps * self.plant.control_dt,
                 "saturated_time_s": int(res.saturated.sum()) * self.plant.control_dt,
+                "residual_limited_time_s": int(res.residual_limited.sum()) * self.plant.control_dt,
                 "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
                 "plant_seed": self.plant_seed, "termination_reason": reason, "t": self._k * self.dt}
         if self.render_mode == "human":

@@ -33,6 +33,7 @@ class ServoResult:
     saturated: np.ndarray  # (n,) any drum torque-limited
     command: np.ndarray  # (n, 6) drive outputs u [N]
     pose: np.ndarray  # (n, 7) platform position and quaternion [w, x, y, z] after each step
+    residual_limited: np.ndarray  # (n,) any drive's residual correction cut by the residual tension floor
 
 
 class CablePlant:
@@ -242,34 +243,57 @@ class CablePlant:
             servo.set_elastics(self._idx, self._par, self._scal, d.qpos, m.actuator_biasprm)
         mujoco.mj_forward(m, d)
 
-    def servo(self, ff, length_ref, rate_ref, kp: float, kd: float) -> ServoResult:
+    def servo(self, ff, length_ref, rate_ref, kp: float, kd: float, length_residual=None, rate_residual=None,
+              residual_floor_N: float | None = None) -> ServoResult:
         """Run len(ff) control steps: the drives track the set-points (n, 6) with PD gains kp
-        [N/m] and kd [N s/m] on their measurements, adding the feedforward ff [N]."""
+        [N/m] and kd [N s/m] on their measurements, adding the feedforward ff [N].
+
+        length_residual, rate_residual (n, 6): a residual correction added to the set-points
+        (a learned policy's); residual_floor_N: the residual may not lower a drive command below
+        min(residual_floor_N, the command without it) (None: no floor). Where it would, it is cut
+        there, and `residual_limited` says at which steps."""
         ff = np.ascontiguousarray(ff, dtype=float)
         n = ff.shape[0]
-        for name, arr in (("ff", ff), ("length_ref", length_ref), ("rate_ref", rate_ref)):
+        dl = np.zeros((n, 6)) if length_residual is None else length_residual
+        dr = np.zeros((n, 6)) if rate_residual is None else rate_residual
+        for name, arr in (("ff", ff), ("length_ref", length_ref), ("rate_ref", rate_ref),
+                          ("length_residual", dl), ("rate_residual", dr)):
             if np.shape(arr) != (n, 6):
                 raise ValueError(f"{name} must have shape ({n}, 6); got {np.shape(arr)}")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} must be finite")
+        if residual_floor_N is None:
+            floor = -math.inf
+        elif isinstance(residual_floor_N, (int, float)) and math.isfinite(residual_floor_N):
+            floor = float(residual_floor_N)
+        else:
+            raise ValueError(f"residual_floor_N must be a finite number of newtons or None; got {residual_floor_N!r}")
         res = self.servo_unchecked(ff, np.ascontiguousarray(length_ref, dtype=float),
-                                   np.ascontiguousarray(rate_ref, dtype=float), float(kp), float(kd))
-        return ServoResult(*(x.copy() for x in (res.tension, res.slack, res.saturated, res.command, res.pose)))
+                                   np.ascontiguousarray(rate_ref, dtype=float), float(kp), float(kd),
+                                   np.ascontiguousarray(dl, dtype=float), np.ascontiguousarray(dr, dtype=float), floor)
+        return ServoResult(*(x.copy() for x in (res.tension, res.slack, res.saturated, res.command, res.pose,
+                                                res.residual_limited)))
 
-    def servo_unchecked(self, ff, length_ref, rate_ref, kp: float, kd: float) -> ServoResult:
-        """servo() for callers that pass C-contiguous float64 (n, 6) arrays they have checked;
-        the result's arrays are buffers reused by the next call of the same length."""
+    def servo_unchecked(self, ff, length_ref, rate_ref, kp: float, kd: float, length_residual=None,
+                        rate_residual=None, residual_floor_N: float = -math.inf) -> ServoResult:
+        """servo() for callers that pass C-contiguous float64 (n, 6) arrays they have checked
+        (None residuals: zero) and a float floor (-inf: none); the result's arrays are buffers
+        reused by the next call of the same length."""
         n = ff.shape[0]
         buf = self._buffers.get(n)
         if buf is None:
-            buf = self._buffers[n] = (np.empty((n, 6)), np.empty((n, 2)), np.empty((n, 6)), np.empty((n, 7)))
-        out_t, out_f, out_u, out_p = buf
+            buf = self._buffers[n] = (np.empty((n, 6)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 7)),
+                                      np.zeros((n, 6)))
+        out_t, out_f, out_u, out_p, zeros = buf
+        dl = zeros if length_residual is None else length_residual
+        dr = zeros if rate_residual is None else rate_residual
         m, d = self.model, self.data
         servo.run_servo(m._address, d._address, self._idx, self._par, self._scal, d.qpos, d.qvel, d.ctrl,
                         d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a, self._q_state,
-                        self._swivel, ff, length_ref, rate_ref, kp, kd, out_t, out_f, out_u, out_p)
+                        self._swivel, ff, length_ref, rate_ref, dl, dr, float(residual_floor_N), kp, kd,
+                        out_t, out_f, out_u, out_p)
         return ServoResult(tension=out_t, slack=out_f[:, 0] > 0, saturated=out_f[:, 1] > 0, command=out_u,
-                           pose=out_p)
+                           pose=out_p, residual_limited=out_f[:, 2] > 0)
 
     def step(self, command) -> ServoResult:
         """Hold six drive commands [N] for one control period, with no feedback."""

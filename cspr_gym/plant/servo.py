@@ -4,9 +4,12 @@ and MuJoCo's own mj_step (called through its C API), with no Python between subs
 One call runs n control steps. At each step the drive reads its encoder (realistic plant) or
 the cable length (ideal plant), computes
 
-    u = ff + kp (l_meas - l_ref) + kd (l_meas_dot - l_ref_dot)
+    u = ff + kp (l_meas - l_ref) + kd (l_meas_dot - l_ref_dot) - kp dl - kd dl_dot
 
-and holds it for n_substeps physics steps. On the realistic plant u drives the drum motor
+and holds it for n_substeps physics steps. dl is a residual set-point correction (a learned
+policy's); with a residual tension floor u_floor, the residual may not take u below
+min(u_floor, u without the residual): it can never be what makes a drive command less than
+u_floor (the steps where it was limited are flagged). On the realistic plant u drives the drum motor
 (torque drum_radius u, saturated at torque_limit when spools are on, divided by the true
 effective radius); on the ideal plant u is the cable tension, and a cable cannot push
 (u < 0 gives zero tension and counts as slack).
@@ -102,9 +105,12 @@ def measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate, r_eff_out):
 
 @numba.njit(nogil=True)
 def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biasprm, act_force,
-              b, a, q_state, swivel, ff, l_ref, r_ref, kp, kd, out_tension, out_flags, out_command, out_pose):
-    """n = len(ff) control steps. out_tension (n, 6): tensions after each step; out_flags (n, 2):
-    any cable slack, any drum torque-limited; out_command (n, 6): the drive commands u;
+              b, a, q_state, swivel, ff, l_ref, r_ref, dl, dr, u_floor, kp, kd, out_tension, out_flags,
+              out_command, out_pose):
+    """n = len(ff) control steps. dl, dr (n, 6): residual length correction and its rate;
+    u_floor: residual tension floor (-inf: none). out_tension (n, 6): tensions after each step;
+    out_flags (n, 3): any cable slack, any drum torque-limited, any residual limited by the
+    floor; out_command (n, 6): the drive commands u;
     out_pose (n, 7): platform position and quaternion after each step."""
     n = ff.shape[0]
     nsub = idx[I_NSUB]
@@ -116,8 +122,16 @@ def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biaspr
     for k in range(n):
         measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate, r_eff)
         sat = False
+        limited = False
         for j in range(6):
-            u = ff[k, j] + kp * (length[j] - l_ref[k, j]) + kd * (rate[j] - r_ref[k, j])
+            u_base = ff[k, j] + kp * (length[j] - l_ref[k, j]) + kd * (rate[j] - r_ref[k, j])
+            u_res = -kp * dl[k, j] - kd * dr[k, j]
+            u = u_base + u_res
+            if u_res < 0.0 and u < u_floor:
+                lo = u_base if u_base < u_floor else u_floor
+                if u < lo:
+                    u = lo
+                    limited = True
             out_command[k, j] = u
             if ideal:
                 ctrl[idx[I_CABLE_ACT + j]] = u if u > 0.0 else 0.0
@@ -152,6 +166,7 @@ def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biaspr
                 slack = True
         out_flags[k, 0] = 1.0 if slack else 0.0
         out_flags[k, 1] = 1.0 if sat else 0.0
+        out_flags[k, 2] = 1.0 if limited else 0.0
         qp = idx[I_QP]
         for i in range(7):
             out_pose[k, i] = qpos[qp + i]

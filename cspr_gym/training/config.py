@@ -14,6 +14,7 @@
       eval_freq: 20000              # env steps between validation evaluations
       eval_episodes: 4
       checkpoint_freq: 50000
+      init_from: agents/ellipse_base  # optional: start from this agent's weights and statistics
 
 `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf FILE` reads
 the env block as it is.
@@ -30,9 +31,9 @@ ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "en
 PPO_KEYS = {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
             "clip_range_vf", "normalize_advantage", "ent_coef", "vf_coef", "max_grad_norm", "use_sde",
             "sde_sample_freq", "target_kl", "stats_window_size"}
-CSPR_KEYS = {"vec_env", "seed", "eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads"}
+CSPR_KEYS = {"vec_env", "seed", "eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads", "init_from"}
 CSPR_DEFAULTS = {"vec_env": "dummy", "seed": 0, "eval_freq": 20000, "eval_episodes": 4,
-                 "checkpoint_freq": 50000, "torch_threads": 1}
+                 "checkpoint_freq": 50000, "torch_threads": 1, "init_from": None}
 
 
 class ConfigError(ValueError):
@@ -94,6 +95,8 @@ def load_config(path: str | pathlib.Path) -> dict:
     cspr.update(extra)
     if cspr["vec_env"] not in ("dummy", "subproc"):
         raise ConfigError(f"cspr.vec_env must be 'dummy' or 'subproc'; got {cspr['vec_env']!r}")
+    if cspr["init_from"] is not None and not isinstance(cspr["init_from"], str):
+        raise ConfigError(f"cspr.init_from must be an agent folder path; got {cspr['init_from']!r}")
     zoo = copy.deepcopy(zoo)
     for key in ("policy_kwargs", "normalize"):
         if key in zoo:

@@ -21,8 +21,10 @@ METRIC_KEYS = ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "ten
                "slack_time_s", "control_effort_N")
 
 
-def held_out_plant_seeds(episodes: int, seed: int) -> list[int]:
-    lo, hi = PLANT_SEED_SETS["test"]
+def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> list[int]:
+    if plant_set not in ("test", "validation"):
+        raise ValueError(f"plant set must be 'test' or 'validation' (training never draws either); got {plant_set!r}")
+    lo, hi = PLANT_SEED_SETS[plant_set]
     return [lo + (seed * episodes + i) % (hi - lo) for i in range(episodes)]
 
 
@@ -61,17 +63,20 @@ def _summary(episodes: list[dict]) -> dict:
     }
 
 
-def evaluate(agent_dir: str, episodes: int = 10, seed: int = 0, plot_dir: str | None = None) -> dict:
+def evaluate(agent_dir: str, episodes: int = 10, seed: int = 0, plot_dir: str | None = None,
+             plant_set: str = "test") -> dict:
+    """Policy and baseline on `episodes` held-out plants: the test set (the reported figures)
+    or the validation set (for choosing between models without looking at the test set)."""
     if int(episodes) != episodes or episodes < 1:
         raise ValueError(f"--episodes must be a whole number >= 1; got {episodes!r}")
     if int(seed) != seed or seed < 0:
         raise ValueError(f"--seed must be a whole number >= 0; got {seed!r}")
+    seeds = held_out_plant_seeds(episodes, seed, plant_set)
     model, vecnorm, cfg, meta = load_agent(agent_dir)
-    env_kwargs = {**(cfg["zoo"].get("env_kwargs") or {}), "plant_seeds": "test"}
+    env_kwargs = {**(cfg["zoo"].get("env_kwargs") or {}), "plant_seeds": plant_set}
     import cspr_gym  # noqa: F401
 
     env = gym.make(cfg["env_id"], **env_kwargs).unwrapped
-    seeds = held_out_plant_seeds(episodes, seed)
     zero = np.zeros(6, np.float32)
 
     def policy(obs):
@@ -83,9 +88,12 @@ def evaluate(agent_dir: str, episodes: int = 10, seed: int = 0, plot_dir: str | 
     report = {name: _summary(eps) for name, eps in runs.items()}
     report["ratio_rms_position"] = report["policy"]["rms_position_mm"] / report["baseline"]["rms_position_mm"]
     report["env_id"] = cfg["env_id"]
+    report["plant_set"] = plant_set
     report["plant_seeds"] = seeds
     report["episodes"] = episodes
-    report["agent"] = {k: meta.get(k) for k in ("num_timesteps", "wall_time_s", "env_steps_per_s", "machine", "seed")}
+    report["agent"] = {k: meta.get(k) for k in ("num_timesteps", "wall_time_s", "env_steps_per_s", "machine", "seed",
+                                                "num_timesteps_including_init",
+                                                "wall_time_to_this_model_including_init_s") if k in meta}
     if plot_dir:
         plot_comparison(runs, env.dt, pathlib.Path(plot_dir), cfg["env_id"])
     env.close()

@@ -122,12 +122,45 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int):
     return [evalcb, ckpt]
 
 
+def resolve_agent_dir(path: str | pathlib.Path) -> pathlib.Path:
+    """An agent folder as given, or else the shipped one of that name (agents/NAME in the package)."""
+    folder = pathlib.Path(path)
+    if folder.is_dir() or folder.is_absolute() or folder.parts[:1] != ("agents",):
+        return folder
+    import importlib.resources
+
+    shipped = pathlib.Path(str(importlib.resources.files("cspr_gym") / "data")) / folder
+    return shipped if shipped.is_dir() else folder
+
+
+def _initial_agent(path: str, venv, model):
+    """Load an agent's weights (and optimiser state) into `model` and its normalisation
+    statistics around `venv`; return the wrapped env and the agent's training record."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    folder = resolve_agent_dir(path)
+    _, _, init_cfg, meta = load_agent(folder)
+    try:
+        model.set_parameters(str(folder / meta["model"]), exact_match=True, device="cpu")
+    except Exception as e:
+        raise ValueError(f"init_from {path!r}: its network does not match this config's policy_kwargs: {e}") from None
+    venv = VecNormalize.load(str(folder / meta["vecnormalize"]), venv)
+    venv.training = True
+    record = {"agent": str(path), "env_id": init_cfg["env_id"], **{k: meta.get(k) for k in (
+        "num_timesteps", "wall_time_s", "wall_time_to_this_model_s", "env_steps_per_s", "machine", "seed")}}
+    if meta.get("init_from"):
+        record["init_from"] = meta["init_from"]
+    return venv, record
+
+
 def train(config_path: str, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
-          resume: str | None = None, progress_bar: bool = True) -> pathlib.Path:
+          resume: str | None = None, progress_bar: bool = True, init_from: str | None = None) -> pathlib.Path:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
+    if resume is not None and init_from is not None:
+        raise ValueError("--init-from starts a new run from an agent; --resume continues a run: pass one of them")
     if resume is not None:
         run = pathlib.Path(resume)
         state_path = run / "checkpoint" / "state.json"
@@ -167,11 +200,19 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
         model = PPO.load(str(out_dir / "checkpoint" / state["model"]), env=venv, device="cpu",
                          tensorboard_log=str(out_dir / "tb"))
     else:
-        venv = VecNormalize(venv, **(norm_kwargs or {"norm_obs": False, "norm_reward": False}))
+        init = init_from if init_from is not None else cs["init_from"]
         ppo_kwargs = {k: v for k, v in zoo.items() if k not in
                       {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "normalize_kwargs"}}
-        model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
-                    **ppo_kwargs)
+        if init:
+            model = PPO(zoo["policy"], VecNormalize(venv, **(norm_kwargs or {"norm_obs": False, "norm_reward": False})),
+                        seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"), **ppo_kwargs)
+            venv, init_record = _initial_agent(init, venv, model)
+            model.set_env(venv)
+            _atomic_json(init_record, out_dir / "init_from.json")
+        else:
+            venv = VecNormalize(venv, **(norm_kwargs or {"norm_obs": False, "norm_reward": False}))
+            model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0,
+                        tensorboard_log=str(out_dir / "tb"), **ppo_kwargs)
     eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                             norm_obs=bool(venv.norm_obs))
     callbacks = _callbacks(cfg, out_dir, eval_env, total)
@@ -206,6 +247,8 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
         "env_steps_per_s": done_steps / wall if done_steps > 0 else prev.get("env_steps_per_s"),
         "machine": machine(), "n_envs": n_envs, "vec_env": cs["vec_env"],
     }
+    if (out_dir / "init_from.json").is_file():
+        info["init_from"] = json.loads((out_dir / "init_from.json").read_text())
     save_agent(model, venv, out_dir, cfg["text"], info)
     write_learning_curve(out_dir, out_dir)
     venv.close()
@@ -298,6 +341,19 @@ def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path) -> pa
         "selected_by": "best mean reward on validation plants (EvalCallback)",
         **tb,
     }
+    if final.get("init_from"):
+        # a fine-tuned agent: its steps and wall time count from its initial agent's, whose
+        # record (and its own initial agent's, if any) is kept here
+        init = final["init_from"]
+        info["init_from"] = init
+        chain_steps, chain_wall, node = 0, 0.0, init
+        while node:
+            chain_steps += int(node.get("num_timesteps") or 0)
+            chain_wall += float(node.get("wall_time_to_this_model_s") or node.get("wall_time_s") or 0.0)
+            node = node.get("init_from")
+        info["num_timesteps_including_init"] = steps_best + chain_steps
+        if "wall_time_to_this_model_s" in tb:
+            info["wall_time_to_this_model_including_init_s"] = tb["wall_time_to_this_model_s"] + chain_wall
     write_learning_curve(run, out)
     _atomic_json({"model": "model.zip", "vecnormalize": "vecnormalize.pkl", "config": "config.yaml", **info},
                  out / MANIFEST)

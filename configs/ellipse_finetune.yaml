@@ -1,0 +1,33 @@
+# Stage 2 of agents/ellipse: fine-tune stage 1 (configs/ellipse.yaml, shipped as agents/ellipse_base) with the
+# residual tension floor on and a dense slack penalty. Stage 1 then stage 2 reproduce agents/ellipse:
+#   cspr train configs/ellipse.yaml --out runs/ellipse_base && cspr ship runs/ellipse_base agents/ellipse_base
+#   cspr train configs/ellipse_finetune.yaml --out runs/ellipse && cspr ship runs/ellipse agents/ellipse
+# RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf configs/ellipse_finetune.yaml -i agents/ellipse_base/model.zip` (RL Zoo reads cspr: init_from as nothing)
+cspr_gym/Ellipse-v0:
+  n_timesteps: 1500000
+  policy: MlpPolicy
+  n_envs: 4
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[128, 128], vf=[128, 128]))"
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: 1.0e-4         # a third of stage 1's: stay near its solution
+  clip_range: 0.2
+  ent_coef: 0.0
+  env_kwargs:
+    periods: 3
+    w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
+    residual_tension_floor_N: 0.1 # the correction may not take a drive command below 0.1 N
+    w_tension_margin: 2.0         # and is penalised as the lowest tension falls below 0.1 N
+    tension_margin_N: 0.1
+cspr:
+  vec_env: dummy
+  seed: 0
+  eval_freq: 40000
+  eval_episodes: 4
+  checkpoint_freq: 50000
+  torch_threads: 1
+  init_from: agents/ellipse_base
