@@ -1,5 +1,5 @@
 # Stage 2 of agents/ellipse: fine-tune stage 1 (configs/ellipse.yaml, shipped as agents/ellipse_base) with the
-# residual tension floor on and a dense slack penalty. Stage 1 then stage 2 reproduce agents/ellipse:
+# slack penalty doubled and a dense one added as a cable nears slack. Stage 1 then stage 2 reproduce agents/ellipse:
 #   cspr train configs/ellipse.yaml --out runs/ellipse_base && cspr ship runs/ellipse_base agents/ellipse_base
 #   cspr train configs/ellipse_finetune.yaml --out runs/ellipse && cspr ship runs/ellipse agents/ellipse
 # RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf configs/ellipse_finetune.yaml -i agents/ellipse_base/model.zip` (RL Zoo reads cspr: init_from as nothing)
@@ -19,10 +19,9 @@ cspr_gym/Ellipse-v0:
   ent_coef: 0.0
   env_kwargs:
     periods: 3
-    w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
-    residual_tension_floor_N: 0.1 # the correction may not take a drive command below 0.1 N
-    w_tension_margin: 2.0         # and is penalised as the lowest tension falls below 0.1 N
-    tension_margin_N: 0.1
+    w_slack: 10.0                 # twice stage 1's
+    w_tension_margin: 4.0         # and a dense penalty as the lowest tension falls below 0.15 N
+    tension_margin_N: 0.15
 cspr:
   vec_env: dummy
   seed: 0

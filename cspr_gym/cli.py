@@ -154,13 +154,29 @@ def default_agent() -> str:
     return str(importlib.resources.files("cspr_gym") / "data" / "agents" / "combined")
 
 
+def _parse_env_sets(items) -> dict:
+    """KEY=VALUE pairs, each VALUE read as YAML (numbers, true/false, null)."""
+    import yaml
+
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set takes KEY=VALUE; got {item!r}")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
 def cmd_evaluate(args) -> int:
     from cspr_gym.training.evaluate import evaluate, format_table, write_report
 
     agent = args.agent or default_agent()
     if args.write_report and args.plants != "test":
-        raise SystemExit("cspr evaluate: --write-report records the test-set figures; drop --plants validation")
-    rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot, plant_set=args.plants)
+        raise ValueError("--write-report records the test-set figures; got --plants validation")
+    if args.write_report and args.set:
+        raise ValueError("--write-report records the agent's own env; got --set " + " ".join(args.set))
+    rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot, plant_set=args.plants,
+                   env_overrides=_parse_env_sets(args.set))
     if args.write_report:
         write_report(agent, rep)
     if args.json:
@@ -256,6 +272,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")
     p.add_argument("--plants", choices=("test", "validation"), default="test",
                    help="held-out plant set (default test; validation to choose between models)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change an env keyword from the agent's config, e.g. residual_tension_floor_N=0.1")
     p.add_argument("--write-report", action="store_true", help="save report.json in the agent folder")
     p.set_defaults(func=cmd_evaluate)
 

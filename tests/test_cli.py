@@ -1,6 +1,7 @@
 """The `cspr trajectory`, `cspr export` and `cspr errata` commands."""
 
 import json
+import pathlib
 
 import numpy as np
 import pytest
@@ -104,3 +105,18 @@ def test_baseline_json_has_the_error_budget(capsys):
 def test_evaluate_missing_agent_is_a_clear_error(capsys, tmp_path):
     rc, _, err = run(capsys, "evaluate", str(tmp_path / "nothing"))
     assert rc == 2 and "agent folder" in err and "does not exist" in err
+
+
+def test_evaluate_write_report_only_for_the_test_plants(capsys, tmp_path):
+    rc, _, err = run(capsys, "evaluate", str(tmp_path), "--plants", "validation", "--write-report")
+    assert rc == 2 and "--write-report records the test-set figures; got --plants validation" in err
+
+
+def test_evaluate_env_overrides_are_checked(capsys, tmp_path):
+    agent = str(pathlib.Path(__file__).resolve().parents[1] / "agents" / "ellipse")
+    rc, _, err = run(capsys, "evaluate", agent, "--episodes", "1", "--set", "plant_seeds=train")
+    assert rc == 2 and "env keyword(s) ['plant_seeds'] cannot be set for an evaluation" in err
+    rc, _, err = run(capsys, "evaluate", agent, "--set", "floor")
+    assert rc == 2 and "--set takes KEY=VALUE; got 'floor'" in err
+    rc, _, err = run(capsys, "evaluate", agent, "--set", "w_slack=1", "--write-report")
+    assert rc == 2 and "--write-report records the agent's own env" in err

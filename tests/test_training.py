@@ -181,15 +181,33 @@ def test_agent_for_another_observation_space_is_refused(tmp_path, tiny_run):
         load_agent(tmp_path / "other")
 
 
-@pytest.mark.parametrize("name", ["ellipse", "combined"])
+TORQUE_LIMIT_N = 0.04 / 0.015  # what the weakest drum can pull: torque limit 0.04 N m / radius 0.015 m
+
+
+@pytest.mark.parametrize("name", ["ellipse", "combined", "ellipse_base", "combined_base"])
 def test_shipped_agents_load_and_beat_the_baseline(name):
-    """On a held-out test plant the policy's RMS error is below the baseline's, and its cable
-    tensions stay within what the weakest drum can pull (torque limit 0.04 N m / radius
-    0.015 m = 2.67 N). Its slack time is not asserted: the agents do not meet that part of the
-    target (README, "Residual PPO")."""
+    """On one held-out test plant the policy's RMS error is below the baseline's, and its cable
+    tensions stay within what the weakest drum can pull."""
     rep = evaluate(str(ROOT / "agents" / name), episodes=1, seed=7)
     assert rep["ratio_rms_position"] < 1.0
-    assert rep["policy"]["tension_max_N"] < 0.04 / 0.015
+    assert rep["policy"]["tension_max_N"] < TORQUE_LIMIT_N
+
+
+@pytest.mark.parametrize("name", ["ellipse", "combined"])
+def test_shipped_agents_meet_the_target_and_their_report(name):
+    """The issue's target, by `cspr evaluate` on the 10 held-out test plants of the README:
+    RMS position error at most 0.5x the baseline's, no more slack time, tensions within the
+    drums' limit; and the agent's report.json (the README's table) is what it prints. Within 1%:
+    the figures are deterministic here, but another CPU may round the network differently."""
+    rep = evaluate(str(ROOT / "agents" / name), episodes=10, seed=0)
+    assert rep["ratio_rms_position"] <= 0.5
+    assert rep["policy"]["slack_time_s"] <= rep["baseline"]["slack_time_s"]
+    assert rep["policy"]["tension_max_N"] < TORQUE_LIMIT_N
+    saved = json.loads((ROOT / "agents" / name / "report.json").read_text())
+    assert saved["plant_seeds"] == rep["plant_seeds"]
+    for side in ("baseline", "policy"):
+        for key in ("rms_position_mm", "max_position_mm", "slack_time_s", "tension_max_N"):
+            assert rep[side][key] == pytest.approx(saved[side][key], rel=0.01), (side, key)
 
 
 def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
@@ -231,3 +249,29 @@ def test_init_from_starts_from_the_agents_weights_and_statistics(tiny_run, tmp_p
     wide.write_text(cfg.read_text().replace("pi=[16], vf=[16]", "pi=[32], vf=[32]"))
     with pytest.raises(ValueError, match="its network does not match this config's policy_kwargs"):
         train(str(wide), timesteps=256, out=str(tmp_path / "ft3"), progress_bar=False)
+
+
+@pytest.mark.parametrize("agent, config", [("ellipse_base", "ellipse"), ("combined_base", "combined"),
+                                           ("ellipse", "ellipse_finetune"), ("combined", "combined_finetune")])
+def test_shipped_agents_were_trained_with_the_committed_configs(agent, config):
+    """The config an agent was trained with is the committed one (comments aside), but for
+    n_timesteps where its run was started shorter and resumed with --timesteps to (at most)
+    the committed total (README, "How they were trained")."""
+    import yaml
+
+    used = yaml.safe_load((ROOT / "agents" / agent / "config.yaml").read_text())
+    committed = yaml.safe_load((ROOT / "configs" / f"{config}.yaml").read_text())
+    (env_id, block), = ((k, v) for k, v in used.items() if k != "cspr")
+    assert block.pop("n_timesteps") <= committed[env_id].pop("n_timesteps")
+    assert used == committed
+
+
+def test_evaluate_on_validation_plants_and_with_env_overrides(tiny_run):
+    _, out = tiny_run
+    rep = evaluate(str(out), episodes=1, plant_set="validation", env_overrides={"residual_tension_floor_N": 0.1})
+    assert rep["plant_set"] == "validation" and rep["plant_seeds"] == [1_000_000]
+    assert rep["env_overrides"] == {"residual_tension_floor_N": 0.1}
+    for side in ("baseline", "policy"):
+        assert 0.0 <= rep[side]["slack_time_transition_s"] <= rep[side]["slack_time_s"]
+    with pytest.raises(ValueError, match="plant set must be 'test' or 'validation'.*got 'train'"):
+        evaluate(str(out), episodes=1, plant_set="train")

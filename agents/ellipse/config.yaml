@@ -1,5 +1,8 @@
-# Residual PPO for the paper's extended ellipse trajectory on the realistic randomised plant.
-# RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf configs/ellipse.yaml`
+# Stage 2 of agents/ellipse: fine-tune stage 1 (configs/ellipse.yaml, shipped as agents/ellipse_base) with the
+# slack penalty doubled and a dense one added as a cable nears slack. Stage 1 then stage 2 reproduce agents/ellipse:
+#   cspr train configs/ellipse.yaml --out runs/ellipse_base && cspr ship runs/ellipse_base agents/ellipse_base
+#   cspr train configs/ellipse_finetune.yaml --out runs/ellipse && cspr ship runs/ellipse agents/ellipse
+# RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf configs/ellipse_finetune.yaml -i agents/ellipse_base/model.zip` (RL Zoo reads cspr: init_from as nothing)
 cspr_gym/Ellipse-v0:
   n_timesteps: 1500000
   policy: MlpPolicy
@@ -11,12 +14,14 @@ cspr_gym/Ellipse-v0:
   n_epochs: 10
   gamma: 0.98
   gae_lambda: 0.95
-  learning_rate: 3.0e-4
+  learning_rate: 1.0e-4         # a third of stage 1's: stay near its solution
   clip_range: 0.2
   ent_coef: 0.0
   env_kwargs:
     periods: 3
-    w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
+    w_slack: 10.0                 # twice stage 1's
+    w_tension_margin: 4.0         # and a dense penalty as the lowest tension falls below 0.15 N
+    tension_margin_N: 0.15
 cspr:
   vec_env: dummy
   seed: 0
@@ -24,3 +29,4 @@ cspr:
   eval_episodes: 4
   checkpoint_freq: 50000
   torch_threads: 1
+  init_from: agents/ellipse_base

@@ -272,10 +272,13 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         i0 = self._k * n
         prev = self._prev_action * self.action_scale
         corr = a * self.action_scale
-        dl, dr = self._dl, self._dr  # the correction, ramped from the previous one over the step
-        np.multiply(self._ramp, corr - prev, out=dl)
-        dl += prev
-        dr[:] = (corr - prev) / self.dt
+        if corr.any() or prev.any():  # the correction, ramped from the previous one over the step
+            dl, dr = self._dl, self._dr
+            np.multiply(self._ramp, corr - prev, out=dl)
+            dl += prev
+            dr[:] = (corr - prev) / self.dt
+        else:  # none: exactly the baseline's set-points
+            dl = dr = None
         res = self.plant.servo_unchecked(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp, sp.kd,
                                          dl, dr, self.residual_floor)
         self._k += 1
@@ -292,8 +295,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             "reward_orientation": self.weights["orientation"] * math.exp(-(o_err_deg / self.orientation_scale) ** 2),
             "reward_action_rate": -self.weights["action_rate"] * action_rate,
             "reward_slack": -self.weights["slack"] * slack_steps / n,
-            "reward_tension_margin": -self.weights["tension_margin"] * float(
-                np.maximum(0.0, 1.0 - res.tension.min(axis=1) / self.tension_margin).mean()),
+            "reward_tension_margin": 0.0 if not self.weights["tension_margin"] else -self.weights["tension_margin"]
+            * float(np.maximum(0.0, 1.0 - res.tension.min(axis=1) / self.tension_margin).mean()),
         }
         reward = float(sum(terms.values()))
         reason = None

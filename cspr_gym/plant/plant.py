@@ -254,10 +254,9 @@ class CablePlant:
         there, and `residual_limited` says at which steps."""
         ff = np.ascontiguousarray(ff, dtype=float)
         n = ff.shape[0]
-        dl = np.zeros((n, 6)) if length_residual is None else length_residual
-        dr = np.zeros((n, 6)) if rate_residual is None else rate_residual
-        for name, arr in (("ff", ff), ("length_ref", length_ref), ("rate_ref", rate_ref),
-                          ("length_residual", dl), ("rate_residual", dr)):
+        residuals = [(name, arr) for name, arr in (("length_residual", length_residual),
+                                                   ("rate_residual", rate_residual)) if arr is not None]
+        for name, arr in [("ff", ff), ("length_ref", length_ref), ("rate_ref", rate_ref)] + residuals:
             if np.shape(arr) != (n, 6):
                 raise ValueError(f"{name} must have shape ({n}, 6); got {np.shape(arr)}")
             if not np.all(np.isfinite(arr)):
@@ -270,7 +269,8 @@ class CablePlant:
             raise ValueError(f"residual_floor_N must be a finite number of newtons or None; got {residual_floor_N!r}")
         res = self.servo_unchecked(ff, np.ascontiguousarray(length_ref, dtype=float),
                                    np.ascontiguousarray(rate_ref, dtype=float), float(kp), float(kd),
-                                   np.ascontiguousarray(dl, dtype=float), np.ascontiguousarray(dr, dtype=float), floor)
+                                   *(None if r is None else np.ascontiguousarray(r, dtype=float)
+                                     for r in (length_residual, rate_residual)), floor)
         return ServoResult(*(x.copy() for x in (res.tension, res.slack, res.saturated, res.command, res.pose,
                                                 res.residual_limited)))
 
@@ -302,4 +302,6 @@ class CablePlant:
             raise ValueError(f"command must have shape (6,); got {u.shape}")
         if not np.all(np.isfinite(u)):
             raise ValueError(f"command must be finite; got {u.tolist()}")
-        return self.servo(u[None], self._zeros, self._zeros, 0.0, 0.0)
+        res = self.servo_unchecked(np.ascontiguousarray(u[None], dtype=float), self._zeros, self._zeros, 0.0, 0.0)
+        return ServoResult(*(x.copy() for x in (res.tension, res.slack, res.saturated, res.command, res.pose,
+                                                res.residual_limited)))

@@ -18,7 +18,7 @@ from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.training.train import load_agent, normalize_obs
 
 METRIC_KEYS = ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N", "tension_max_N",
-               "slack_time_s", "control_effort_N")
+               "slack_time_s", "slack_time_transition_s", "control_effort_N")
 
 
 def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> list[int]:
@@ -31,7 +31,7 @@ def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> l
 def _episode(env, policy, plant_seed: int, noise_seed: int) -> dict:
     obs, _ = env.reset(seed=noise_seed, options={"plant_seed": plant_seed})
     rec = {k: [] for k in ("t", "position_error_mm", "orientation_error_deg", "tension_min_N", "tension_max_N",
-                           "slack_time_s", "control_effort_N", "tension_N")}
+                           "slack_time_s", "control_effort_N", "tension_N", "residual_limited_time_s")}
     done = False
     reason = None
     while not done:
@@ -46,7 +46,7 @@ def _episode(env, policy, plant_seed: int, noise_seed: int) -> dict:
     return out
 
 
-def _summary(episodes: list[dict]) -> dict:
+def _summary(episodes: list[dict], transition_s: float = 0.0) -> dict:
     pe = np.concatenate([e["position_error_mm"] for e in episodes])
     oe = np.concatenate([e["orientation_error_deg"] for e in episodes])
     eff = np.concatenate([e["control_effort_N"] for e in episodes])
@@ -57,23 +57,36 @@ def _summary(episodes: list[dict]) -> dict:
         "tension_min_N": float(min(e["tension_min_N"].min() for e in episodes)),
         "tension_max_N": float(max(e["tension_max_N"].max() for e in episodes)),
         "slack_time_s": float(sum(e["slack_time_s"].sum() for e in episodes)),
+        "slack_time_transition_s": float(sum(e["slack_time_s"][e["t"] <= transition_s + 1e-9].sum() for e in episodes)),
         "control_effort_N": float(math.sqrt(np.mean(eff**2))),
+        "residual_limited_time_s": float(sum(e["residual_limited_time_s"].sum() for e in episodes)),
         "terminated_episodes": int(sum(e["termination_reason"] is not None for e in episodes)),
         "per_episode_rms_position_mm": [float(math.sqrt(np.mean(e["position_error_mm"] ** 2))) for e in episodes],
     }
 
 
 def evaluate(agent_dir: str, episodes: int = 10, seed: int = 0, plot_dir: str | None = None,
-             plant_set: str = "test") -> dict:
+             plant_set: str = "test", env_overrides: dict | None = None) -> dict:
     """Policy and baseline on `episodes` held-out plants: the test set (the reported figures)
-    or the validation set (for choosing between models without looking at the test set)."""
+    or the validation set (for choosing between models without looking at the test set).
+    env_overrides: env keywords to change from the agent's config (e.g. a robustness study)."""
     if int(episodes) != episodes or episodes < 1:
         raise ValueError(f"--episodes must be a whole number >= 1; got {episodes!r}")
     if int(seed) != seed or seed < 0:
         raise ValueError(f"--seed must be a whole number >= 0; got {seed!r}")
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
     model, vecnorm, cfg, meta = load_agent(agent_dir)
-    env_kwargs = {**(cfg["zoo"].get("env_kwargs") or {}), "plant_seeds": plant_set}
+    overrides = dict(env_overrides or {})
+    if overrides:
+        import inspect
+
+        from cspr_gym.envs.tracking import CsprTrackingEnv
+
+        allowed = set(inspect.signature(CsprTrackingEnv.__init__).parameters) - {"self", "plant_seeds", "render_mode"}
+        unknown = sorted(set(overrides) - allowed)
+        if unknown:
+            raise ValueError(f"env keyword(s) {unknown} cannot be set for an evaluation; allowed: {sorted(allowed)}")
+    env_kwargs = {**(cfg["zoo"].get("env_kwargs") or {}), **overrides, "plant_seeds": plant_set}
     import cspr_gym  # noqa: F401
 
     env = gym.make(cfg["env_id"], **env_kwargs).unwrapped
@@ -85,10 +98,12 @@ def evaluate(agent_dir: str, episodes: int = 10, seed: int = 0, plot_dir: str | 
 
     runs = {name: [_episode(env, pol, s, 1000 * seed + i) for i, s in enumerate(seeds)]
             for name, pol in (("baseline", lambda obs: zero), ("policy", policy))}
-    report = {name: _summary(eps) for name, eps in runs.items()}
+    report = {name: _summary(eps, env.reference.duration) for name, eps in runs.items()}
     report["ratio_rms_position"] = report["policy"]["rms_position_mm"] / report["baseline"]["rms_position_mm"]
     report["env_id"] = cfg["env_id"]
     report["plant_set"] = plant_set
+    report["env_overrides"] = overrides
+    report["transition_s"] = env.reference.duration
     report["plant_seeds"] = seeds
     report["episodes"] = episodes
     report["agent"] = {k: meta.get(k) for k in ("num_timesteps", "wall_time_s", "env_steps_per_s", "machine", "seed",
