@@ -19,9 +19,9 @@ cspr_gym/Ellipse-v0:
   ent_coef: 0.0
   env_kwargs:
     periods: 3
-    w_slack: 10.0                 # twice stage 1's
-    w_tension_margin: 4.0         # and a dense penalty as the lowest tension falls below 0.15 N
-    tension_margin_N: 0.15
+    w_slack: 20.0                 # four times stage 1's
+    w_tension_margin: 8.0         # and a dense penalty as the lowest tension falls below 0.2 N
+    tension_margin_N: 0.2
 cspr:
   vec_env: dummy
   seed: 0
