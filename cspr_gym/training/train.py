@@ -133,24 +133,28 @@ def resolve_agent_dir(path: str | pathlib.Path) -> pathlib.Path:
     return shipped if shipped.is_dir() else folder
 
 
-def _initial_agent(path: str, venv, model):
-    """Load an agent's weights (and optimiser state) into `model` and its normalisation
-    statistics around `venv`; return the wrapped env and the agent's training record."""
+def _initial_agent(path: str, venv):
+    """An agent to start from: its normalisation statistics around `venv` (still learning),
+    a function that loads its weights and optimiser state into a model, and its training record."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     folder = resolve_agent_dir(path)
     _, _, init_cfg, meta = load_agent(folder)
-    try:
-        model.set_parameters(str(folder / meta["model"]), exact_match=True, device="cpu")
-    except Exception as e:
-        raise ValueError(f"init_from {path!r}: its network does not match this config's policy_kwargs: {e}") from None
     venv = VecNormalize.load(str(folder / meta["vecnormalize"]), venv)
     venv.training = True
+
+    def load_weights(model):
+        try:
+            model.set_parameters(str(folder / meta["model"]), exact_match=True, device="cpu")
+        except Exception as e:
+            raise ValueError(f"init_from {path!r}: its network does not match this config's policy_kwargs: "
+                             f"{e}") from None
+
     record = {"agent": str(path), "env_id": init_cfg["env_id"], **{k: meta.get(k) for k in (
         "num_timesteps", "wall_time_s", "wall_time_to_this_model_s", "env_steps_per_s", "machine", "seed")}}
     if meta.get("init_from"):
         record["init_from"] = meta["init_from"]
-    return venv, record
+    return venv, load_weights, record
 
 
 def train(config_path: str, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
@@ -204,15 +208,14 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
         ppo_kwargs = {k: v for k, v in zoo.items() if k not in
                       {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "normalize_kwargs"}}
         if init:
-            model = PPO(zoo["policy"], VecNormalize(venv, **(norm_kwargs or {"norm_obs": False, "norm_reward": False})),
-                        seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"), **ppo_kwargs)
-            venv, init_record = _initial_agent(init, venv, model)
-            model.set_env(venv)
-            _atomic_json(init_record, out_dir / "init_from.json")
+            venv, load_weights, init_record = _initial_agent(init, venv)
         else:
             venv = VecNormalize(venv, **(norm_kwargs or {"norm_obs": False, "norm_reward": False}))
-            model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0,
-                        tensorboard_log=str(out_dir / "tb"), **ppo_kwargs)
+        model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
+                    **ppo_kwargs)
+        if init:
+            load_weights(model)
+            _atomic_json(init_record, out_dir / "init_from.json")
     eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                             norm_obs=bool(venv.norm_obs))
     callbacks = _callbacks(cfg, out_dir, eval_env, total)
