@@ -135,6 +135,8 @@ def test_a_save_cut_short_leaves_the_previous_agent_whole(tiny_run, monkeypatch)
     ("cspr_gym/Ellipse-v0:\n  policy: MlpPolicy\n", "lacks the required key 'n_timesteps'"),
     ("cspr_gym/Ellipse-v0:\n  n_timesteps: 10\n  policy: MlpPolicy\ncspr:\n  vec_env: ray\n",
      "cspr.vec_env must be 'dummy' or 'subproc'; got 'ray'"),
+    ("cspr_gym/Ellipse-v0:\n  n_timesteps: 10\n  policy: MlpPolicy\ncspr:\n  init_from: 3\n",
+     "cspr.init_from must be an agent folder path; got 3"),
 ])
 def test_malformed_configs(tmp_path, text, msg):
     path = tmp_path / "bad.yaml"
