@@ -149,9 +149,9 @@ def cmd_ship(args) -> int:
 
 
 def default_agent() -> str:
-    import importlib.resources
+    from cspr_gym.training.train import shipped_agent_dir
 
-    return str(importlib.resources.files("cspr_gym") / "data" / "agents" / "combined")
+    return str(shipped_agent_dir("combined"))
 
 
 def _parse_env_sets(items) -> dict:

@@ -20,7 +20,7 @@ from cspr_gym.control.baseline import baseline_setpoints, reference_table
 from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.plant.config import PlantConfig, randomize
-from cspr_gym.plant.plant import CablePlant
+from cspr_gym.plant.plant import CablePlant, residual_floor
 
 # [low, high) of the plant seeds each set draws from; disjoint, so training never meets a
 # validation plant (model selection) and neither meets a test plant (reported results).
@@ -197,14 +197,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._ref_len = np.vstack([self.setpoints.length, self.setpoints.length[-1:]])[k]
         self._ramp = (np.arange(1, self.drive_steps + 1) / self.drive_steps)[:, None]
         self.action_scale = action_scale_mm / 1000.0
-        if residual_tension_floor_N is None:
-            self.residual_floor = -math.inf
-        else:
-            if isinstance(residual_tension_floor_N, bool) or not isinstance(residual_tension_floor_N, (int, float)) \
-                    or not math.isfinite(residual_tension_floor_N):
-                raise ValueError("residual_tension_floor_N must be a finite number of newtons or None; "
-                                 f"got {residual_tension_floor_N!r}")
-            self.residual_floor = float(residual_tension_floor_N)
+        self.residual_floor = residual_floor("residual_tension_floor_N", residual_tension_floor_N)
         self._dl = np.zeros((self.drive_steps, 6))
         self._dr = np.zeros((self.drive_steps, 6))
         self.weights = dict(position=w_position, orientation=w_orientation, action_rate=w_action_rate,

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import pathlib
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import mujoco
 import numpy as np
@@ -34,6 +34,18 @@ class ServoResult:
     command: np.ndarray  # (n, 6) drive outputs u [N]
     pose: np.ndarray  # (n, 7) platform position and quaternion [w, x, y, z] after each step
     residual_limited: np.ndarray  # (n,) any drive's residual correction cut by the residual tension floor
+
+    def copy(self) -> ServoResult:
+        return ServoResult(*(getattr(self, f.name).copy() for f in fields(self)))
+
+
+def residual_floor(name: str, value) -> float:
+    """A residual tension floor [N] as the servo kernel takes it: None is -inf (no floor)."""
+    if value is None:
+        return -math.inf
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number of newtons or None; got {value!r}")
+    return float(value)
 
 
 class CablePlant:
@@ -261,18 +273,12 @@ class CablePlant:
                 raise ValueError(f"{name} must have shape ({n}, 6); got {np.shape(arr)}")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} must be finite")
-        if residual_floor_N is None:
-            floor = -math.inf
-        elif isinstance(residual_floor_N, (int, float)) and math.isfinite(residual_floor_N):
-            floor = float(residual_floor_N)
-        else:
-            raise ValueError(f"residual_floor_N must be a finite number of newtons or None; got {residual_floor_N!r}")
+        floor = residual_floor("residual_floor_N", residual_floor_N)
         res = self.servo_unchecked(ff, np.ascontiguousarray(length_ref, dtype=float),
                                    np.ascontiguousarray(rate_ref, dtype=float), float(kp), float(kd),
                                    *(None if r is None else np.ascontiguousarray(r, dtype=float)
                                      for r in (length_residual, rate_residual)), floor)
-        return ServoResult(*(x.copy() for x in (res.tension, res.slack, res.saturated, res.command, res.pose,
-                                                res.residual_limited)))
+        return res.copy()
 
     def servo_unchecked(self, ff, length_ref, rate_ref, kp: float, kd: float, length_residual=None,
                         rate_residual=None, residual_floor_N: float = -math.inf) -> ServoResult:
@@ -303,5 +309,4 @@ class CablePlant:
         if not np.all(np.isfinite(u)):
             raise ValueError(f"command must be finite; got {u.tolist()}")
         res = self.servo_unchecked(np.ascontiguousarray(u[None], dtype=float), self._zeros, self._zeros, 0.0, 0.0)
-        return ServoResult(*(x.copy() for x in (res.tension, res.slack, res.saturated, res.command, res.pose,
-                                                res.residual_limited)))
+        return res.copy()

@@ -122,14 +122,19 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int):
     return [evalcb, ckpt]
 
 
+def shipped_agent_dir(name: str) -> pathlib.Path:
+    """agents/NAME as installed with the package (cspr_gym/data/agents)."""
+    import importlib.resources
+
+    return pathlib.Path(str(importlib.resources.files("cspr_gym") / "data" / "agents" / name))
+
+
 def resolve_agent_dir(path: str | pathlib.Path) -> pathlib.Path:
     """An agent folder as given, or else the shipped one of that name (agents/NAME in the package)."""
     folder = pathlib.Path(path)
-    if folder.is_dir() or folder.is_absolute() or folder.parts[:1] != ("agents",):
+    if folder.is_dir() or folder.is_absolute() or folder.parts[:1] != ("agents",) or len(folder.parts) < 2:
         return folder
-    import importlib.resources
-
-    shipped = pathlib.Path(str(importlib.resources.files("cspr_gym") / "data")) / folder
+    shipped = shipped_agent_dir(str(pathlib.Path(*folder.parts[1:])))
     return shipped if shipped.is_dir() else folder
 
 
