@@ -7,6 +7,7 @@ import ast
 import json
 import math
 import operator
+import signal
 import sys
 
 from cspr_gym.core.errors import InfeasibleTrajectoryError
@@ -20,7 +21,7 @@ _OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
 def _number(text: str):
     """A number or an arithmetic expression in pi (e.g. pi/4); anything else stays a string."""
     def ev(node):
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
             return float(node.value)
         if isinstance(node, ast.Name) and node.id == "pi":
             return math.pi
@@ -31,7 +32,7 @@ def _number(text: str):
         raise ValueError
     try:
         return ev(ast.parse(text, mode="eval").body)
-    except (SyntaxError, ValueError, ZeroDivisionError):
+    except (SyntaxError, ValueError, ZeroDivisionError, OverflowError, TypeError):
         if text.lower() in ("nan", "inf", "-inf", "+inf"):
             return float(text)
         return text
@@ -89,8 +90,9 @@ def cmd_trajectory(args) -> int:
           f"(periodic {rep['periodic_tension_min_N']:.4f} .. {rep['periodic_tension_max_N']:.4f} N)")
     print(f"closed form vs exact solve: max relative error {rep['closed_form_max_rel_error']:.3g}")
     sw = rep["static_workspace"]
-    print(f"static workspace: {100 * sw['outside_fraction']:.1f}% of the period outside, "
-          f"up to {sw['max_distance_m']:.4f} m beyond its boundary")
+    beyond = ("its distance to the boundary is not defined (no static workspace at these orientations)"
+              if sw["max_distance_m"] is None else f"up to {sw['max_distance_m']:.4f} m beyond its boundary")
+    print(f"static workspace: {100 * sw['outside_fraction']:.1f}% of the period outside, {beyond}")
     if args.plot:
         print(f"plot written to {args.plot}")
     return 0
@@ -118,6 +120,11 @@ def cmd_baseline(args) -> int:
     assert_feasible(ref, allow_infeasible=args.allow_infeasible)
     seed = None if args.nominal else args.seed
     rep = error_budget(ref, periods=args.periods, seed=seed, closed_form=args.closed_form)
+    if args.controllers:
+        from cspr_gym.training.scoreboard import controller_budget
+
+        rep["controllers"] = controller_budget(args.name, parse_sets(args.set), args.transition_periods,
+                                               args.periods, seed)
     if args.json:
         print(json.dumps(rep, indent=2))
         return 0
@@ -129,6 +136,14 @@ def cmd_baseline(args) -> int:
     for cond, m in rep["conditions"].items():
         print(" ".join([f"{cond:>20}"] + [f"{m[k]:>20.4g}" for k in BUDGET_KEYS]))
     print(f"ideal plant, feedforward only, first period: {rep['ideal_open_loop_rms_mm']:.3f} mm RMS")
+    if args.controllers:
+        names = list(next(iter(rep["controllers"].values())))
+        print("every controller through the env (errors at the policy rate, observation noise on): "
+              "rms_position_mm / slack_time_s")
+        print(" ".join(f"{c:>20}" for c in ("condition", *names)))
+        for cond, row in rep["controllers"].items():
+            print(" ".join([f"{cond:>20}"] + [f"{row[n]['rms_position_mm']:>11.4g} / {row[n]['slack_time_s']:<6.3g}"
+                                              for n in names]))
     return 0
 
 
@@ -137,7 +152,20 @@ def cmd_train(args) -> int:
 
     out = train(args.config, timesteps=args.timesteps, seed=args.seed, out=args.out, resume=args.resume,
                 progress_bar=not args.no_progress, init_from=args.init_from)
+    interrupted = json.loads((out / "agent.json").read_text()).get("interrupted")
+    if interrupted:  # the shell's convention, so `cspr train ... && cspr ship ...` does not ship
+        return 128 + int(getattr(signal, interrupted))
     print(f"agent written to {out}")
+    return 0
+
+
+def cmd_convert_agent(args) -> int:
+    from cspr_gym.training.train import convert_pickle_agent
+
+    if not args.trust_pickle:
+        raise ValueError("convert-agent loads the folder's pickle, which can run any code: pass --trust-pickle "
+                         "if you trust who made it")
+    print(f"converted {convert_pickle_agent(args.agent)}: vecnormalize.npz and SHA-256 in agent.json")
     return 0
 
 
@@ -167,27 +195,82 @@ def _parse_env_sets(items) -> dict:
     return out
 
 
+def _controllers_arg(text):
+    return None if text is None else [c.strip() for c in text.split(",") if c.strip()]
+
+
+def _print_board(rep: dict, what: str) -> None:
+    from cspr_gym.training.evaluate import format_table
+
+    print(f"{rep['env_id']}: {what} on {rep['episodes']} held-out {rep['plant_set']} plants "
+          f"(seeds {rep['plant_seeds'][0]}..{rep['plant_seeds'][-1]}), same plants and noise for every controller")
+    print(format_table(rep))
+
+
 def cmd_evaluate(args) -> int:
-    from cspr_gym.training.evaluate import evaluate, format_table, write_report
+    from cspr_gym.training.evaluate import evaluate, write_report
 
     agent = args.agent or default_agent()
     if args.write_report and args.plants != "test":
         raise ValueError("--write-report records the test-set figures; got --plants validation")
     if args.write_report and args.set:
         raise ValueError("--write-report records the agent's own env; got --set " + " ".join(args.set))
+    if args.write_report and args.controllers:
+        raise ValueError("--write-report records every controller; got --controllers " + args.controllers)
     rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot, plant_set=args.plants,
-                   env_overrides=_parse_env_sets(args.set))
+                   env_overrides=_parse_env_sets(args.set), controllers=_controllers_arg(args.controllers))
     if args.write_report:
         write_report(agent, rep)
     if args.json:
         print(json.dumps(rep, indent=2))
         return 0
-    print(f"{rep['env_id']}: residual PPO policy vs analytic baseline on {rep['episodes']} held-out "
-          f"{rep['plant_set']} plants "
-          f"(seeds {rep['plant_seeds'][0]}..{rep['plant_seeds'][-1]}), agent {agent}")
-    print(format_table(rep))
+    _print_board(rep, f"residual PPO policy (agent {agent}, base {rep['base_controller']}) and the controllers")
     if args.plot:
         print(f"plots written to {args.plot}")
+    return 0
+
+
+def _env_id(name: str) -> str:
+    import cspr_gym
+
+    by_family = {traj: env_id for env_id, traj in cspr_gym.ENV_IDS.items()}
+    if name in by_family:
+        return by_family[name]
+    if name in cspr_gym.ENV_IDS or name == cspr_gym.GENERAL_ENV_ID:
+        return name
+    raise ValueError(f"NAME must be a trajectory ({', '.join(by_family)}) or an env id "
+                     f"({', '.join([*cspr_gym.ENV_IDS, cspr_gym.GENERAL_ENV_ID])}); got {name!r}")
+
+
+def cmd_compare(args) -> int:
+    from cspr_gym.training.evaluate import compare_controllers
+
+    rep = compare_controllers(_env_id(args.name), _parse_env_sets(args.set), episodes=args.episodes, seed=args.seed,
+                              plant_set=args.plants, controllers=_controllers_arg(args.controllers),
+                              plot_dir=args.plot)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return 0
+    _print_board(rep, "the feedforward baseline and the classical controllers")
+    if args.plot:
+        print(f"plots written to {args.plot}")
+    return 0
+
+
+def cmd_tune(args) -> int:
+    from cspr_gym.control.classical import default_gains
+    from cspr_gym.training.tuning import tune
+
+    env_id = _env_id(args.name)
+    import cspr_gym
+
+    base = None
+    if args.controller == "repetitive":  # on top of the task-space PI's tuned gains
+        base = {k: v for k, v in default_gains("task_pi", cspr_gym.ENV_IDS.get(env_id, "ellipse")).items()}
+    rep = tune(args.controller, env_id, plants=args.plants, max_slack_ratio=args.max_slack_ratio, base_gains=base,
+               env_kwargs=_parse_env_sets(args.set))
+    if args.json:
+        print(json.dumps(rep, indent=2))
     return 0
 
 
@@ -198,11 +281,13 @@ def cmd_render(args) -> int:
     import cspr_gym  # noqa: F401
     from cspr_gym.plant.rendering import save_png
 
-    env = gym.make(args.env_id, render_mode="rgb_array", width=args.width, height=args.height, camera=args.camera,
-                   periods=1)
+    if args.frames < 1:
+        raise ValueError(f"--frames must be a whole number >= 1; got {args.frames}")
+    env = gym.make(_env_id(args.env_id), render_mode="rgb_array", width=args.width, height=args.height,
+                   camera=args.camera, periods=1)
     env.reset(seed=args.seed)
     n = env.unwrapped.n_steps
-    picks = set(np.linspace(0, n - 1, args.frames).astype(int)[1:])
+    picks = set(np.linspace(0, n - 1, args.frames).astype(int)[1:]) if args.frames > 1 else set()
     frames = [env.render()]
     zero = np.zeros(6, np.float32)
     for k in range(n):
@@ -220,6 +305,15 @@ def cmd_errata(args) -> int:
 
     print(json.dumps(report(), indent=2))
     return 0
+
+
+def _add_scoreboard_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--episodes", type=int, default=50, help="held-out test plants (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="which held-out test plants (default 0)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")
+    p.add_argument("--plants", choices=("test", "validation"), default="test",
+                   help="held-out plant set (default test; validation to choose between models)")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -245,11 +339,13 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--nominal", action="store_true", help="default plant parameters instead of a seeded draw")
     p.add_argument("--periods", type=int, default=3, help="periods after the transition (default 3)")
     p.add_argument("--closed-form", action="store_true", help="the paper's closed-form feedforward")
+    p.add_argument("--controllers", action="store_true",
+                   help="also run the classical controllers on each condition, through the env")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_baseline)
 
     p = sub.add_parser("train", help="train a residual PPO agent from a config (RL Zoo format)")
-    p.add_argument("config", help="YAML config, e.g. configs/combined.yaml")
+    p.add_argument("config", help="YAML config, e.g. configs/combined.yaml (with --resume: the run's, or the same)")
     p.add_argument("--timesteps", type=int, help="override n_timesteps")
     p.add_argument("--seed", type=int, help="override the config's seed")
     p.add_argument("--out", help="run folder (default runs/<env>_s<seed>_<time>)")
@@ -259,23 +355,44 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
+    p = sub.add_parser("convert-agent", help="convert an agent folder of an older cspr_gym (pickled "
+                       "normalisation) to npz with SHA-256; loads its pickle once")
+    p.add_argument("agent", help="agent folder with vecnormalize.pkl")
+    p.add_argument("--trust-pickle", action="store_true", help="required: you trust the folder's pickle")
+    p.set_defaults(func=cmd_convert_agent)
+
     p = sub.add_parser("ship", help="copy a run's best validation model into an agent folder")
     p.add_argument("run", help="run folder written by cspr train")
     p.add_argument("agent", help="agent folder to write, e.g. agents/combined")
     p.set_defaults(func=cmd_ship)
 
-    p = sub.add_parser("evaluate", help="compare an agent with the analytic baseline on held-out plants")
+    p = sub.add_parser("evaluate", help="an agent against the baseline and the classical controllers on held-out plants")
     p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
-    p.add_argument("--episodes", type=int, default=10, help="held-out test plants (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="which held-out test plants (default 0)")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")
-    p.add_argument("--plants", choices=("test", "validation"), default="test",
-                   help="held-out plant set (default test; validation to choose between models)")
+    _add_scoreboard_args(p)
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="change an env keyword from the agent's config, e.g. residual_tension_floor_N=0.1")
+    p.add_argument("--controllers", metavar="A,B", help="which to run, of feedforward, task_pi, repetitive, "
+                   "policy (default all)")
     p.add_argument("--write-report", action="store_true", help="save report.json in the agent folder")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("compare", help="the baseline and the classical controllers on held-out plants, no agent")
+    p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
+    _add_scoreboard_args(p)
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword, e.g. periods=2")
+    p.add_argument("--controllers", metavar="A,B", help="which classical controllers, of task_pi, repetitive "
+                   "(default both; the feedforward baseline always runs)")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("tune", help="choose a classical controller's gains on training plants (prints every try)")
+    p.add_argument("controller", choices=("task_pi", "repetitive"))
+    p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
+    p.add_argument("--plants", type=int, default=8, help="training plants (default 8)")
+    p.add_argument("--max-slack-ratio", type=float, default=4.0,
+                   help="most slack time allowed, as a multiple of the baseline's (default 4)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword")
+    p.add_argument("--json", action="store_true", help="also print every candidate as JSON")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("render", help="picture of an episode (baseline, headless: MUJOCO_GL=egl)")
     p.add_argument("env_id", nargs="?", default="cspr_gym/Combined-v0")
@@ -297,8 +414,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, InfeasibleTrajectoryError, FileNotFoundError, FileExistsError) as e:
+    except (ValueError, InfeasibleTrajectoryError, FileNotFoundError, FileExistsError, IsADirectoryError,
+            PermissionError, NotADirectoryError) as e:
         print(f"cspr {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OverflowError as e:
+        sets = " ".join(getattr(args, "set", None) or []) or "(none)"
+        print(f"cspr {args.command}: error: a value is too large to compute with ({e}); --set values: {sets}",
+              file=sys.stderr)
         return 2
 
 

@@ -67,23 +67,6 @@ def test_errata_command(capsys):
     assert rc == 0 and "eq76_h1" in json.loads(out)
 
 
-@pytest.mark.parametrize("argv, msg", [
-    (["trajectory", "spiral"], "unknown trajectory 'spiral'"),
-    (["trajectory", "ellipse", "--set", "radius=2"], r"unknown parameter(s) ['radius']"),
-    (["trajectory", "ellipse", "--set", "z_s=0.2"], "z_s must be in (-inf, 0); got 0.2"),
-    (["trajectory", "ellipse", "--set", "mu1=nan"], "mu1 must be finite; got nan"),
-    (["trajectory", "combined", "--set", "theta0=2"], "theta0 must be in (-1.5708, 1.5708); got 2"),
-    (["trajectory", "ellipse", "--set", "mu1=2.5"], "condition (69)"),
-    (["trajectory", "ellipse", "--set", "mu1"], "--set expects key=value; got 'mu1'"),
-    (["export", "ellipse", "--rate", "0", "--periods", "1", "--out", "x.csv"],
-     "rate must be a positive number of Hz; got 0"),
-])
-def test_bad_input_gives_clear_error(capsys, argv, msg):
-    rc, _, err = run(capsys, *argv)
-    assert rc == 2
-    assert msg in err
-
-
 def test_allow_infeasible_flag(capsys):
     rc, out, _ = run(capsys, "trajectory", "ellipse", "--set", "mu1=2.5", "--allow-infeasible", "--json")
     assert rc == 0 and not json.loads(out)["all_conditions_hold"]

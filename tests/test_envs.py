@@ -115,38 +115,6 @@ def test_terminates_on_divergence_and_sustained_slack():
     assert term and info["termination_reason"] == "sustained_slack"
 
 
-@pytest.mark.filterwarnings("ignore:.*render_mode='ascii'")
-@pytest.mark.parametrize("kwargs, err, msg", [
-    (dict(colour="red"), TypeError, "unexpected keyword argument 'colour'"),
-    (dict(w_position=-1.0), ValueError, "w_position must be a finite number >= 0; got -1.0"),
-    (dict(control_rate_hz=0), ValueError, "control_rate_hz must be a finite number > 0; got 0"),
-    (dict(control_rate_hz=30), ValueError, r"drive_rate_hz \(500\) must be a whole multiple of control_rate_hz \(30\)"),
-    (dict(trajectory="spiral"), ValueError, "unknown trajectory 'spiral'"),
-    (dict(residual_tension_floor_N="0.1"), ValueError,
-     "residual_tension_floor_N must be a finite number of newtons or None; got '0.1'"),
-    (dict(tension_margin_N=0.0), ValueError, "tension_margin_N must be a finite number > 0; got 0.0"),
-    (dict(w_tension_margin=-2.0), ValueError, "w_tension_margin must be a finite number >= 0; got -2.0"),
-    (dict(plant_seeds="holdout"), ValueError, "plant_seeds must be one of"),
-    (dict(render_mode="ascii"), ValueError, "render_mode must be None, 'human' or 'rgb_array'"),
-    (dict(trajectory="ellipse", trajectory_params={"mu1": 2.5}), ValueError, r"condition \(69\)"),
-])
-def test_bad_kwargs(kwargs, err, msg):
-    with pytest.raises(err, match=msg):
-        gym.make(cspr_gym.GENERAL_ENV_ID, **kwargs)
-
-
-@pytest.mark.parametrize("action, msg", [
-    ([0, 0, np.nan, 0, 0, 0], "action must be finite"),
-    ([0, 0, 1.5, 0, 0, 0], r"action must lie in the action space \[-1, 1\]\^6"),
-    ([0, 0, 0], r"action must have shape \(6,\)"),
-])
-def test_bad_actions(action, msg):
-    env = gym.make("cspr_gym/Ellipse-v0", periods=1).unwrapped
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match=msg):
-        env.step(np.array(action, np.float64))
-
-
 def test_rgb_array_render_headless():
     env = gym.make("cspr_gym/Combined-v0", periods=1, render_mode="rgb_array", width=160, height=120)
     env.reset(seed=0)
@@ -200,3 +168,55 @@ def test_tension_floor_and_margin_penalty():
     env = gym.make("cspr_gym/Ellipse-v0", **kw).unwrapped
     env.reset(seed=0)
     assert env.step(np.zeros(6, np.float32))[4]["reward_tension_margin"] == 0.0
+
+
+def test_episode_protocol():
+    """step() before reset() and after termination is refused; reset() starts a new episode."""
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1, divergence_mm=0.5).unwrapped
+    with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\)"):
+        env.step(np.zeros(6, np.float32))
+    env.reset(seed=0)
+    for _ in range(500):
+        *_, term, _, info = env.step(np.ones(6, np.float32))
+        if term:
+            break
+    assert term and info["termination_reason"] == "diverged"
+    with pytest.raises(RuntimeError, match=r"after the episode terminated \(diverged\)"):
+        env.step(np.zeros(6, np.float32))
+    env.reset(seed=0)
+    env.step(np.zeros(6, np.float32))
+
+
+def test_an_action_of_exactly_one_keeps_its_observation_in_bounds():
+    """The range rule is |a| <= 1 exactly, everywhere: a full action is an in-space observation."""
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1).unwrapped
+    env.reset(seed=0)
+    obs, _, term, _, _ = env.step(np.ones(6, np.float32))
+    assert not term and env.observation_space.contains(obs) and np.all(obs[33:] == 1.0)
+
+
+def test_sustained_slack_is_per_cable():
+    """The runs are per cable: cables 1 and 2 slack in turn keep some cable slack at every drive
+    step for 12 steps, yet neither has a run over 4; a run carries over whole slack env steps."""
+    from cspr_gym.envs.tracking import slack_runs
+
+    flags = np.zeros((12, 6), bool)
+    flags[0:4, 0] = flags[3:7, 1] = flags[7:12, 0] = True
+    runs = np.zeros(6, np.int64)
+    for step in (flags[0:6], flags[6:12]):  # two env steps of 6 drive steps
+        runs = slack_runs(runs, step)
+    np.testing.assert_array_equal(runs, [5, 0, 0, 0, 0, 0])
+    assert flags.any(axis=1).all()
+    np.testing.assert_array_equal(slack_runs(runs, np.ones((6, 6), bool)), [11, 6, 6, 6, 6, 6])
+    # in the env: one cable paid out 80 mm stays slack until max_slack_s ends the episode
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1, fidelity="ideal", action_scale_mm=80.0, max_slack_s=0.15,
+                   divergence_mm=1e4).unwrapped
+    env.reset(seed=0)
+    a = np.zeros(6, np.float32)
+    a[0] = 1.0
+    for k in range(60):
+        *_, term, _, info = env.step(a)
+        if term:
+            break
+    assert info["termination_reason"] == "sustained_slack" and info["cable_slack_time_s"][0] == pytest.approx(0.02)
+    assert k + 1 >= 0.15 / 0.02

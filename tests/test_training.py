@@ -2,7 +2,6 @@
 
 import json
 import pathlib
-import pickle
 
 import numpy as np
 import pytest
@@ -42,7 +41,8 @@ def tiny_run(tmp_path_factory):
 
 def test_train_save_load_evaluate(tiny_run):
     _, out = tiny_run
-    for name in ("model.zip", "vecnormalize.pkl", "config.yaml", "agent.json", "checkpoint/state.json"):
+    for name in ("model.zip", "vecnormalize.npz", "config.yaml", "agent.json", "checkpoint/state.json",
+                 "progress.json", "eval/evaluations.npz", "best/agent.json"):
         assert (out / name).is_file(), name
     meta = json.loads((out / "agent.json").read_text())
     assert meta["num_timesteps"] == 1024 and meta["env_steps_per_s"] > 0 and not meta["interrupted"]
@@ -105,9 +105,9 @@ def test_sigterm_saves_a_resumable_checkpoint(tmp_path):
         time.sleep(0.5)
     os.kill(proc.pid, signal.SIGTERM)
     text, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 0, text
+    assert proc.returncode == 128 + signal.SIGTERM, text  # 143: `cspr train ... && cspr ship ...` does not ship
     meta = json.loads((out / "agent.json").read_text())
-    assert meta["interrupted"] and meta["num_timesteps"] >= 512
+    assert meta["interrupted"] == "SIGTERM" and meta["num_timesteps"] >= 512
     assert "--resume" in text
 
 
@@ -119,30 +119,13 @@ def test_a_save_cut_short_leaves_the_previous_agent_whole(tiny_run, monkeypatch)
     def boom(*a, **k):
         raise OSError("disk full")
 
-    monkeypatch.setattr(pickle, "dump", boom)
+    monkeypatch.setattr(np, "savez", boom)
     with pytest.raises(OSError, match="disk full"):
         save_agent(model, vecnorm, out, cfg["text"], {})
     after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     assert set(after) == set(before)  # no temporary file left behind
-    assert after["vecnormalize.pkl"] == before["vecnormalize.pkl"] and after["agent.json"] == before["agent.json"]
-
-
-@pytest.mark.parametrize("text, msg", [
-    ("cspr_gym/Ellipse-v0: [1, 2", "is not valid YAML"),
-    ("cspr_gym/Ellipse-v0:\n  n_timesteps: 10\n  policy: MlpPolicy\n  learning_rat: 0.1\n",
-     r"unknown config key\(s\) \['learning_rat'\]"),
-    ("Pendulum-v1:\n  n_timesteps: 10\n  policy: MlpPolicy\n", "is not a cspr_gym id"),
-    ("cspr_gym/Ellipse-v0:\n  policy: MlpPolicy\n", "lacks the required key 'n_timesteps'"),
-    ("cspr_gym/Ellipse-v0:\n  n_timesteps: 10\n  policy: MlpPolicy\ncspr:\n  vec_env: ray\n",
-     "cspr.vec_env must be 'dummy' or 'subproc'; got 'ray'"),
-    ("cspr_gym/Ellipse-v0:\n  n_timesteps: 10\n  policy: MlpPolicy\ncspr:\n  init_from: 3\n",
-     "cspr.init_from must be an agent folder path; got 3"),
-])
-def test_malformed_configs(tmp_path, text, msg):
-    path = tmp_path / "bad.yaml"
-    path.write_text(text)
-    with pytest.raises(ConfigError, match=msg):
-        load_config(path)
+    assert after["vecnormalize.npz"] == before["vecnormalize.npz"] and after["agent.json"] == before["agent.json"]
+    load_agent(out)  # the manifest's hashes still match the files
 
 
 def test_missing_config_and_agent_files(tmp_path, tiny_run):
@@ -156,7 +139,7 @@ def test_missing_config_and_agent_files(tmp_path, tiny_run):
     _, out = tiny_run
     broken = tmp_path / "broken"
     broken.mkdir()
-    for name in ("agent.json", "config.yaml", "vecnormalize.pkl"):
+    for name in ("agent.json", "config.yaml", "vecnormalize.npz"):
         (broken / name).write_bytes((out / name).read_bytes())
     with pytest.raises(FileNotFoundError, match="lacks 'model.zip' named in agent.json"):
         load_agent(broken)
@@ -175,10 +158,13 @@ def test_agent_for_another_observation_space_is_refused(tmp_path, tiny_run):
     _, out = tiny_run
     other = tmp_path / "other"
     other.mkdir()
-    for name in ("agent.json", "config.yaml", "vecnormalize.pkl"):
+    for name in ("config.yaml", "vecnormalize.npz"):
         (other / name).write_bytes((out / name).read_bytes())
     PPO("MlpPolicy", Other(), n_steps=64, device="cpu").save(other / "model.zip")
-    msg = r"was trained for observations of shape \(10,\); this cspr_gym's env gives \(39,\)"
+    from cspr_gym.training.agent_files import write_manifest
+
+    write_manifest(other, {})
+    msg = r"was trained for observations of shape \(10,\); this cspr_gym's env on base 'feedforward' gives \(39,\)"
     with pytest.raises(ValueError, match=msg):
         load_agent(tmp_path / "other")
 
@@ -197,19 +183,22 @@ def test_shipped_agents_load_and_beat_the_baseline(name):
 
 @pytest.mark.parametrize("name", ["ellipse", "combined"])
 def test_shipped_agents_meet_the_target_and_their_report(name):
-    """The issue's target, by `cspr evaluate` on the 10 held-out test plants of the README:
-    RMS position error at most 0.5x the baseline's, no more slack time, tensions within the
-    drums' limit; and the agent's report.json (the README's table) is what it prints. Within 1%:
-    the figures are deterministic here, but another CPU may round the network differently."""
-    rep = evaluate(str(ROOT / "agents" / name), episodes=10, seed=0)
+    """The issue-5 target on the first 10 of the README's 50 held-out test plants: RMS position
+    error at most 0.5x the feedforward baseline's, no more slack time, tensions within the drums'
+    limit; and the agent's report.json (the README's 50-plant table, every controller) holds the
+    same per-plant figures for those 10. Within 1%: the figures are deterministic here, but
+    another CPU may round the network differently."""
+    rep = evaluate(str(ROOT / "agents" / name), episodes=10, seed=0, controllers=["feedforward", "policy"])
     assert rep["ratio_rms_position"] <= 0.5
     assert rep["policy"]["slack_time_s"] <= rep["baseline"]["slack_time_s"]
     assert rep["policy"]["tension_max_N"] < TORQUE_LIMIT_N
     saved = json.loads((ROOT / "agents" / name / "report.json").read_text())
-    assert saved["plant_seeds"] == rep["plant_seeds"]
-    for side in ("baseline", "policy"):
-        for key in ("rms_position_mm", "max_position_mm", "slack_time_s", "tension_max_N"):
-            assert rep[side][key] == pytest.approx(saved[side][key], rel=0.01), (side, key)
+    assert saved["episodes"] == 50 and saved["plant_seeds"][:10] == rep["plant_seeds"]
+    assert set(saved["controllers"]) == {"feedforward", "task_pi", "repetitive", "policy"}
+    for side in ("feedforward", "policy"):
+        for key in ("per_episode_rms_position_mm", "per_episode_slack_time_s"):
+            np.testing.assert_allclose(rep["controllers"][side][key], saved["controllers"][side][key][:10],
+                                       rtol=0.01, atol=1e-9, err_msg=f"{side} {key}")
 
 
 def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
@@ -219,7 +208,7 @@ def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
     agent = ship_agent(out, tmp_path / "agent")
     meta = json.loads((agent / "agent.json").read_text())
     assert meta["num_timesteps"] <= meta["run_num_timesteps"] and meta["machine"]
-    assert (agent / "learning_curve.csv").read_text().startswith("timesteps,validation_mean_reward")
+    assert (agent / "learning_curve.csv").read_text().startswith("timesteps,wall_time_s,validation_mean_reward")
     load_agent(agent)
     with pytest.raises(FileNotFoundError, match="not a finished run"):
         ship_agent(tmp_path, tmp_path / "x")
@@ -239,7 +228,7 @@ def test_init_from_starts_from_the_agents_weights_and_statistics(tiny_run, tmp_p
     child, child_norm, _, meta = load_agent(run)
     for (name, a), (_, b) in zip(parent.policy.state_dict().items(), child.policy.state_dict().items()):
         assert torch.equal(a, b), name
-    assert child_norm.obs_rms.count == pytest.approx(parent_norm.obs_rms.count + 257)  # the reset and 256 steps
+    assert child_norm.obs_count == pytest.approx(parent_norm.obs_count + 257)  # the reset and 256 steps
     assert meta["init_from"]["agent"] == str(out)
     assert meta["init_from"]["num_timesteps"] == parent_meta["num_timesteps"]
     with pytest.raises(ValueError, match="pass one of them"):

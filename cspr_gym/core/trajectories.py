@@ -15,7 +15,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from cspr_gym.core.errors import check_finite, check_range
+from cspr_gym.core.errors import check_finite, check_int, check_range
 from cspr_gym.core.orientation import tilt_torsion_quaternion, tilt_torsion_rates
 from cspr_gym.core.robot import Robot
 
@@ -328,6 +328,10 @@ def make_trajectory(name: str, **params) -> Trajectory:
         raise ValueError(
             f"unknown parameter(s) {sorted(unknown)} for trajectory {name!r}; "
             f"allowed: {sorted(fields)} and robot parameters {list(ROBOT_KEYS)}")
+    text_fields = {f.name for f in dataclasses.fields(cls) if isinstance(f.default, str)}
+    for key, value in params.items():
+        if key not in text_fields:
+            check_range(key, value)
     robot_changes = {k: params.pop(k) for k in ROBOT_KEYS if k in params}
     robot = cls().robot if not robot_changes else cls().robot.with_changes(**robot_changes)
     return cls(robot=robot, **params)
@@ -357,8 +361,7 @@ class TransitionFromRest:
     n_periods: int = 4
 
     def __post_init__(self):
-        if not isinstance(self.n_periods, (int, np.integer)) or self.n_periods < 0:
-            raise ValueError(f"transition n_periods must be a whole number >= 0; got {self.n_periods!r}")
+        check_int("transition periods", self.n_periods, low=0)
 
     @property
     def duration(self) -> float:

@@ -17,6 +17,8 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from cspr_gym.control.baseline import baseline_setpoints, reference_table
+from cspr_gym.control.classical import CONTROLLERS, ControlContext, default_gains, make_controller
+from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range
 from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.plant.config import PlantConfig, randomize
@@ -42,6 +44,16 @@ OBSERVATION_LAYOUT = (
 )
 OBS_DIM = sum(n for _, n, _, _, _ in OBSERVATION_LAYOUT)
 OBS_BOUND = np.concatenate([np.full(n, b) for _, n, _, b, _ in OBSERVATION_LAYOUT]).astype(np.float32)
+# appended to the observation when a classical controller is the base (base_controller != "feedforward")
+BASE_CORRECTION_ENTRY = ("base_correction", 6, "-", 1.0,
+                         "the base controller's correction for this step, in action units (x action_scale_mm)")
+BASE_CONTROLLERS = ("feedforward",) + tuple(CONTROLLERS)
+
+
+def observation_layout(base_controller: str = "feedforward") -> tuple:
+    """The observation's entries for an env on this base: OBSERVATION_LAYOUT, plus the base's
+    correction for a classical base (so the observation of "feedforward" envs never changes)."""
+    return OBSERVATION_LAYOUT if base_controller == "feedforward" else OBSERVATION_LAYOUT + (BASE_CORRECTION_ENTRY,)
 
 
 @numba.njit(nogil=True, cache=True)
@@ -81,14 +93,11 @@ def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, ph
     return 1000.0 * math.sqrt(e2), math.degrees(s * scale)
 
 
-def _positive(name, v, allow_zero=False):
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number; got {v!r}") from None
-    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
-        raise ValueError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0; got {v!r}")
-    return x
+def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
+    """Each cable's run of consecutive slack drive steps after a step's (n, 6) slack flags: the run
+    goes on where the cable was slack all step long, else it is the slack steps at the step's end."""
+    whole = cable_slack.all(axis=0)
+    return np.where(whole, runs + len(cable_slack), np.argmin(cable_slack[::-1], axis=0))
 
 
 class CsprTrackingEnv(gym.Env, EzPickle):
@@ -119,7 +128,13 @@ class CsprTrackingEnv(gym.Env, EzPickle):
       divergence_mm [250]: terminate past this position error; max_slack_s [0.5]: terminate
         after a cable stays slack this long; closed_form [False]: the paper's closed-form
         feedforward on the periodic phase; allow_infeasible [False];
-      render_mode [None]: "rgb_array" or "human"; width [640], height [480], camera ["oblique"].
+      render_mode [None]: "rgb_array" or "human"; width [640], height [480], camera ["oblique"];
+      base_controller ["feedforward"]: what the policy's action is added to: "feedforward" (the
+        analytic baseline alone), "task_pi" or "repetitive" (cspr_gym.control.classical, acting
+        on the same observation); the drives get the sum, clipped to [-1, 1] x action_scale_mm,
+        and the observation gains the base's correction (BASE_CORRECTION_ENTRY);
+      base_controller_kwargs [None]: the base's gains (default: cspr_gym.control.classical's
+        tuned defaults for this trajectory).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -137,38 +152,63 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  closed_form: bool = False, allow_infeasible: bool = False, render_mode: str | None = None,
                  width: int = 640, height: int = 480, camera: str = "oblique",
                  residual_tension_floor_N: float | None = None, w_tension_margin: float = 0.0,
-                 tension_margin_N: float = 0.1):
+                 tension_margin_N: float = 0.1, base_controller: str = "feedforward",
+                 base_controller_kwargs: dict | None = None):
         EzPickle.__init__(self, trajectory, trajectory_params, fidelity, elasticity, pulleys, spools, randomize,
                           plant_seeds, control_rate_hz, drive_rate_hz, transition_periods, periods,
                           action_scale_mm, kp, kd, w_position, w_orientation, w_action_rate, w_slack,
                           position_scale_mm, orientation_scale_deg, position_noise_mm, orientation_noise_deg,
                           velocity_noise, length_noise_mm, divergence_mm, max_slack_s, closed_form,
                           allow_infeasible, render_mode, width, height, camera, residual_tension_floor_N,
-                          w_tension_margin, tension_margin_N)
-        if trajectory not in FAMILIES:
-            raise ValueError(f"unknown trajectory {trajectory!r}; choose one of {sorted(FAMILIES)}")
+                          w_tension_margin, tension_margin_N, base_controller, base_controller_kwargs)
+        if base_controller not in BASE_CONTROLLERS:
+            raise ValueError(f"unknown base_controller {base_controller!r}; choose one of {list(BASE_CONTROLLERS)}")
+        if base_controller_kwargs is not None and not isinstance(base_controller_kwargs, dict):
+            raise ValueError(f"base_controller_kwargs must be a dict of gains or None; got {base_controller_kwargs!r}")
+        if base_controller == "feedforward" and base_controller_kwargs:
+            raise ValueError(f"base_controller 'feedforward' takes no gains; got base_controller_kwargs="
+                             f"{base_controller_kwargs!r}")
+        check_choice("trajectory", trajectory, sorted(FAMILIES))
         if render_mode not in (None, "human", "rgb_array"):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array'; got {render_mode!r}")
+        check_choice("fidelity", fidelity, ("ideal", "realistic"))
+        for name, flag in (("elasticity", elasticity), ("pulleys", pulleys), ("spools", spools),
+                           ("randomize", randomize), ("closed_form", closed_form),
+                           ("allow_infeasible", allow_infeasible)):
+            check_bool(name, flag)
+        if trajectory_params is not None and not isinstance(trajectory_params, dict):
+            raise ValueError(f"trajectory_params must be a dict of design/robot parameters or None; "
+                             f"got {trajectory_params!r}")
         for name, w in (("w_position", w_position), ("w_orientation", w_orientation),
                         ("w_action_rate", w_action_rate), ("w_slack", w_slack),
-                        ("w_tension_margin", w_tension_margin)):
-            _positive(name, w, allow_zero=True)
-        for name, v in (("position_noise_mm", position_noise_mm), ("orientation_noise_deg", orientation_noise_deg),
-                        ("velocity_noise", velocity_noise), ("length_noise_mm", length_noise_mm),
-                        ("action_scale_mm", action_scale_mm)):
-            _positive(name, v, allow_zero=True)
-        self.dt = 1.0 / _positive("control_rate_hz", control_rate_hz)
-        drive_dt = 1.0 / _positive("drive_rate_hz", drive_rate_hz)
+                        ("w_tension_margin", w_tension_margin), ("position_noise_mm", position_noise_mm),
+                        ("orientation_noise_deg", orientation_noise_deg), ("velocity_noise", velocity_noise),
+                        ("length_noise_mm", length_noise_mm)):
+            check_range(name, w, low=0.0)
+        check_range("action_scale_mm", action_scale_mm, low=0.0, low_open=True)
+        check_range("kp", kp, low=0.0)
+        check_range("kd", kd, low=0.0)
+        check_int("width", width, low=1)
+        check_int("height", height, low=1)
+        if not isinstance(camera, str):
+            raise ValueError(f"camera must be a camera name; got {camera!r}")
+        self.dt = 1.0 / check_range("control_rate_hz", control_rate_hz, low=0.0, low_open=True)
+        drive_dt = 1.0 / check_range("drive_rate_hz", drive_rate_hz, low=0.0, low_open=True)
         ratio = self.dt / drive_dt
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"drive_rate_hz ({drive_rate_hz:g}) must be a whole multiple of control_rate_hz "
                              f"({control_rate_hz:g})")
         self.drive_steps = int(round(ratio))
-        if int(periods) != periods or periods < 1:
-            raise ValueError(f"periods must be a whole number >= 1; got {periods!r}")
-        if isinstance(plant_seeds, str) and plant_seeds not in PLANT_SEED_SETS:
-            raise ValueError(f"plant_seeds must be one of {list(PLANT_SEED_SETS)} or a list of seeds; "
-                             f"got {plant_seeds!r}")
+        check_int("periods", periods, low=1)
+        check_int("transition_periods", transition_periods, low=0)
+        if isinstance(plant_seeds, str):
+            check_choice("plant_seeds", plant_seeds, list(PLANT_SEED_SETS))
+        else:
+            if not isinstance(plant_seeds, (list, tuple)) or not plant_seeds:
+                raise ValueError(f"plant_seeds must be one of {list(PLANT_SEED_SETS)} or a non-empty list of "
+                                 f"seeds; got {plant_seeds!r}")
+            for s in plant_seeds:
+                check_int("plant_seeds entry", s, low=0)
         self.reference = TransitionFromRest(make_trajectory(trajectory, **(trajectory_params or {})),
                                             n_periods=transition_periods)
         assert_feasible(self.reference, allow_infeasible=allow_infeasible)
@@ -178,10 +218,17 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             self.base_config = PlantConfig(fidelity=fidelity, elasticity=bool(elasticity), pulleys=bool(pulleys),
                                            spools=bool(spools))
         self.randomize = bool(randomize) and fidelity != "ideal"
+        if not self.randomize and plant_seeds != "train":
+            raise ValueError(f"plant_seeds={plant_seeds!r} picks randomised plants, but this env's plant is fixed "
+                             f"({'fidelity ideal' if fidelity == 'ideal' else 'randomize False'}): leave plant_seeds "
+                             "out")
         self.plant_seeds = plant_seeds
         self.plant = CablePlant(self.reference.robot, self.base_config, control_dt=drive_dt)
         self.model = self.plant.model
         self.data = self.plant.data
+        cameras = [self.model.camera(i).name for i in range(self.model.ncam)]
+        if camera not in cameras:
+            raise ValueError(f"camera must be one of the model's cameras {cameras}; got {camera!r}")
         traj = self.reference.trajectory
         self.n_steps = int(round((self.reference.duration + periods * traj.period) / self.dt))
         n_drive = self.n_steps * self.drive_steps
@@ -202,15 +249,27 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._dr = np.zeros((self.drive_steps, 6))
         self.weights = dict(position=w_position, orientation=w_orientation, action_rate=w_action_rate,
                             slack=w_slack, tension_margin=w_tension_margin)
-        self.tension_margin = _positive("tension_margin_N", tension_margin_N)
-        self.position_scale = _positive("position_scale_mm", position_scale_mm)
-        self.orientation_scale = _positive("orientation_scale_deg", orientation_scale_deg)
+        self.tension_margin = check_range("tension_margin_N", tension_margin_N, low=0.0, low_open=True)
+        self.position_scale = check_range("position_scale_mm", position_scale_mm, low=0.0, low_open=True)
+        self.orientation_scale = check_range("orientation_scale_deg", orientation_scale_deg, low=0.0, low_open=True)
         self._noise_scale = np.repeat([position_noise_mm / 1000.0, math.radians(orientation_noise_deg), velocity_noise,
                                        velocity_noise, length_noise_mm / 1000.0], [3, 3, 3, 3, 6])
-        self.divergence_mm = _positive("divergence_mm", divergence_mm)
-        self.max_slack_steps = int(math.ceil(_positive("max_slack_s", max_slack_s) / drive_dt))
+        self.divergence_mm = check_range("divergence_mm", divergence_mm, low=0.0, low_open=True)
+        self.max_slack_steps = int(math.ceil(check_range("max_slack_s", max_slack_s, low=0.0, low_open=True)
+                                             / drive_dt - 1e-9))
+        self.base_controller_name = base_controller
+        self.base = None
+        if base_controller != "feedforward":
+            gains = {**default_gains(base_controller, trajectory), **(base_controller_kwargs or {})}
+            self.base = make_controller(base_controller, self.control_context(), **gains)
+        self.observation_layout = observation_layout(base_controller)
+        self.obs_dim = sum(n for _, n, _, _, _ in self.observation_layout)
+        self.obs_bound = np.concatenate([np.full(n, b) for _, n, _, b, _ in self.observation_layout]
+                                        ).astype(np.float32)
+        self._base_action = np.zeros(6)
+        self._prev_applied = np.zeros(6)
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
+        self.observation_space = spaces.Box(-self.obs_bound, self.obs_bound, (self.obs_dim,), np.float32)
         self.metadata = {**self.metadata, "render_fps": int(round(control_rate_hz))}
         self.render_mode = render_mode
         self._render_args = (width, height, camera)
@@ -218,8 +277,18 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._viewer = None
         self._k = 0
         self._prev_action = np.zeros(6)
-        self._slack_run = 0
+        self._slack_run = np.zeros(6, np.int64)
+        self._episode_over = "before reset()"
         self.plant_seed = None
+
+    def control_context(self) -> ControlContext:
+        """What a classical controller of this env may know besides the observation."""
+        k = np.arange(self.n_steps + 1) * self.drive_steps
+        t = self.table
+        return ControlContext(robot=self.reference.robot, p_ref=t.p[k], Q_ref=t.Q[k], phase=t.phase[k],
+                              periodic=t.t[k] >= self.reference.duration, dt=self.dt,
+                              period_s=self.reference.trajectory.period, action_scale_m=self.action_scale,
+                              drive_kp=self.setpoints.kp)
 
     # ------------------------------------------------------------------ gym API
 
@@ -233,10 +302,17 @@ class CsprTrackingEnv(gym.Env, EzPickle):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict or None; got {options!r}")
         options = options or {}
         unknown = set(options) - {"plant_seed"}
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: ['plant_seed']")
+        if "plant_seed" in options:
+            check_int("reset option plant_seed", options["plant_seed"], low=0)
+            if not self.randomize:
+                raise ValueError(f"reset option plant_seed={options['plant_seed']!r} picks a randomised plant, but "
+                                 "this env's plant is fixed (randomize False or fidelity ideal)")
         if self.randomize:
             self.plant_seed = int(options["plant_seed"]) if "plant_seed" in options else self._draw_seed()
             self.plant.set_config(randomize(self.base_config, self.plant_seed))
@@ -247,24 +323,32 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                          nominal_EA=self.base_config.nominal_EA)
         self._k = 0
         self._prev_action = np.zeros(6)
-        self._slack_run = 0
+        self._prev_applied = np.zeros(6)
+        self._slack_run = np.zeros(6, np.int64)
+        self._episode_over = None
+        if self.base is not None:
+            self.base.reset()
         obs = self._observation()
         return obs, {"plant_seed": self.plant_seed}
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (6,):
-            raise ValueError(f"action must have shape (6,); got {np.shape(action)}")
-        if not (np.abs(a) <= 1.0 + 1e-6).all():  # also False for NaN
-            if not np.isfinite(a).all():
-                raise ValueError(f"action must be finite; got {a.tolist()}")
+        if self._episode_over is not None:
+            raise RuntimeError(f"step() called {self._episode_over}; call reset()")
+        arr = np.asarray(action)
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(f"action must be real numbers (float or int); got {action!r} of dtype {arr.dtype}")
+        if arr.shape != (6,):
+            raise ValueError(f"action must have shape (6,); got {arr.shape}")
+        a = arr.astype(np.float64)
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite; got {a.tolist()}")
+        if not (np.abs(a) <= 1.0).all():
             raise ValueError(f"action must lie in the action space [-1, 1]^6; got {a.tolist()}")
-        if self._k >= self.n_steps:
-            raise RuntimeError("step() called after the episode ended; call reset()")
         sp, n = self.setpoints, self.drive_steps
         i0 = self._k * n
-        prev = self._prev_action * self.action_scale
-        corr = a * self.action_scale
+        applied = a if self.base is None else np.clip(self._base_action + a, -1.0, 1.0)
+        prev = self._prev_applied * self.action_scale
+        corr = applied * self.action_scale
         if corr.any() or prev.any():  # the correction, ramped from the previous one over the step
             dl, dr = self._dl, self._dr
             np.multiply(self._ramp, corr - prev, out=dl)
@@ -275,13 +359,13 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         res = self.plant.servo_unchecked(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp, sp.kd,
                                          dl, dr, self.residual_floor)
         self._k += 1
-        slack = res.slack
-        slack_steps = int(slack.sum())
-        trailing = n if slack_steps == n else int(np.argmin(slack[::-1]))  # slack drive steps at the end
-        self._slack_run = self._slack_run + n if trailing == n else trailing
+        slack_steps = int(res.slack.sum())
+        cable = res.cable_slack
+        self._slack_run = slack_runs(self._slack_run, cable)
         da = a - self._prev_action
         action_rate = float(da @ da)
         self._prev_action = a
+        self._prev_applied = applied
         obs, p_err_mm, o_err_deg = self._observe()
         terms = {
             "reward_position": self.weights["position"] * math.exp(-(p_err_mm / self.position_scale) ** 2),
@@ -295,20 +379,25 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         reason = None
         if not np.isfinite(obs).all() or not np.isfinite(p_err_mm):
             reason = "nan"
-        elif p_err_mm > self.divergence_mm or not (np.abs(obs) <= OBS_BOUND).all():
+        elif p_err_mm > self.divergence_mm or not (np.abs(obs) <= self.obs_bound).all():
             reason = "diverged"
-            obs = np.clip(obs, -OBS_BOUND, OBS_BOUND)
-        elif self._slack_run >= self.max_slack_steps:
+            obs = np.clip(obs, -self.obs_bound, self.obs_bound)
+        elif self._slack_run.max() >= self.max_slack_steps:
             reason = "sustained_slack"
         terminated = reason is not None
         if terminated and reason == "nan":
-            obs = np.zeros(OBS_DIM, np.float32)
+            obs = np.zeros(self.obs_dim, np.float32)
             reward = -1.0
         truncated = (not terminated) and self._k >= self.n_steps
+        if terminated:
+            self._episode_over = f"after the episode terminated ({reason})"
+        elif truncated:
+            self._episode_over = "after the episode ended (truncated at its last period)"
         info = {**terms, "position_error_mm": p_err_mm, "orientation_error_deg": o_err_deg,
                 "tension_min_N": float(res.tension.min()), "tension_max_N": float(res.tension.max()),
                 "tension_N": res.tension[-1].copy(),
                 "slack_time_s": slack_steps * self.plant.control_dt,
+                "cable_slack_time_s": cable.sum(axis=0) * self.plant.control_dt,
                 "saturated_time_s": int(res.saturated.sum()) * self.plant.control_dt,
                 "residual_limited_time_s": int(res.residual_limited.sum()) * self.plant.control_dt,
                 "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
@@ -330,6 +419,9 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                                          self._ref_p[k], self._ref_quat[k], self._ref_v[k], self._ref_omega[k],
                                          self._ref_phase[k], self._ref_blend[k], self._ref_ff[k], length,
                                          self._ref_len[k], self._prev_action, noise)
+        if self.base is not None:  # the base acts on what the policy sees, noise included
+            self._base_action = self.base(obs)
+            obs = np.concatenate([obs, self._base_action.astype(np.float32)])
         return obs, p_err, o_err
 
     # ------------------------------------------------------------------ rendering

@@ -30,6 +30,7 @@ from cspr_gym.plant.mjcf import DRUM_RAIL, FREE_LENGTH_OFFSET, pulley_local, rob
 class ServoResult:
     tension: np.ndarray  # (n, 6) actual tensions after each control step [N]
     slack: np.ndarray  # (n,) any cable slack
+    cable_slack: np.ndarray  # (n, 6) each cable slack
     saturated: np.ndarray  # (n,) any drum torque-limited
     command: np.ndarray  # (n, 6) drive outputs u [N]
     pose: np.ndarray  # (n, 7) platform position and quaternion [w, x, y, z] after each step
@@ -43,8 +44,8 @@ def residual_floor(name: str, value) -> float:
     """A residual tension floor [N] as the servo kernel takes it: None is -inf (no floor)."""
     if value is None:
         return -math.inf
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number of newtons or None; got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite number of newtons >= 0 or None; got {value!r}")
     return float(value)
 
 
@@ -288,7 +289,7 @@ class CablePlant:
         n = ff.shape[0]
         buf = self._buffers.get(n)
         if buf is None:
-            buf = self._buffers[n] = (np.empty((n, 6)), np.empty((n, 3)), np.empty((n, 6)), np.empty((n, 7)),
+            buf = self._buffers[n] = (np.empty((n, 6)), np.empty((n, 9)), np.empty((n, 6)), np.empty((n, 7)),
                                       np.zeros((n, 6)))
         out_t, out_f, out_u, out_p, zeros = buf
         dl = zeros if length_residual is None else length_residual
@@ -298,7 +299,8 @@ class CablePlant:
                         d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a, self._q_state,
                         self._swivel, ff, length_ref, rate_ref, dl, dr, float(residual_floor_N), kp, kd,
                         out_t, out_f, out_u, out_p)
-        return ServoResult(tension=out_t, slack=out_f[:, 0] > 0, saturated=out_f[:, 1] > 0, command=out_u,
+        return ServoResult(tension=out_t, slack=out_f[:, 0] > 0, cable_slack=out_f[:, 3:] > 0,
+                           saturated=out_f[:, 1] > 0, command=out_u,
                            pose=out_p, residual_limited=out_f[:, 2] > 0)
 
     def step(self, command) -> ServoResult:

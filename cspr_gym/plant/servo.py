@@ -109,8 +109,8 @@ def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biaspr
               out_command, out_pose):
     """n = len(ff) control steps. dl, dr (n, 6): residual length correction and its rate;
     u_floor: residual tension floor (-inf: none). out_tension (n, 6): tensions after each step;
-    out_flags (n, 3): any cable slack, any drum torque-limited, any residual limited by the
-    floor; out_command (n, 6): the drive commands u;
+    out_flags (n, 9): any cable slack, any drum torque-limited, any residual limited by the
+    floor, then each cable slack; out_command (n, 6): the drive commands u;
     out_pose (n, 7): platform position and quaternion after each step."""
     n = ff.shape[0]
     nsub = idx[I_NSUB]
@@ -159,10 +159,9 @@ def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biaspr
             f = act_force[idx[I_CABLE_ACT + j]]
             t = f if ideal else -f
             out_tension[k, j] = t + 0.0
-            if ideal:
-                if out_command[k, j] <= 0.0:
-                    slack = True
-            elif t <= 1e-6:
+            cable_slack = out_command[k, j] <= 0.0 if ideal else t <= 1e-6
+            out_flags[k, 3 + j] = 1.0 if cable_slack else 0.0
+            if cable_slack:
                 slack = True
         out_flags[k, 0] = 1.0 if slack else 0.0
         out_flags[k, 1] = 1.0 if sat else 0.0

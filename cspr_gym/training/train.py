@@ -1,55 +1,65 @@
-"""`cspr train`: Stable-Baselines3 PPO on the residual tracking env, resumable and atomic.
+"""`cspr train`: Stable-Baselines3 PPO on the residual tracking env, resumable through any kill.
 
-Reads like the method: make the vectorised, normalised env; make PPO from the config; learn
-with a validation EvalCallback (held-out plant seeds), an atomic checkpoint callback, a
-progress bar and TensorBoard; on Ctrl-C save a resumable checkpoint; finally write the agent.
+Reads like the method: validate the whole config; make the vectorised, normalised env; make PPO
+from the config (or load it from the run's checkpoint); learn with a validation callback on
+held-out plants, a checkpoint callback and a progress clock; on Ctrl-C or SIGTERM save a
+resumable checkpoint; finally write the agent.
 
-Agent folder (written by `save_agent`, manifest `agent.json` last):
-    model.zip  vecnormalize.pkl  config.yaml  agent.json  (+ report.json from `cspr evaluate`)
-Run folder: the agent files, checkpoint/ (resumable: state.json names the newest complete
-model/normalisation pair), best/ (the best validation model), tb/ (TensorBoard).
+Run folder:
+    config.yaml             the config, as given
+    progress.json           steps and active wall time over every segment (rewritten each rollout)
+    checkpoint/             state.json naming the newest complete model/normalisation pair
+    eval/evaluations.npz    every validation evaluation of every segment (steps, wall time,
+                            rewards, lengths, RMS position error, its ratio to the baseline's)
+    best/                   the best validation model of the whole run (an agent folder)
+    tb/                     TensorBoard logs
+    agent files             the last model (model.zip, vecnormalize.npz, agent.json)
+A SIGKILL at any moment loses at most the steps since the last checkpoint; resuming continues
+from it with the evaluations, the best model and the wall time of every earlier segment.
 """
 
 from __future__ import annotations
 
-import io
 import json
+import math
 import os
 import pathlib
-import pickle
 import platform
+import shutil
 import signal
 import time
 
 import numpy as np
 
 from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.errors import check_int
+from cspr_gym.training.agent_files import (
+    AGENT_FILES,
+    MANIFEST,
+    NormStats,
+    atomic_json,
+    load_model,
+    read_manifest,
+    save_agent,
+    save_model,
+    write_manifest,
+)
 from cspr_gym.training.config import load_config
 
-MANIFEST = "agent.json"
-
-
-def _atomic_model(model, path: pathlib.Path) -> None:
-    buf = io.BytesIO()
-    model.save(buf)
-    atomic_write(str(path), lambda f: f.write(buf.getvalue()), binary=True)
-
-
-def _atomic_pickle(obj, path: pathlib.Path) -> None:
-    atomic_write(str(path), lambda f: pickle.dump(obj, f), binary=True)
-
-
-def _atomic_json(obj, path: pathlib.Path) -> None:
-    atomic_write(str(path), lambda f: json.dump(obj, f, indent=2))
+PROGRESS = "progress.json"
+EVALUATIONS = ("eval", "evaluations.npz")
+VALIDATION_NOISE_SEED = 10_000  # the validation episodes' seed offset: the same plants at every evaluation
 
 
 def machine() -> str:
+    """The machine a run was made on, for its record."""
     return f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, " \
            f"Python {platform.python_version()}"
 
 
 def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str = "dummy",
              plant_seeds: str = "train"):
+    """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -59,67 +69,158 @@ def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str
     return make_vec_env(f"cspr_gym:{env_id}", n_envs=n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=cls)
 
 
-def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int) -> None:
+def observation_space_for(zoo: dict):
+    """The observation and action spaces of the env a config trains on."""
+    import gymnasium as gym
+
+    from cspr_gym.envs.tracking import observation_layout
+
+    base = (zoo.get("env_kwargs") or {}).get("base_controller", "feedforward")
+    layout = observation_layout(base)
+    bound = np.concatenate([np.full(n, b) for _, n, _, b, _ in layout]).astype(np.float32)
+    return gym.spaces.Box(-bound, bound, bound.shape, np.float32), gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+
+
+# ---------------------------------------------------------------------------- run state
+
+
+class Clock:
+    """Active wall time of a run: the earlier segments' plus this one's."""
+
+    def __init__(self, before_s: float = 0.0):
+        self.before_s = float(before_s)
+        self.t0 = time.time()
+
+    def __call__(self) -> float:
+        return self.before_s + time.time() - self.t0
+
+
+def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, wall_time_s: float) -> None:
     """Files named by step count, then state.json pointing at them: a kill at any moment leaves
     state.json naming a complete pair."""
     folder.mkdir(parents=True, exist_ok=True)
     steps = int(model.num_timesteps)
-    _atomic_model(model, folder / f"model_{steps}.zip")
-    _atomic_pickle(vecnorm, folder / f"vecnormalize_{steps}.pkl")
-    _atomic_json({"num_timesteps": steps, "total_timesteps": int(total_timesteps),
-                  "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.pkl"},
-                 folder / "state.json")
-    for old in list(folder.glob("model_*.zip")) + list(folder.glob("vecnormalize_*.pkl")):
+    save_model(model, folder / f"model_{steps}.zip")
+    NormStats.of(vecnorm).save(folder / f"vecnormalize_{steps}.npz")
+    atomic_json({"num_timesteps": steps, "total_timesteps": int(total_timesteps), "wall_time_s": wall_time_s,
+                 "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.npz"}, folder / "state.json")
+    for old in list(folder.glob("model_*.zip")) + list(folder.glob("vecnormalize_*.npz")):
         if not old.name.endswith(f"_{steps}{old.suffix}"):
             old.unlink(missing_ok=True)
 
 
-def save_agent(model, vecnorm, folder: pathlib.Path, config_text: str, info: dict) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
-    _atomic_model(model, folder / "model.zip")
-    _atomic_pickle(vecnorm, folder / "vecnormalize.pkl")
-    atomic_write(str(folder / "config.yaml"), lambda f: f.write(config_text))
-    _atomic_json({"model": "model.zip", "vecnormalize": "vecnormalize.pkl", "config": "config.yaml", **info},
-                 folder / MANIFEST)
+def read_evaluations(run: pathlib.Path) -> dict:
+    """Every validation evaluation of a run so far, as arrays ({} before the first)."""
+    path = run.joinpath(*EVALUATIONS)
+    if not path.is_file():
+        return {}
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            return {k: d[k] for k in d.files}
+    except (OSError, ValueError) as e:
+        raise ValueError(f"validation record {str(path)!r} is damaged: {e}") from None
 
 
 def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None:
-    """The validation curve (EvalCallback's eval/evaluations.npz) as learning_curve.csv."""
-    path = pathlib.Path(run_dir) / "eval" / "evaluations.npz"
-    if not path.is_file():
+    """The validation curve as learning_curve.csv: against steps and active wall time."""
+    d = read_evaluations(pathlib.Path(run_dir))
+    if not d:
         return
-    d = np.load(path)
-    rows = ["timesteps,validation_mean_reward,validation_std_reward,validation_mean_length"]
-    for t, r, n in zip(d["timesteps"], d["results"], d["ep_lengths"]):
-        rows.append(f"{int(t)},{float(np.mean(r)):.6g},{float(np.std(r)):.6g},{float(np.mean(n)):.6g}")
+    rows = ["timesteps,wall_time_s,validation_mean_reward,validation_std_reward,validation_rms_position_mm,"
+            "validation_ratio_rms_position"]
+    for i in range(len(d["timesteps"])):
+        r = d["results"][i]
+        rows.append(f"{int(d['timesteps'][i])},{float(d['wall_time_s'][i]):.1f},{float(np.mean(r)):.6g},"
+                    f"{float(np.std(r)):.6g},{float(d['rms_position_mm'][i]):.6g},"
+                    f"{float(d['ratio_rms_position'][i]):.6g}")
     atomic_write(str(pathlib.Path(agent_dir) / "learning_curve.csv"), lambda f: f.write("\n".join(rows) + "\n"))
 
 
-def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int):
-    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock):
+    """Validation on held-out plants (best model to out/best), checkpoints, the progress clock."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import sync_envs_normalization
 
     n_envs = int(cfg["zoo"].get("n_envs", 1))
+    cs = cfg["cspr"]
+    n_eval = cs["eval_episodes"]
 
-    class AtomicCheckpoint(CheckpointCallback):
-        """SB3's CheckpointCallback, but every save is atomic and resumable."""
+    def episodes(policy_step):
+        """n_eval validation episodes, the same plants and noise every time: (returns, lengths, rms)."""
+        eval_env.seed(int(cs["seed"]) + VALIDATION_NOISE_SEED)
+        obs = eval_env.reset()
+        errors, returns, lengths, ret, n = [], [], [], 0.0, 0
+        while len(returns) < n_eval:
+            obs, reward, done, info = eval_env.step(policy_step(obs))
+            errors.append(info[0]["position_error_mm"])
+            ret += float(eval_env.get_original_reward()[0])
+            n += 1
+            if done[0]:
+                returns.append(ret)
+                lengths.append(n)
+                ret, n = 0.0, 0
+        return returns, lengths, math.sqrt(float(np.mean(np.square(errors))))
+
+    class Validation(BaseCallback):
+        """Every eval_freq env steps: the deterministic policy on the validation plants; the whole
+        run's record in eval/evaluations.npz; a new best goes to best/."""
+
+        def _init_callback(self):
+            self.record = {k: list(v) for k, v in read_evaluations(out).items()}
+            means = [float(np.mean(r)) for r in self.record.get("results", [])]
+            self.best = max(means) if means else -math.inf
+            zero = np.zeros((1, 6), np.float32)
+            self.baseline_rms = episodes(lambda obs: zero)[2]
+            self.every = max(1, cs["eval_freq"] // n_envs)
 
         def _on_step(self) -> bool:
-            if self.n_calls % self.save_freq == 0:
-                save_checkpoint(self.model, self.model.get_vec_normalize_env(), out / "checkpoint", total_timesteps)
+            if self.n_calls % self.every:
+                return True
+            sync_envs_normalization(self.training_env, eval_env)
+            print(f"validation at step {self.num_timesteps}", flush=True)
+            returns, lengths, rms = episodes(lambda obs: self.model.predict(obs, deterministic=True)[0])
+            row = {"timesteps": self.num_timesteps, "wall_time_s": clock(), "results": returns,
+                   "ep_lengths": lengths, "rms_position_mm": rms, "ratio_rms_position": rms / self.baseline_rms}
+            for k, v in row.items():
+                self.record.setdefault(k, []).append(v)
+            arrays = {k: np.asarray(v) for k, v in self.record.items()}
+            atomic_write(str(out.joinpath(*EVALUATIONS)), lambda f: np.savez(f, **arrays), binary=True)
+            mean = float(np.mean(returns))
+            self.logger.record("eval/mean_reward", mean)
+            self.logger.record("eval/ratio_rms_position", row["ratio_rms_position"])
+            if mean > self.best:
+                self.best = mean
+                save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), out / "best", cfg["text"],
+                           {"num_timesteps": int(self.num_timesteps), "validation_mean_reward": mean,
+                            "validation_ratio_rms_position": row["ratio_rms_position"],
+                            "wall_time_to_this_model_s": row["wall_time_s"]})
+            print(f"validation at step {self.num_timesteps}: reward {mean:.4g}, RMS ratio to the baseline "
+                  f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
             return True
 
-    class SaveBest(BaseCallback):
+    class Checkpoint(BaseCallback):
+        """A resumable checkpoint every checkpoint_freq env steps."""
+
         def _on_step(self) -> bool:
-            save_agent(self.model, self.model.get_vec_normalize_env(), out / "best", cfg["text"],
-                       {"num_timesteps": int(self.model.num_timesteps),
-                        "validation_mean_reward": float(self.parent.best_mean_reward)})
+            if self.n_calls % max(1, cs["checkpoint_freq"] // n_envs) == 0:
+                save_checkpoint(self.model, self.model.get_vec_normalize_env(), out / "checkpoint",
+                                total_timesteps, clock())
             return True
 
-    every = max(1, cfg["cspr"]["eval_freq"] // n_envs)
-    evalcb = EvalCallback(eval_env, callback_on_new_best=SaveBest(), n_eval_episodes=cfg["cspr"]["eval_episodes"],
-                          eval_freq=every, log_path=str(out / "eval"), deterministic=True, verbose=0)
-    ckpt = AtomicCheckpoint(save_freq=max(1, cfg["cspr"]["checkpoint_freq"] // n_envs), save_path=str(out))
-    return [evalcb, ckpt]
+    class Progress(BaseCallback):
+        """progress.json after every rollout: a kill loses at most one rollout of wall time."""
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            atomic_json({"num_timesteps": int(self.num_timesteps), "wall_time_s": clock()}, out / PROGRESS)
+
+    return [Validation(), Checkpoint(), Progress()]
+
+
+# ---------------------------------------------------------------------------- agents
 
 
 def shipped_agent_dir(name: str) -> pathlib.Path:
@@ -138,15 +239,41 @@ def resolve_agent_dir(path: str | pathlib.Path) -> pathlib.Path:
     return shipped if shipped.is_dir() else folder
 
 
+def load_agent(agent_dir: str | pathlib.Path):
+    """(model, normalisation statistics, config, manifest) of an agent folder, its files checked
+    against their SHA-256 and the model against the env it was trained for; nothing unpickled."""
+    folder = resolve_agent_dir(agent_dir)
+    meta = read_manifest(folder)
+    cfg = load_config(folder / meta["config"])
+    stats = NormStats.load(folder / meta["vecnormalize"])
+    obs_space, act_space = observation_space_for(cfg["zoo"])
+    data_space = _archived_shape(folder / meta["model"])
+    if data_space is not None and tuple(data_space) != obs_space.shape:
+        base = (cfg["zoo"].get("env_kwargs") or {}).get("base_controller", "feedforward")
+        raise ValueError(f"agent {str(folder)!r} was trained for observations of shape {tuple(data_space)}; "
+                         f"this cspr_gym's env on base {base!r} gives {obs_space.shape}")
+    model = load_model(folder / meta["model"], obs_space, act_space, cfg["zoo"])
+    if stats.obs_mean.shape != obs_space.shape:
+        raise ValueError(f"agent {str(folder)!r}: its normalisation is for observations of shape "
+                         f"{stats.obs_mean.shape}; the env gives {obs_space.shape}")
+    return model, stats, cfg, meta
+
+
+def _archived_shape(path: pathlib.Path):
+    """The observation shape recorded (as plain JSON) in SB3's archive, if it is there."""
+    from cspr_gym.training.agent_files import _archive_settings
+
+    space = _archive_settings(path).get("observation_space", {})
+    shape = space.get("_shape") if isinstance(space, dict) else None
+    return shape if isinstance(shape, list) else None
+
+
 def _initial_agent(path: str, venv):
     """An agent to start from: its normalisation statistics around `venv` (still learning),
     a function that loads its weights and optimiser state into a model, and its training record."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
     folder = resolve_agent_dir(path)
-    _, _, init_cfg, meta = load_agent(folder)
-    venv = VecNormalize.load(str(folder / meta["vecnormalize"]), venv)
-    venv.training = True
+    _, stats, init_cfg, meta = load_agent(folder)
+    venv = stats.wrap(venv, training=True)
 
     def load_weights(model):
         try:
@@ -162,32 +289,54 @@ def _initial_agent(path: str, venv):
     return venv, load_weights, record
 
 
-def train(config_path: str, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
+# ---------------------------------------------------------------------------- training
+
+
+def _resume_state(run: pathlib.Path, config_path: str | None, timesteps: int | None):
+    """The run's config, its checkpoint state and the wall time of its earlier segments."""
+    state_path = run / "checkpoint" / "state.json"
+    if not state_path.is_file():
+        raise FileNotFoundError(f"--resume {str(run)!r}: no checkpoint/state.json there to resume from")
+    cfg = load_config(run / "config.yaml", check_env=True)
+    if config_path is not None and pathlib.Path(config_path).is_file():
+        given = load_config(config_path)
+        if (given["env_id"], given["zoo"], given["cspr"]) != (cfg["env_id"], cfg["zoo"], cfg["cspr"]):
+            raise ValueError(f"--resume {str(run)!r} continues with the run's own config.yaml, and {config_path!r} "
+                             "differs from it: pass the run's config (or the same settings), or start a new run")
+    state = json.loads(state_path.read_text())
+    if timesteps is not None and timesteps < state["num_timesteps"]:
+        raise ValueError(f"--timesteps {timesteps} is below the {state['num_timesteps']} steps the run "
+                         f"{str(run)!r} has done; give a total of at least that")
+    before = float(state.get("wall_time_s", 0.0))
+    if (run / PROGRESS).is_file():
+        before = max(before, float(json.loads((run / PROGRESS).read_text()).get("wall_time_s", 0.0)))
+    return cfg, state, before
+
+
+def train(config_path: str | None, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
           resume: str | None = None, progress_bar: bool = True, init_from: str | None = None) -> pathlib.Path:
+    """Train (or resume) a run; returns its folder. agent.json's "interrupted" names the signal
+    (SIGINT, SIGTERM) that stopped it early, else false."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
 
     if resume is not None and init_from is not None:
         raise ValueError("--init-from starts a new run from an agent; --resume continues a run: pass one of them")
+    if seed is not None:
+        check_int("--seed", seed, low=0)
+    if timesteps is not None:
+        check_int("--timesteps", timesteps, low=1)
     if resume is not None:
-        run = pathlib.Path(resume)
-        state_path = run / "checkpoint" / "state.json"
-        if not state_path.is_file():
-            raise FileNotFoundError(f"--resume {str(run)!r}: no checkpoint/state.json there to resume from")
-        cfg = load_config(run / "config.yaml")
-        state = json.loads(state_path.read_text())
-        out_dir = run
+        out_dir = pathlib.Path(resume)
+        cfg, state, wall_before = _resume_state(out_dir, config_path, timesteps)
     else:
-        cfg = load_config(config_path)
-        state = None
+        cfg = load_config(config_path, check_env=True)
+        state, wall_before = None, 0.0
     zoo, cs = cfg["zoo"], cfg["cspr"]
     seed = int(cs["seed"] if seed is None else seed)
     total = int(zoo["n_timesteps"] if timesteps is None else timesteps)
     if state is not None and timesteps is None:
         total = int(state["total_timesteps"])
-    if total < 1:
-        raise ValueError(f"--timesteps must be >= 1; got {total}")
     if resume is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out_dir = pathlib.Path(out) if out else pathlib.Path("runs") / f"{cfg['env_id'].split('/')[-1]}_s{seed}_{stamp}"
@@ -196,6 +345,9 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
                                   "or another --out")
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write(str(out_dir / "config.yaml"), lambda f: f.write(cfg["text"]))
+    else:
+        print(f"resuming {out_dir} at step {state['num_timesteps']} of {total} "
+              f"({wall_before:.0f} s of wall time before)", flush=True)
     torch.set_num_threads(int(cs["torch_threads"]))
 
     n_envs = int(zoo.get("n_envs", 1))
@@ -203,15 +355,19 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
     venv = make_env(cfg["env_id"], n_envs, env_kwargs, seed, cs["vec_env"], "train")
     norm = zoo.get("normalize", False)
     norm_kwargs = norm if isinstance(norm, dict) else ({"norm_obs": True, "norm_reward": True} if norm else None)
-    eval_env = make_env(cfg["env_id"], 1, env_kwargs, seed + 10_000, "dummy", "validation")
+    eval_env = make_env(cfg["env_id"], 1, env_kwargs, seed + VALIDATION_NOISE_SEED, "dummy", "validation")
+    obs_space, act_space = observation_space_for(zoo)
     if state is not None:
-        venv = VecNormalize.load(str(out_dir / "checkpoint" / state["vecnormalize"]), venv)
-        model = PPO.load(str(out_dir / "checkpoint" / state["model"]), env=venv, device="cpu",
-                         tensorboard_log=str(out_dir / "tb"))
+        ckpt = out_dir / "checkpoint"
+        venv = NormStats.load(ckpt / state["vecnormalize"]).wrap(venv, training=True)
+        model = load_model(ckpt / state["model"], obs_space, act_space, zoo, env=venv)
+        model.tensorboard_log = str(out_dir / "tb")
     else:
+        from stable_baselines3.common.vec_env import VecNormalize
+
         init = init_from if init_from is not None else cs["init_from"]
-        ppo_kwargs = {k: v for k, v in zoo.items() if k not in
-                      {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "normalize_kwargs"}}
+        ppo_kwargs = {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize",
+                                                               "env_kwargs"}}
         if init:
             venv, load_weights, init_record = _initial_agent(init, venv)
         else:
@@ -220,17 +376,19 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
                     **ppo_kwargs)
         if init:
             load_weights(model)
-            _atomic_json(init_record, out_dir / "init_from.json")
-    eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
-                            norm_obs=bool(venv.norm_obs))
-    callbacks = _callbacks(cfg, out_dir, eval_env, total)
+            atomic_json(init_record, out_dir / "init_from.json")
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    eval_env = VecNormalize(eval_env, training=False, norm_reward=False, norm_obs=bool(venv.norm_obs))
+    clock = Clock(wall_before)
+    callbacks = _callbacks(cfg, out_dir, eval_env, total, clock)
     remaining = total - int(model.num_timesteps)
-    t0 = time.time()
     steps0 = int(model.num_timesteps)
+    t0 = time.time()
     interrupted = False
 
     def _stop(signum, frame):
-        raise KeyboardInterrupt
+        raise KeyboardInterrupt(signal.Signals(signum).name)
 
     # Ctrl-C and `kill` both end in a resumable save, also where SIGINT came in ignored (a
     # background job of a non-interactive shell)
@@ -239,130 +397,115 @@ def train(config_path: str, timesteps: int | None = None, seed: int | None = Non
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress_bar,
                         reset_num_timesteps=state is None, tb_log_name="ppo")
-    except KeyboardInterrupt:
-        interrupted = True
+    except KeyboardInterrupt as e:
+        interrupted = str(e) if str(e) in ("SIGINT", "SIGTERM") else "SIGINT"
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    wall = time.time() - t0
-    save_checkpoint(model, venv, out_dir / "checkpoint", total)
-    prev = json.loads((out_dir / MANIFEST).read_text()) if (out_dir / MANIFEST).exists() else {}
+    segment = time.time() - t0
+    save_checkpoint(model, venv, out_dir / "checkpoint", total, clock())
+    atomic_json({"num_timesteps": int(model.num_timesteps), "wall_time_s": clock()}, out_dir / PROGRESS)
     done_steps = int(model.num_timesteps) - steps0
     info = {
         "env_id": cfg["env_id"], "seed": seed, "num_timesteps": int(model.num_timesteps),
-        "total_timesteps": total, "interrupted": interrupted,
-        "wall_time_s": float(prev.get("wall_time_s", 0.0)) + wall,
-        "env_steps_per_s": done_steps / wall if done_steps > 0 else prev.get("env_steps_per_s"),
+        "total_timesteps": total, "interrupted": interrupted, "wall_time_s": clock(),
+        "env_steps_per_s": done_steps / segment if done_steps > 0 and segment > 0 else None,
         "machine": machine(), "n_envs": n_envs, "vec_env": cs["vec_env"],
     }
     if (out_dir / "init_from.json").is_file():
         info["init_from"] = json.loads((out_dir / "init_from.json").read_text())
-    save_agent(model, venv, out_dir, cfg["text"], info)
+    save_agent(model, NormStats.of(venv), out_dir, cfg["text"], info)
     write_learning_curve(out_dir, out_dir)
     venv.close()
     eval_env.close()
     if interrupted:
-        print(f"interrupted at {model.num_timesteps} steps; checkpoint saved. Continue with: "
-              f"cspr train {config_path} --resume {out_dir}")
+        print(f"interrupted ({interrupted}) at {model.num_timesteps} steps; checkpoint saved. Continue with: "
+              f"cspr train {out_dir / 'config.yaml'} --resume {out_dir}", flush=True)
     return out_dir
 
 
-def load_agent(agent_dir: str | pathlib.Path, env_kwargs_override: dict | None = None):
-    """(model, vecnormalize stats, config) of an agent folder, checked against the env."""
-    from stable_baselines3 import PPO
-
-    folder = pathlib.Path(agent_dir)
-    manifest = folder / MANIFEST
-    if not folder.is_dir():
-        raise FileNotFoundError(f"agent folder {str(folder)!r} does not exist")
-    if not manifest.is_file():
-        raise FileNotFoundError(f"agent folder {str(folder)!r} has no {MANIFEST} (not an agent, or its save was cut "
-                                "short)")
-    meta = json.loads(manifest.read_text())
-    for key in ("model", "vecnormalize", "config"):
-        if not (folder / meta[key]).is_file():
-            raise FileNotFoundError(f"agent folder {str(folder)!r} lacks {meta[key]!r} named in {MANIFEST}")
-    cfg = load_config(folder / meta["config"])
-    model = PPO.load(str(folder / meta["model"]), device="cpu")
-    with open(folder / meta["vecnormalize"], "rb") as f:
-        vecnorm = pickle.load(f)
-    from cspr_gym.envs.tracking import OBS_DIM
-
-    if model.observation_space.shape != (OBS_DIM,):
-        raise ValueError(f"agent {str(folder)!r} was trained for observations of shape "
-                         f"{model.observation_space.shape}; this cspr_gym's env gives ({OBS_DIM},)")
-    if model.action_space.shape != (6,):
-        raise ValueError(f"agent {str(folder)!r} has actions of shape {model.action_space.shape}; the env takes (6,)")
-    return model, vecnorm, cfg, meta
-
-
-def normalize_obs(vecnorm, obs: np.ndarray) -> np.ndarray:
-    if not getattr(vecnorm, "norm_obs", False):
-        return obs
-    rms = vecnorm.obs_rms
-    return np.clip((obs - rms.mean) / np.sqrt(rms.var + vecnorm.epsilon), -vecnorm.clip_obs, vecnorm.clip_obs)
-
-
-def _tensorboard_record(run: pathlib.Path, steps: int) -> dict:
-    """Wall time of the whole run and up to `steps`, and the throughput, from SB3's own
-    TensorBoard log (time/fps at every rollout), which spans resumed sessions."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    events = []
-    for folder in sorted((run / "tb").glob("*")):
-        acc = EventAccumulator(str(folder))
-        acc.Reload()
-        if "time/fps" in acc.Tags()["scalars"]:
-            events += acc.Scalars("time/fps")
-    if not events:
-        return {}
-    events.sort(key=lambda e: e.step)
-    t0 = events[0].wall_time
-    reach = next((e for e in events if e.step >= steps), events[-1])
-    span = events[-1].wall_time - t0
-    return {"wall_time_s": span, "wall_time_to_this_model_s": reach.wall_time - t0,
-            "env_steps_per_s": (events[-1].step - events[0].step) / span if span > 0 else None,
-            "record": "wall times and throughput from the run's TensorBoard log (time/fps)"}
+# ---------------------------------------------------------------------------- shipping
 
 
 def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path) -> pathlib.Path:
     """Copy a run's best validation model into an agent folder, with the run's training record
-    (steps, wall time, throughput, machine), the step of the best model and the learning curve."""
+    (steps, active wall time to this model and in all, throughput, machine) and the learning
+    curve; built in a temporary folder and renamed into place, so it is never half-written."""
     run, out = pathlib.Path(run_dir), pathlib.Path(agent_dir)
     best = run / "best"
     for folder in (run, best):
         if not (folder / MANIFEST).is_file():
             raise FileNotFoundError(f"{str(folder)!r} has no {MANIFEST}: not a finished run with a best model")
-    final = json.loads((run / MANIFEST).read_text())
-    chosen = json.loads((best / MANIFEST).read_text())
-    out.mkdir(parents=True, exist_ok=True)
-    for name in ("model.zip", "vecnormalize.pkl", "config.yaml"):
-        data = (best / name).read_bytes()
-        atomic_write(str(out / name), lambda f, d=data: f.write(d), binary=True)
-    steps_best, steps_all = int(chosen["num_timesteps"]), int(final["num_timesteps"])
-    tb = _tensorboard_record(run, steps_best)
-    info = {
-        "env_id": final["env_id"], "seed": final["seed"], "num_timesteps": steps_best,
-        "run_num_timesteps": steps_all, "machine": final["machine"],
-        "n_envs": final["n_envs"], "vec_env": final["vec_env"],
-        "validation_mean_reward": chosen.get("validation_mean_reward"),
-        "selected_by": "best mean reward on validation plants (EvalCallback)",
-        **tb,
-    }
-    if final.get("init_from"):
-        # a fine-tuned agent: its steps and wall time count from its initial agent's, whose
-        # record (and its own initial agent's, if any) is kept here
-        init = final["init_from"]
-        info["init_from"] = init
-        chain_steps, chain_wall, node = 0, 0.0, init
-        while node:
-            chain_steps += int(node.get("num_timesteps") or 0)
-            chain_wall += float(node.get("wall_time_to_this_model_s") or node.get("wall_time_s") or 0.0)
-            node = node.get("init_from")
-        info["num_timesteps_including_init"] = steps_best + chain_steps
-        if "wall_time_to_this_model_s" in tb:
-            info["wall_time_to_this_model_including_init_s"] = tb["wall_time_to_this_model_s"] + chain_wall
-    write_learning_curve(run, out)
-    _atomic_json({"model": "model.zip", "vecnormalize": "vecnormalize.pkl", "config": "config.yaml", **info},
-                 out / MANIFEST)
+    final = read_manifest(run)
+    chosen = read_manifest(best)
+    read_evaluations(run)  # a damaged record is refused before anything is written
+    tmp = out.with_name(f".tmp-{out.name}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        for name in AGENT_FILES.values():
+            shutil.copyfile(best / name, tmp / name)
+        steps_best, steps_all = int(chosen["num_timesteps"]), int(final["num_timesteps"])
+        info = {
+            "env_id": final["env_id"], "seed": final["seed"], "num_timesteps": steps_best,
+            "run_num_timesteps": steps_all, "machine": final["machine"],
+            "n_envs": final["n_envs"], "vec_env": final["vec_env"],
+            "validation_mean_reward": chosen.get("validation_mean_reward"),
+            "validation_ratio_rms_position": chosen.get("validation_ratio_rms_position"),
+            "selected_by": "best mean reward on validation plants (the same plants at every evaluation)",
+            "wall_time_to_this_model_s": chosen.get("wall_time_to_this_model_s"),
+            "wall_time_s": final.get("wall_time_s"),
+            "env_steps_per_s": steps_all / final["wall_time_s"] if final.get("wall_time_s") else None,
+            "record": "active wall time over every segment of the run (progress clock)",
+        }
+        if final.get("init_from"):
+            # a fine-tuned agent: its steps and wall time count from its initial agent's, whose
+            # record (and its own initial agent's, if any) is kept here
+            init = final["init_from"]
+            info["init_from"] = init
+            chain_steps, chain_wall, node = 0, 0.0, init
+            while node:
+                chain_steps += int(node.get("num_timesteps") or 0)
+                chain_wall += float(node.get("wall_time_to_this_model_s") or node.get("wall_time_s") or 0.0)
+                node = node.get("init_from")
+            info["num_timesteps_including_init"] = steps_best + chain_steps
+            if info["wall_time_to_this_model_s"] is not None:
+                info["wall_time_to_this_model_including_init_s"] = info["wall_time_to_this_model_s"] + chain_wall
+        write_learning_curve(run, tmp)
+        write_manifest(tmp, info)
+        if out.exists():
+            old = out.with_name(f".old-{out.name}")
+            shutil.rmtree(old, ignore_errors=True)
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     return out
+
+
+def convert_pickle_agent(agent_dir: str | pathlib.Path) -> pathlib.Path:
+    """Convert an agent folder of an older cspr_gym (vecnormalize.pkl, no SHA-256) in place:
+    its pickle is loaded once, here, at the user's explicit request; the statistics are written
+    as vecnormalize.npz and the manifest gains the files' SHA-256."""
+    import pickle
+
+    folder = pathlib.Path(agent_dir)
+    manifest = folder / MANIFEST
+    if not manifest.is_file():
+        raise FileNotFoundError(f"agent folder {str(folder)!r} has no {MANIFEST}")
+    meta = json.loads(manifest.read_text())
+    pkl = folder / str(meta.get("vecnormalize", "vecnormalize.pkl"))
+    if pkl.suffix != ".pkl" or not pkl.is_file():
+        raise ValueError(f"agent folder {str(folder)!r} has no pickled normalisation to convert")
+    with open(pkl, "rb") as f:
+        vecnorm = pickle.load(f)  # noqa: S301 (the user asked for it with --trust-pickle)
+    NormStats.of(vecnorm).save(folder / AGENT_FILES["vecnormalize"])
+    info = {k: v for k, v in meta.items() if k not in (*AGENT_FILES, "sha256")}
+    write_manifest(folder, info)
+    pkl.unlink()
+    return folder

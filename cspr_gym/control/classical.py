@@ -1,0 +1,209 @@
+"""Classical controllers that act through exactly the interface a policy has.
+
+Each one is called once per env step with the env's observation (noise included) and returns
+an action in [-1, 1]^6: a correction of the cable-length set-points by action x action_scale.
+Besides the observation it knows only what a controller on the real robot would: the
+reference (pose and phase on the policy's grid), the robot's geometry and the clock. It never
+reads the plant's hidden state or its randomised parameters.
+
+Pose errors become cable-length errors through the inverse-kinematics Jacobian of the
+reference pose: with rho_j = p + Q a_j - b_j and e_j = rho_j / |rho_j|,
+
+    d|rho_j| = e_j . dp + (Q a_j x e_j) . dtheta          (dtheta a small rotation, fixed frame)
+
+and the observation's orientation error is a platform-frame rotation vector, so
+dtheta = Q_ref theta_obs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cspr_gym.core.errors import check_range
+from cspr_gym.core.robot import Robot
+
+
+@dataclass(frozen=True)
+class ControlContext:
+    """What a classical controller knows besides the observation, on the policy's grid k = 0..N."""
+
+    robot: Robot
+    p_ref: np.ndarray  # (N+1, 3) reference centre-of-mass position [m]
+    Q_ref: np.ndarray  # (N+1, 3, 3) reference orientation
+    phase: np.ndarray  # (N+1,) phase of the periodic motion in [0, 2 pi)
+    periodic: np.ndarray  # (N+1,) bool: the blend from rest is over
+    dt: float  # policy period [s]
+    period_s: float  # period of the periodic motion [s]
+    action_scale_m: float  # cable-length correction per unit action [m]
+    drive_kp: float  # the drives' PD stiffness [N/m]: 1 m of length correction is drive_kp newtons of command
+
+
+def pose_jacobian(robot: Robot, p: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """d(cable lengths) / d(position [m], platform-frame rotation vector [rad]): (..., 6, 6).
+
+    Row j is [e_j, Q^T (Q a_j x e_j)]: the inverse-kinematics Jacobian [e_j, Q a_j x e_j] of a
+    fixed-frame rotation, times Q for the platform-frame rotation vector of the observation."""
+    e = robot.cable_directions(p, Q)
+    Qa = np.einsum("...ik,jk->...ji", Q, robot.a)
+    rot_fixed = np.cross(Qa, e)
+    rot_body = np.einsum("...ik,...ji->...jk", Q, rot_fixed)  # (Q^T r)_k = sum_i Q_ik r_i
+    return np.concatenate([e, rot_body], axis=-1)
+
+
+# observation entries the controllers read (cspr_gym.envs.tracking.OBSERVATION_LAYOUT) and
+# their units to SI: position mm, orientation deg, velocity m/s, angular velocity rad/s
+_POSE_SCALE = np.r_[np.full(3, 1e-3), np.full(3, math.pi / 180.0)]
+
+
+class TaskSpacePI:
+    """Task-space PI(D): u = -(kp dl + ki int dl dt + kd dl_dot), dl = J(reference pose) [e_p, e_o].
+
+    kp [-], ki [1/s], kd [s] act on the cable-length error dl [m] that the observed pose error
+    implies; the derivative acts on the observed velocity errors through the same Jacobian.
+    Anti-windup: the integral term ki int dl is kept within the action bound, and it does not
+    integrate further on a cable whose output is saturated in the same direction."""
+
+    name = "task_pi"
+
+    def __init__(self, context: ControlContext, kp: float = 0.3, ki: float = 4.0, kd: float = 0.0,
+                 tension_floor_N: float | None = None, rate_filter: float = 0.0):
+        self.kp = check_range("kp", kp, low=0.0)
+        self.rate_filter = check_range("rate_filter", rate_filter, low=0.0, high=1.0, high_open=True)
+        self.filtered_rate = np.zeros(6)
+        self.ki = check_range("ki", ki, low=0.0)
+        self.kd = check_range("kd", kd, low=0.0)
+        self.tension_floor = None if tension_floor_N is None else check_range("tension_floor_N", tension_floor_N)
+        self.context = context
+        self.jacobian = pose_jacobian(context.robot, context.p_ref, context.Q_ref)
+        self.bound = context.action_scale_m
+        self.integral = np.zeros(6)  # int dl dt [m s]
+        self.k = 0
+
+    def reset(self) -> None:
+        """A new episode: clear the state and restart the clock at k = 0."""
+        self.integral[:] = 0.0
+        self.filtered_rate[:] = 0.0
+        self.k = 0
+
+    def cable_errors(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cable-length error [m] and its rate [m/s] implied by the observed pose error at step k."""
+        J = self.jacobian[min(self.k, len(self.jacobian) - 1)]
+        o = np.asarray(obs, dtype=float)
+        a = self.rate_filter
+        self.filtered_rate = a * self.filtered_rate + (1.0 - a) * (J @ o[6:12])
+        return J @ (o[0:6] * _POSE_SCALE), self.filtered_rate
+
+    def pi_correction(self, dl: np.ndarray, dl_rate: np.ndarray, upper: np.ndarray,
+                      extra: np.ndarray | float = 0.0) -> np.ndarray:
+        """The PI(D) correction [m] on top of `extra`, limited to [-bound, upper], with anti-windup
+        at those limits; integrates dl."""
+        b, ki = self.bound, self.ki
+        trial = self.integral + dl * self.context.dt
+        if ki > 0:
+            np.clip(trial, -b / ki, b / ki, out=trial)
+        u = -(self.kp * dl + ki * trial + self.kd * dl_rate) + extra
+        # conditional integration: no winding up on a cable saturated the way the integral pushes
+        wind = ((u > upper) & (trial < self.integral)) | ((u < -b) & (trial > self.integral))
+        self.integral = np.where(wind, self.integral, trial)
+        u = -(self.kp * dl + ki * self.integral + self.kd * dl_rate) + extra
+        return np.minimum(u, upper)
+
+    def upper_bound(self, obs: np.ndarray) -> np.ndarray:
+        """The largest pay-out per cable [m]: the action bound, and with a tension floor F no more
+        than (feedforward tension - F) / drive_kp, so the correction alone cannot slacken a cable."""
+        if self.tension_floor is None:
+            return np.full(6, self.bound)
+        ff = np.asarray(obs[15:21], dtype=float)
+        return np.clip((ff - self.tension_floor) / self.context.drive_kp, 0.0, self.bound)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        dl, dl_rate = self.cable_errors(obs)
+        u = self.pi_correction(dl, dl_rate, upper=self.upper_bound(obs))
+        self.k += 1
+        return np.clip(u / self.bound, -1.0, 1.0)
+
+
+class RepetitiveControl(TaskSpacePI):
+    """Task-space PI plus a repetitive correction for the periodic phase.
+
+    A memory of `bins` corrections (one per policy step of a period) is indexed by the phase of
+    the motion. On the periodic phase, the cable-length error observed at step k updates the bin
+    `lead_steps` earlier (the drives and the platform answer a set-point change with a lag):
+    m <- forget m - gain dl, spread over three neighbouring bins (weights 1/4, 1/2, 1/4, a
+    low-pass along the period). Its output is the memory at the current phase, added to the PI
+    correction. During the blend from rest it neither learns nor acts: the PI alone."""
+
+    name = "repetitive"
+
+    def __init__(self, context: ControlContext, kp: float = 0.3, ki: float = 4.0, kd: float = 0.0,
+                 tension_floor_N: float | None = None, rate_filter: float = 0.0, gain: float = 0.5,
+                 forget: float = 0.98, lead_steps: int = 3):
+        super().__init__(context, kp=kp, ki=ki, kd=kd, tension_floor_N=tension_floor_N, rate_filter=rate_filter)
+        self.gain = check_range("gain", gain, low=0.0, high=2.0)
+        self.forget = check_range("forget", forget, low=0.0, high=1.0)
+        if isinstance(lead_steps, bool) or not isinstance(lead_steps, (int, np.integer)) or lead_steps < 0:
+            raise ValueError(f"lead_steps must be a whole number of policy steps >= 0; got {lead_steps!r}")
+        self.lead_steps = int(lead_steps)
+        self.bins = max(3, int(round(context.period_s / context.dt)))
+        self.bin = np.floor(context.phase / (2 * math.pi) * self.bins).astype(np.int64) % self.bins
+        self.memory = np.zeros((self.bins, 6))
+
+    def reset(self) -> None:
+        super().reset()
+        self.memory[:] = 0.0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        ctx, k = self.context, min(self.k, len(self.bin) - 1)
+        dl, dl_rate = self.cable_errors(obs)
+        rc = np.zeros(6)
+        if ctx.periodic[k]:
+            if k >= self.lead_steps and ctx.periodic[k - self.lead_steps]:
+                i = self.bin[k - self.lead_steps]
+                for di, w in ((-1, 0.25), (0, 0.5), (1, 0.25)):
+                    m = self.memory[(i + di) % self.bins]
+                    m *= self.forget ** w
+                    m -= w * self.gain * dl
+                np.clip(self.memory, -self.bound, self.bound, out=self.memory)
+            rc = self.memory[self.bin[k]]
+        u = self.pi_correction(dl, dl_rate, upper=self.upper_bound(obs), extra=rc)
+        self.k += 1
+        return np.clip(u / self.bound, -1.0, 1.0)
+
+
+CONTROLLERS = {"task_pi": TaskSpacePI, "repetitive": RepetitiveControl}
+
+# Gains chosen by `cspr tune CONTROLLER TRAJECTORY` on training plants only (never validation or
+# test plants); the command prints every candidate it tried. Trajectories not listed use the
+# class defaults.
+TUNED_GAINS = {
+    ("task_pi", "ellipse"): {"kp": 0.2, "ki": 6.0, "tension_floor_N": 0.05},  # docs/tuning/task_pi_ellipse.txt
+    ("task_pi", "combined"): {"kp": 0.3, "ki": 5.0, "tension_floor_N": None},  # docs/tuning/task_pi_combined.txt
+    ("repetitive", "ellipse"): {"kp": 0.2, "ki": 6.0, "tension_floor_N": 0.05, "gain": 0.1, "lead_steps": 3,
+                                "forget": 1.0},  # docs/tuning/repetitive_ellipse.txt
+    ("repetitive", "combined"): {"kp": 0.3, "ki": 5.0, "tension_floor_N": None, "gain": 0.2, "lead_steps": 5,
+                                 "forget": 0.95},  # docs/tuning/repetitive_combined.txt
+}
+
+
+def default_gains(name: str, trajectory: str) -> dict:
+    """The tuned gains of controller `name` for a trajectory family ({} where none were tuned)."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
+    return dict(TUNED_GAINS.get((name, trajectory), {}))
+
+
+def make_controller(name: str, context: ControlContext, **gains):
+    """A classical controller by name ("task_pi" or "repetitive") with its gain keywords."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
+    import inspect
+
+    cls = CONTROLLERS[name]
+    allowed = sorted(set(inspect.signature(cls.__init__).parameters) - {"self", "context"})
+    unknown = sorted(set(gains) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown gain(s) {unknown} for controller {name!r}; allowed: {allowed}")
+    return cls(context, **gains)

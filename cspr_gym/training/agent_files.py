@@ -1,0 +1,210 @@
+"""Agent folders that are safe to open: no pickles, every file's SHA-256 checked.
+
+An agent folder holds
+    model.zip         SB3's PPO archive: weights (torch, weights_only) and a JSON of settings
+    vecnormalize.npz  the observation (and return) normalisation statistics, plain arrays
+    config.yaml       the training config
+    agent.json        the manifest: file names, their SHA-256, the training record
+SB3's archive stores a few settings (spaces, schedules, the policy class) as cloudpickle; they
+are never unpickled here: `load_model` supplies each from the config and the env instead. A
+folder from an older cspr_gym with vecnormalize.pkl is refused; `cspr convert-agent DIR
+--trust-pickle` converts one you trust (its pickle is loaded once, by that explicit command).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import pathlib
+import zipfile
+from dataclasses import dataclass
+
+import numpy as np
+
+from cspr_gym.core.atomic import atomic_write
+
+MANIFEST = "agent.json"
+AGENT_FILES = {"model": "model.zip", "vecnormalize": "vecnormalize.npz", "config": "config.yaml"}
+
+
+@dataclass
+class NormStats:
+    """VecNormalize's state as plain arrays: what normalises the observations (and returns)."""
+
+    norm_obs: bool
+    norm_reward: bool
+    clip_obs: float
+    clip_reward: float
+    gamma: float
+    epsilon: float
+    obs_mean: np.ndarray
+    obs_var: np.ndarray
+    obs_count: float
+    ret_mean: float
+    ret_var: float
+    ret_count: float
+
+    @classmethod
+    def of(cls, vecnorm) -> NormStats:
+        """The statistics of a VecNormalize."""
+        return cls(norm_obs=bool(vecnorm.norm_obs), norm_reward=bool(vecnorm.norm_reward),
+                   clip_obs=float(vecnorm.clip_obs), clip_reward=float(vecnorm.clip_reward),
+                   gamma=float(vecnorm.gamma), epsilon=float(vecnorm.epsilon),
+                   obs_mean=np.array(vecnorm.obs_rms.mean, float), obs_var=np.array(vecnorm.obs_rms.var, float),
+                   obs_count=float(vecnorm.obs_rms.count), ret_mean=float(np.asarray(vecnorm.ret_rms.mean)),
+                   ret_var=float(np.asarray(vecnorm.ret_rms.var)), ret_count=float(vecnorm.ret_rms.count))
+
+    def normalize_obs(self, obs: np.ndarray) -> np.ndarray:
+        """As VecNormalize.normalize_obs: (obs - mean) / sqrt(var + epsilon), clipped."""
+        if not self.norm_obs:
+            return obs
+        return np.clip((obs - self.obs_mean) / np.sqrt(self.obs_var + self.epsilon), -self.clip_obs, self.clip_obs)
+
+    def wrap(self, venv, training: bool = True):
+        """A VecNormalize around venv that goes on from these statistics."""
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        vn = VecNormalize(venv, training=training, norm_obs=self.norm_obs, norm_reward=self.norm_reward,
+                          clip_obs=self.clip_obs, clip_reward=self.clip_reward, gamma=self.gamma,
+                          epsilon=self.epsilon)
+        if vn.obs_rms.mean.shape != self.obs_mean.shape:
+            raise ValueError(f"normalisation statistics are for observations of shape {self.obs_mean.shape}; "
+                             f"this env gives {vn.obs_rms.mean.shape}")
+        vn.obs_rms.mean, vn.obs_rms.var, vn.obs_rms.count = self.obs_mean.copy(), self.obs_var.copy(), self.obs_count
+        vn.ret_rms.mean, vn.ret_rms.var, vn.ret_rms.count = self.ret_mean, self.ret_var, self.ret_count
+        return vn
+
+    def save(self, path: pathlib.Path) -> None:
+        """Atomically, as an npz of plain arrays."""
+        arrays = {k: np.asarray(v) for k, v in self.__dict__.items()}
+
+        def write(f):
+            np.savez(f, **arrays)
+        atomic_write(str(path), write, binary=True)
+
+    @classmethod
+    def load(cls, path: pathlib.Path) -> NormStats:
+        """From an npz written by save(); a damaged file is refused, naming it."""
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                v = {k: d[k] for k in d.files}
+            return cls(norm_obs=bool(v["norm_obs"]), norm_reward=bool(v["norm_reward"]),
+                       clip_obs=float(v["clip_obs"]), clip_reward=float(v["clip_reward"]), gamma=float(v["gamma"]),
+                       epsilon=float(v["epsilon"]), obs_mean=np.array(v["obs_mean"], float),
+                       obs_var=np.array(v["obs_var"], float), obs_count=float(v["obs_count"]),
+                       ret_mean=float(v["ret_mean"]), ret_var=float(v["ret_var"]), ret_count=float(v["ret_count"]))
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+            raise ValueError(f"normalisation file {str(path)!r} is damaged or not one of cspr_gym's: {e}") from None
+
+
+def sha256(path: pathlib.Path) -> str:
+    """Hex SHA-256 of a file."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def atomic_json(obj, path: pathlib.Path) -> None:
+    """Write JSON atomically."""
+    atomic_write(str(path), lambda f: json.dump(obj, f, indent=2))
+
+
+def save_model(model, path: pathlib.Path) -> None:
+    """SB3's archive of the model, written atomically."""
+    buf = io.BytesIO()
+    model.save(buf)
+    atomic_write(str(path), lambda f: f.write(buf.getvalue()), binary=True)
+
+
+def save_agent(model, stats: NormStats, folder: pathlib.Path, config_text: str, info: dict) -> None:
+    """The agent files, each written in full under a staging name, then renamed into place, then
+    the manifest with their SHA-256: a save that fails leaves the previous agent as it was (a
+    kill between the renames leaves files the manifest's hashes refuse, never a silent mix)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    staged = {name: folder / f".staged-{name}" for name in AGENT_FILES.values()}
+    try:
+        save_model(model, staged[AGENT_FILES["model"]])
+        stats.save(staged[AGENT_FILES["vecnormalize"]])
+        atomic_write(str(staged[AGENT_FILES["config"]]), lambda f: f.write(config_text))
+    except BaseException:
+        for path in staged.values():
+            path.unlink(missing_ok=True)
+        raise
+    for name, path in staged.items():
+        os.replace(path, folder / name)
+    write_manifest(folder, info)
+
+
+def write_manifest(folder: pathlib.Path, info: dict) -> None:
+    """agent.json: the agent files, their SHA-256 and the record `info`."""
+    hashes = {name: sha256(folder / name) for name in AGENT_FILES.values()}
+    atomic_json({**AGENT_FILES, "sha256": hashes, **info}, folder / MANIFEST)
+
+
+def read_manifest(folder: pathlib.Path) -> dict:
+    """The manifest of an agent folder, its files present and their SHA-256 as recorded."""
+    if not folder.is_dir():
+        raise FileNotFoundError(f"agent folder {str(folder)!r} does not exist")
+    manifest = folder / MANIFEST
+    if not manifest.is_file():
+        raise FileNotFoundError(f"agent folder {str(folder)!r} has no {MANIFEST} (not an agent, or its save was cut "
+                                "short)")
+    try:
+        meta = json.loads(manifest.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{str(manifest)!r} is not valid JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{str(manifest)!r} must hold a JSON object; got {type(meta).__name__}")
+    if str(meta.get("vecnormalize", "")).endswith(".pkl"):
+        raise ValueError(f"agent folder {str(folder)!r} stores its normalisation as a pickle "
+                         f"({meta['vecnormalize']}), which runs code when loaded; if you trust who sent it, "
+                         f"convert it once with: cspr convert-agent {folder} --trust-pickle")
+    for key in AGENT_FILES:
+        if not isinstance(meta.get(key), str):
+            raise ValueError(f"{str(manifest)!r} lacks the file name {key!r}")
+        if not (folder / meta[key]).is_file():
+            raise FileNotFoundError(f"agent folder {str(folder)!r} lacks {meta[key]!r} named in {MANIFEST}")
+    hashes = meta.get("sha256")
+    if not isinstance(hashes, dict):
+        raise ValueError(f"{str(manifest)!r} records no SHA-256 of the agent files: refusing to load them")
+    for key in AGENT_FILES:
+        name = meta[key]
+        if hashes.get(name) != sha256(folder / name):
+            raise ValueError(f"agent file {str(folder / name)!r} does not match the SHA-256 recorded in {MANIFEST}: "
+                             "it was changed or damaged after the agent was saved")
+    return meta
+
+
+def _archive_settings(path: pathlib.Path) -> dict:
+    try:
+        with zipfile.ZipFile(path) as z:
+            return json.loads(z.read("data"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        raise ValueError(f"model file {str(path)!r} is damaged or not an SB3 archive: {e}") from None
+
+
+def load_model(path: pathlib.Path, observation_space, action_space, zoo: dict, env=None):
+    """PPO from SB3's archive without unpickling anything in it: every cloudpickled setting is
+    supplied from the config (`zoo`, its env block) and the env's spaces instead."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.utils import FloatSchedule
+
+    data = _archive_settings(path)
+    supplied = {"policy_class": ActorCriticPolicy, "observation_space": observation_space,
+                "action_space": action_space,
+                "lr_schedule": FloatSchedule(float(data.get("learning_rate", zoo.get("learning_rate", 3e-4)))),
+                "clip_range": FloatSchedule(float(zoo.get("clip_range", 0.2))),
+                "policy_kwargs": zoo.get("policy_kwargs") or {}}
+    custom = {}
+    for key, value in data.items():
+        if isinstance(value, dict) and ":serialized:" in value:
+            custom[key] = supplied.get(key)  # None for state that learn() rebuilds (_last_obs, buffers)
+    try:
+        return PPO.load(str(path), env=env, device="cpu", custom_objects=custom)
+    except (ValueError, KeyError, RuntimeError, zipfile.BadZipFile) as e:
+        raise ValueError(f"model file {str(path)!r} cannot be loaded for this config: {e}") from None

@@ -1,0 +1,213 @@
+"""Controllers side by side on the same held-out plants with the same noise, and how sure each
+comparison is.
+
+Every controller runs the same episodes: the same plant seeds and the same observation-noise
+seeds. The feedforward baseline is the env with a zero action (exactly the analytic baseline,
+tests/test_envs.py); a classical controller acts through the policy's interface on that env
+(which is what `base_controller=NAME` with a zero action does, bit for bit). A comparison of
+controller A with B is paired over plants: the bootstrap (scipy.stats.bootstrap, BCa) resamples
+plants, never samples within an episode.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+
+from cspr_gym.control.classical import CONTROLLERS, default_gains, make_controller
+from cspr_gym.envs.tracking import PLANT_SEED_SETS
+
+FEEDFORWARD = "feedforward"
+CLASSICAL = tuple(CONTROLLERS)
+METRIC_KEYS = ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N", "tension_max_N",
+               "slack_time_s", "slack_time_transition_s", "control_effort_N")
+_RECORD = ("t", "position_error_mm", "orientation_error_deg", "tension_min_N", "tension_max_N", "slack_time_s",
+           "control_effort_N", "tension_N", "residual_limited_time_s")
+
+
+def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> list[int]:
+    """`episodes` plant seeds of the test or validation set (training never draws either)."""
+    if plant_set not in ("test", "validation"):
+        raise ValueError(f"plant set must be 'test' or 'validation' (training never draws either); got {plant_set!r}")
+    lo, hi = PLANT_SEED_SETS[plant_set]
+    return [lo + (seed * episodes + i) % (hi - lo) for i in range(episodes)]
+
+
+def run_episode(env, policy, plant_seed: int, noise_seed: int) -> dict:
+    """One episode of `policy` (obs -> action; its reset() is called first if it has one)."""
+    obs, _ = env.reset(seed=noise_seed, options={"plant_seed": plant_seed})
+    if hasattr(policy, "reset"):
+        policy.reset()
+    rec = {k: [] for k in _RECORD}
+    done = False
+    reason = None
+    while not done:
+        obs, _, term, trunc, info = env.step(policy(obs))
+        for k in rec:
+            rec[k].append(info[k])
+        done = term or trunc
+        reason = info["termination_reason"]
+    out = {k: np.asarray(v) for k, v in rec.items()}
+    out["termination_reason"] = reason
+    return out
+
+
+def summary(episodes: list[dict], transition_s: float = 0.0) -> dict:
+    """The metrics of a set of episodes, errors pooled over every sample of every episode."""
+    pe = np.concatenate([e["position_error_mm"] for e in episodes])
+    oe = np.concatenate([e["orientation_error_deg"] for e in episodes])
+    eff = np.concatenate([e["control_effort_N"] for e in episodes])
+    return {
+        "rms_position_mm": float(math.sqrt(np.mean(pe**2))),
+        "max_position_mm": float(pe.max()),
+        "rms_orientation_deg": float(math.sqrt(np.mean(oe**2))),
+        "tension_min_N": float(min(e["tension_min_N"].min() for e in episodes)),
+        "tension_max_N": float(max(e["tension_max_N"].max() for e in episodes)),
+        "slack_time_s": float(sum(e["slack_time_s"].sum() for e in episodes)),
+        "slack_time_transition_s": float(sum(e["slack_time_s"][e["t"] <= transition_s + 1e-9].sum()
+                                             for e in episodes)),
+        "control_effort_N": float(math.sqrt(np.mean(eff**2))),
+        "residual_limited_time_s": float(sum(e["residual_limited_time_s"].sum() for e in episodes)),
+        "terminated_episodes": int(sum(e["termination_reason"] is not None for e in episodes)),
+        "per_episode_rms_position_mm": [float(math.sqrt(np.mean(e["position_error_mm"] ** 2))) for e in episodes],
+        "per_episode_rms_orientation_deg": [float(math.sqrt(np.mean(e["orientation_error_deg"] ** 2)))
+                                            for e in episodes],
+        "per_episode_slack_time_s": [float(e["slack_time_s"].sum()) for e in episodes],
+    }
+
+
+def _bootstrap(data: tuple, statistic, seed: int) -> list[float] | None:
+    from scipy.stats import bootstrap
+
+    if len(data[0]) < 2:
+        return None
+    res = bootstrap(data, statistic, paired=True, vectorized=True, axis=-1, n_resamples=9999,
+                    confidence_level=0.95, method="BCa", rng=np.random.default_rng(seed))
+    lo, hi = res.confidence_interval
+    if not (np.isfinite(lo) and np.isfinite(hi)):  # degenerate resamples (e.g. every difference 0)
+        res = bootstrap(data, statistic, paired=True, vectorized=True, axis=-1, n_resamples=9999,
+                        confidence_level=0.95, method="percentile", rng=np.random.default_rng(seed))
+        lo, hi = res.confidence_interval
+    return [float(lo), float(hi)]
+
+
+def compare(a: list[dict], b: list[dict], seed: int = 0) -> dict:
+    """Controller A against B on the same episodes: the ratio of their RMS position errors (errors
+    pooled over the plants, as rms_position_mm) with its 95% CI, the fraction of plants where A's
+    RMS is lower, and the paired difference of slack time summed over the plants with its CI."""
+    ssa = np.array([np.sum(e["position_error_mm"] ** 2) for e in a])
+    na = np.array([len(e["position_error_mm"]) for e in a], float)
+    ssb = np.array([np.sum(e["position_error_mm"] ** 2) for e in b])
+    nb = np.array([len(e["position_error_mm"]) for e in b], float)
+    sla = np.array([e["slack_time_s"].sum() for e in a])
+    slb = np.array([e["slack_time_s"].sum() for e in b])
+
+    def ratio(ssa, na, ssb, nb, axis=-1):
+        return np.sqrt((ssa.sum(axis) / na.sum(axis)) / (ssb.sum(axis) / nb.sum(axis)))
+
+    def slack_sum(da, axis=-1):
+        return da.sum(axis) * 1.0
+
+    rms_a, rms_b = np.sqrt(ssa / na), np.sqrt(ssb / nb)
+    return {
+        "ratio_rms_position": float(ratio(ssa, na, ssb, nb)),
+        "ratio_rms_position_ci95": _bootstrap((ssa, na, ssb, nb), ratio, seed),
+        "fraction_of_plants_better": float(np.mean(rms_a < rms_b)),
+        "slack_time_difference_s": float(np.sum(sla - slb)),
+        "slack_time_difference_ci95": _bootstrap((sla - slb,), slack_sum, seed),
+        "plants": len(a),
+    }
+
+
+def classical_policy(name: str, env, gains: dict | None = None):
+    """A classical controller for `env` (a feedforward env) with its tuned gains, as a policy."""
+    traj = env.reference.trajectory.name
+    return make_controller(name, env.control_context(), **{**default_gains(name, traj), **(gains or {})})
+
+
+def feedforward_env_kwargs(env_kwargs: dict) -> dict:
+    """The same env on the bare analytic baseline (no classical base under the policy)."""
+    return {k: v for k, v in env_kwargs.items() if k not in ("base_controller", "base_controller_kwargs")}
+
+
+def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_seeds, extra=None) -> tuple:
+    """Episodes of the feedforward baseline and of the classical controllers `names`, plus any
+    `extra` {name: (env, policy)}, on the same plants and noise; returns (runs, transition_s)."""
+    import cspr_gym  # noqa: F401
+
+    env = gym.make(env_id, **feedforward_env_kwargs(env_kwargs)).unwrapped
+    zero = np.zeros(6, np.float32)
+    policies = {}
+    for name in names:
+        if name == FEEDFORWARD:
+            policies[name] = (env, lambda obs: zero)
+        elif name in CONTROLLERS:
+            policies[name] = (env, classical_policy(name, env))
+        else:
+            raise ValueError(f"unknown controller {name!r}; choose from {[FEEDFORWARD, *CLASSICAL]}")
+    policies.update(extra or {})
+    runs = {name: [run_episode(e, pol, s, n) for s, n in zip(plant_seeds, noise_seeds)]
+            for name, (e, pol) in policies.items()}
+    transition_s = env.reference.duration
+    env.close()
+    return runs, transition_s
+
+
+def scoreboard(runs: dict, transition_s: float, subject: str | None = None, seed: int = 0) -> dict:
+    """Every controller's metrics; the subject (the policy, or each classical controller when
+    there is none) against every other controller."""
+    out = {"controllers": {name: summary(eps, transition_s) for name, eps in runs.items()}, "comparisons": {}}
+    pairs = ([(subject, other) for other in runs if other != subject] if subject is not None else
+             [(name, FEEDFORWARD) for name in runs if name != FEEDFORWARD])
+    for a, b in pairs:
+        out["comparisons"][f"{a}_vs_{b}"] = compare(runs[a], runs[b], seed)
+    return out
+
+
+def format_scoreboard(board: dict) -> str:
+    """The metrics as a table with a column per controller, then one line per comparison."""
+    names = list(board["controllers"])
+    rows = [("",) + tuple(names)]
+    for k in METRIC_KEYS:
+        rows.append((k,) + tuple(f"{board['controllers'][n][k]:.4g}" for n in names))
+    w = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.rjust(w[i]) if i else c.ljust(w[i]) for i, c in enumerate(r)) for r in rows]
+    for key, c in board["comparisons"].items():
+        ci = c["ratio_rms_position_ci95"]
+        sci = c["slack_time_difference_ci95"]
+        lines.append(f"{key}: RMS ratio {c['ratio_rms_position']:.3f}"
+                     + (f" [95% CI {ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+                     + f", better on {100 * c['fraction_of_plants_better']:.0f}% of {c['plants']} plants"
+                     + f", slack {c['slack_time_difference_s']:+.3f} s"
+                     + (f" [{sci[0]:+.3f}, {sci[1]:+.3f}]" if sci else ""))
+    return "\n".join(lines)
+
+
+_CONDITION_KWARGS = {"ideal": {"fidelity": "ideal"},
+                     "drums": {"elasticity": False, "pulleys": False, "spools": False},
+                     "elasticity": {"elasticity": True, "pulleys": False, "spools": False},
+                     "pulleys": {"elasticity": False, "pulleys": True, "spools": False},
+                     "winding": {"elasticity": False, "pulleys": False, "spools": True},
+                     "all": {}}
+
+
+def controller_budget(trajectory: str, trajectory_params: dict | None, transition_periods: int, periods: int,
+                      seed: int | None, conditions=tuple(_CONDITION_KWARGS)) -> dict:
+    """The error budget of every controller: on the plant of each condition (as `cspr baseline`,
+    drawn by `seed`, or the default parameters for None), one episode of each controller through
+    the env (observation noise included; errors at the policy rate)."""
+    out = {}
+    for cond in conditions:
+        kwargs = {"trajectory": trajectory, "trajectory_params": trajectory_params,
+                  "transition_periods": transition_periods, "periods": periods, **_CONDITION_KWARGS[cond]}
+        if seed is None:
+            kwargs["randomize"] = False
+        else:
+            kwargs["plant_seeds"] = [seed]
+        runs, transition_s = run_controllers("cspr_gym/Tracking-v0", kwargs, (FEEDFORWARD, *CLASSICAL),
+                                             [0 if seed is None else seed], [0])
+        out[cond] = {name: {k: m[k] for k in ("rms_position_mm", "rms_orientation_deg", "slack_time_s")}
+                     for name, m in ((n, summary(e, transition_s)) for n, e in runs.items())}
+    return out

@@ -1,0 +1,207 @@
+"""Classical controllers, residuals on a classical base, the scoreboard and its statistics."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cspr_gym  # noqa: F401
+from cspr_gym.cli import main
+from cspr_gym.control.classical import TaskSpacePI, pose_jacobian
+from cspr_gym.core.robot import Robot
+from cspr_gym.training.scoreboard import classical_policy, compare, run_episode
+
+
+def _rotvec_matrix(v):
+    """Rodrigues' formula, written here independently of the code under test."""
+    th = np.linalg.norm(v)
+    if th == 0:
+        return np.eye(3)
+    k = v / th
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+
+
+def test_jacobian_matches_finite_differences_of_the_cable_lengths():
+    """Column i of the Jacobian is the central difference of Robot.cable_lengths along position
+    axis i, or along a rotation of the platform about its own axis i (Q exp(h e_i))."""
+    robot = Robot.prototype()
+    rng = np.random.default_rng(0)
+    h = 1e-6
+    for _ in range(20):
+        p = np.array([0.0, 0.0, -1.5]) + rng.uniform(-0.4, 0.4, 3)
+        Q = _rotvec_matrix(rng.uniform(-0.5, 0.5, 3))
+        J = pose_jacobian(robot, p, Q)
+        fd = np.empty((6, 6))
+        for i in range(3):
+            d = np.zeros(3)
+            d[i] = h
+            fd[:, i] = (robot.cable_lengths(p + d, Q) - robot.cable_lengths(p - d, Q)) / (2 * h)
+            fd[:, 3 + i] = (robot.cable_lengths(p, Q @ _rotvec_matrix(d))
+                            - robot.cable_lengths(p, Q @ _rotvec_matrix(-d))) / (2 * h)
+        np.testing.assert_allclose(J, fd, atol=1e-8)
+
+
+def _context(**kw):
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1, **kw).unwrapped
+    return env, env.control_context()
+
+
+def test_anti_windup_keeps_the_integral_within_its_bound():
+    """Under a constant 50 mm position error for 20 s the output sits at the bound and the integral
+    term never leaves it; when the error reverses the output leaves saturation at once and every
+    cable's correction changes sign within 10 steps (wound up, it would take about 1000)."""
+    _, ctx = _context()
+    c = TaskSpacePI(ctx, kp=0.0, ki=5.0)
+    obs = np.zeros(39)
+    obs[0:3] = 50.0
+    for _ in range(1000):
+        a = c(obs)
+        c.k = 0  # hold the reference pose: a constant error
+        assert np.all(np.abs(c.ki * c.integral) <= ctx.action_scale_m * (1 + 1e-12))
+    assert np.all(np.abs(a) == 1.0)
+    obs[0:3] = -50.0
+    a2 = c(obs)
+    assert np.all(np.abs(a2) < 1.0)
+    for _ in range(9):
+        c.k = 0
+        a2 = c(obs)
+    assert np.all(np.sign(a2) == -np.sign(a))
+
+
+@pytest.mark.parametrize("base", ["task_pi", "repetitive"])
+def test_zero_residual_on_a_base_is_that_base_bit_for_bit(base):
+    """An env on a classical base with a zero action gives the same states, errors and
+    observations (less the base entries) as the feedforward env driven by that controller."""
+    gains = {"kp": 0.2, "ki": 3.0}
+    a_env = gym.make("cspr_gym/Combined-v0", periods=1, base_controller=base, base_controller_kwargs=gains).unwrapped
+    b_env = gym.make("cspr_gym/Combined-v0", periods=1).unwrapped
+    ctrl = classical_policy(base, b_env, gains)
+    oa, _ = a_env.reset(seed=3, options={"plant_seed": 11})
+    ob, _ = b_env.reset(seed=3, options={"plant_seed": 11})
+    ctrl.reset()
+    assert oa.shape == (45,) and ob.shape == (39,)
+    zero = np.zeros(6, np.float32)
+    for _ in range(a_env.n_steps):
+        action = ctrl(ob)
+        np.testing.assert_array_equal(oa[39:], action.astype(np.float32))
+        oa, ra, ta, tra, ia = a_env.step(zero)
+        ob, rb, tb, trb, ib = b_env.step(action)
+        np.testing.assert_array_equal(oa[:33], ob[:33])  # previous_action differs: the policy's own
+        assert ia["position_error_mm"] == ib["position_error_mm"] and (ta, tra) == (tb, trb)
+        if ta or tra:
+            break
+    np.testing.assert_array_equal(a_env.data.qpos, b_env.data.qpos)
+
+
+def test_feedforward_observation_is_unchanged_and_base_envs_are_deterministic():
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1).unwrapped
+    assert env.observation_space.shape == (39,)
+
+    def episode():
+        e = gym.make("cspr_gym/Ellipse-v0", periods=1, base_controller="repetitive").unwrapped
+        obs, _ = e.reset(seed=4)
+        rng = np.random.default_rng(1)
+        out = [obs]
+        for _ in range(150):
+            out.append(e.step(rng.uniform(-0.3, 0.3, 6).astype(np.float32))[0])
+        return np.concatenate(out)
+
+    np.testing.assert_array_equal(episode(), episode())
+
+
+@pytest.mark.parametrize("kwargs, msg", [
+    (dict(base_controller="mpc"), r"unknown base_controller 'mpc'; choose one of \['feedforward', 'task_pi', "
+                                  r"'repetitive'\]"),
+    (dict(base_controller="task_pi", base_controller_kwargs={"kp": -1.0}), r"kp must be in \[0, inf\); got -1"),
+    (dict(base_controller="task_pi", base_controller_kwargs={"ki": "fast"}), "ki must be a number; got 'fast'"),
+    (dict(base_controller="task_pi", base_controller_kwargs={"gain": 0.5}),
+     r"unknown gain\(s\) \['gain'\] for controller 'task_pi'"),
+    (dict(base_controller="repetitive", base_controller_kwargs={"forget": 1.5}), r"forget must be in \[0, 1\]; got 1.5"),
+    (dict(base_controller="repetitive", base_controller_kwargs={"lead_steps": 1.5}),
+     "lead_steps must be a whole number of policy steps >= 0; got 1.5"),
+    (dict(base_controller="feedforward", base_controller_kwargs={"kp": 1.0}), "base_controller 'feedforward' takes no "
+                                                                              "gains"),
+    (dict(base_controller="task_pi", base_controller_kwargs=[1, 2]), "base_controller_kwargs must be a dict"),
+])
+def test_bad_controllers_and_gains_are_refused_by_name(kwargs, msg):
+    with pytest.raises(ValueError, match=msg):
+        gym.make("cspr_gym/Ellipse-v0", periods=1, **kwargs)
+
+
+def test_repetitive_control_learns_over_the_periods():
+    """On a test plant, the repetitive controller's RMS error over the last period is lower than
+    over the first periodic period, and by more than the PI alone improves."""
+    env = gym.make("cspr_gym/Combined-v0", periods=4, plant_seeds="test").unwrapped
+    period_steps = env.reference.trajectory.period / env.dt
+    start = env.reference.duration / env.dt
+
+    def per_period(name, gains=None):
+        e = run_episode(env, classical_policy(name, env, gains), 2_000_003, 0)["position_error_mm"]
+        first = e[int(start):int(start + period_steps)]
+        last = e[int(start + 3 * period_steps):int(start + 4 * period_steps)]
+        return math.sqrt(np.mean(first**2)), math.sqrt(np.mean(last**2))
+
+    rc_first, rc_last = per_period("repetitive", {"gain": 0.4})
+    pi_first, pi_last = per_period("task_pi")
+    assert rc_last < rc_first
+    assert rc_last / rc_first < pi_last / pi_first
+
+
+def _ep(errors, slack):
+    return {"position_error_mm": np.asarray(errors, float), "slack_time_s": np.asarray(slack, float)}
+
+
+def test_compare_is_paired_over_plants():
+    """The ratio is that of the pooled RMS errors, computed here by hand; its CI holds it; the
+    slack difference is summed over plants; the fraction counts plants where A is better."""
+    rng = np.random.default_rng(0)
+    a = [_ep(rng.normal(0, 1 + 0.1 * i, 50), [0.002 * (i % 3)]) for i in range(30)]
+    b = [_ep(rng.normal(0, 2 + 0.1 * i, 50), [0.004]) for i in range(30)]
+    c = compare(a, b, seed=1)
+    pooled = lambda eps: math.sqrt(sum(float(np.sum(e["position_error_mm"] ** 2)) for e in eps) / 1500)  # noqa: E731
+    assert c["ratio_rms_position"] == pytest.approx(pooled(a) / pooled(b), rel=1e-12)
+    lo, hi = c["ratio_rms_position_ci95"]
+    assert lo < c["ratio_rms_position"] < hi < 1.0
+    assert c["slack_time_difference_s"] == pytest.approx(sum(0.002 * (i % 3) - 0.004 for i in range(30)))
+    slo, shi = c["slack_time_difference_ci95"]
+    assert slo < c["slack_time_difference_s"] < shi
+    rms = lambda e: math.sqrt(np.mean(e["position_error_mm"] ** 2))  # noqa: E731
+    assert c["fraction_of_plants_better"] == pytest.approx(np.mean([rms(x) < rms(y) for x, y in zip(a, b)]))
+
+
+def test_cspr_compare_prints_a_column_per_controller(capsys):
+    assert main(["compare", "ellipse", "--episodes", "2", "--set", "periods=1"]) == 0
+    out = capsys.readouterr().out
+    header = out.splitlines()[1].split()
+    assert header == ["feedforward", "task_pi", "repetitive"]
+    assert "task_pi_vs_feedforward: RMS ratio" in out and "repetitive_vs_feedforward" in out
+    assert main(["compare", "spiral"]) == 2
+    assert "NAME must be a trajectory" in capsys.readouterr().err
+    assert main(["compare", "ellipse", "--controllers", "pid"]) == 2
+    assert "--controllers must name some of ['feedforward', 'task_pi', 'repetitive']; got ['pid']" in \
+        capsys.readouterr().err
+
+
+def test_cspr_evaluate_scores_the_policy_against_every_controller(capsys):
+    assert main(["evaluate", "agents/ellipse", "--episodes", "2", "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[1].split() == ["feedforward", "task_pi", "repetitive", "policy"]
+    for other in ("feedforward", "task_pi", "repetitive"):
+        assert f"policy_vs_{other}: RMS ratio" in out
+    assert main(["evaluate", "agents/ellipse", "--controllers", "task_pi"]) == 2
+    assert "--controllers must include 'policy'" in capsys.readouterr().err
+
+
+def test_error_budget_of_every_controller(capsys):
+    """`cspr baseline --controllers`: on the ideal plant every controller tracks within 1 mm; on
+    the winding condition (the encoder's blind spot) feedback removes much of the baseline's error."""
+    import json
+
+    assert main(["baseline", "ellipse", "--periods", "1", "--controllers", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)["controllers"]
+    assert set(rep) == {"ideal", "drums", "elasticity", "pulleys", "winding", "all"}
+    for name in ("feedforward", "task_pi", "repetitive"):
+        assert rep["ideal"][name]["rms_position_mm"] < 1.0
+    assert rep["winding"]["task_pi"]["rms_position_mm"] < 0.7 * rep["winding"]["feedforward"]["rms_position_mm"]
