@@ -159,6 +159,30 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_export_policy(args) -> int:
+    from cspr_gym.training.export import export_policy
+
+    onnx_path, side = export_policy(args.agent or default_agent(), args.out)
+    print(f"wrote {onnx_path} and {side}")
+    return 0
+
+
+def cmd_learning_curve(args) -> int:
+    import pathlib
+
+    from cspr_gym.plotting import plot_learning_curve
+    from cspr_gym.training.train import resolve_agent_dir
+
+    folder = resolve_agent_dir(args.agent)
+    csv = folder / "learning_curve.csv"
+    if not csv.is_file():
+        raise FileNotFoundError(f"agent folder {str(folder)!r} has no learning_curve.csv")
+    out = pathlib.Path(args.out) if args.out else folder / "plots" / "learning_curve.png"
+    plot_learning_curve(str(csv), str(out), f"{args.agent}: validation during training")
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_convert_agent(args) -> int:
     from cspr_gym.training.train import convert_pickle_agent
 
@@ -281,6 +305,13 @@ def cmd_render(args) -> int:
     import cspr_gym  # noqa: F401
     from cspr_gym.plant.rendering import save_png
 
+    if args.video:
+        from cspr_gym.training.video import render_video
+
+        n = render_video(args.env_id, args.video, plant_seed=args.plant_seed, width=args.width, height=args.height,
+                         camera=args.camera, seconds=args.seconds, every=args.every)
+        print(f"wrote {n} frames ({n * args.every / 50:.2f} s of episode) of {args.env_id} to {args.video}")
+        return 0
     if args.frames < 1:
         raise ValueError(f"--frames must be a whole number >= 1; got {args.frames}")
     env = gym.make(_env_id(args.env_id), render_mode="rgb_array", width=args.width, height=args.height,
@@ -355,6 +386,17 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
+    p = sub.add_parser("export-policy", help="the agent's deterministic policy as ONNX (normalisation and clip "
+                       "inside) with a JSON sidecar")
+    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
+    p.add_argument("--out", required=True, metavar="POLICY.onnx")
+    p.set_defaults(func=cmd_export_policy)
+
+    p = sub.add_parser("learning-curve", help="plot an agent's learning_curve.csv (cspr ship does it too)")
+    p.add_argument("agent", help="agent folder")
+    p.add_argument("--out", help="PNG to write (default AGENT/plots/learning_curve.png)")
+    p.set_defaults(func=cmd_learning_curve)
+
     p = sub.add_parser("convert-agent", help="convert an agent folder of an older cspr_gym (pickled "
                        "normalisation) to npz with SHA-256; loads its pickle once")
     p.add_argument("agent", help="agent folder with vecnormalize.pkl")
@@ -366,7 +408,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("agent", help="agent folder to write, e.g. agents/combined")
     p.set_defaults(func=cmd_ship)
 
-    p = sub.add_parser("evaluate", help="an agent against the baseline and the classical controllers on held-out plants")
+    p = sub.add_parser("evaluate", help="an agent against the baseline and the classical controllers on "
+                       "held-out plants")
     p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
     _add_scoreboard_args(p)
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -394,8 +437,13 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="also print every candidate as JSON")
     p.set_defaults(func=cmd_tune)
 
-    p = sub.add_parser("render", help="picture of an episode (baseline, headless: MUJOCO_GL=egl)")
-    p.add_argument("env_id", nargs="?", default="cspr_gym/Combined-v0")
+    p = sub.add_parser("render", help="picture or video of an episode (headless: MUJOCO_GL=egl)")
+    p.add_argument("env_id", nargs="?", default="cspr_gym/Combined-v0", metavar="ENV_ID|AGENT",
+                   help="env id or trajectory (the baseline), or an agent folder (baseline and policy, video)")
+    p.add_argument("--video", metavar="OUT.mp4", help="write a 50 fps video (.mp4, or .gif) instead of a picture")
+    p.add_argument("--plant-seed", type=int, help="the plant (video; default: the first test plant for an agent)")
+    p.add_argument("--seconds", type=float, help="video: at most this much of the episode")
+    p.add_argument("--every", type=int, default=1, help="video: keep every N-th frame (50/N fps; default 1)")
     p.add_argument("--out", default="episode.png")
     p.add_argument("--frames", type=int, default=4)
     p.add_argument("--width", type=int, default=400)

@@ -57,3 +57,34 @@ def plot_trajectory(reference: TransitionFromRest, path: str, periods: int = 1) 
     ax2.legend(ncol=3, fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)
+
+
+def plot_learning_curve(csv_path: str, path: str, title: str = "") -> None:
+    """Validation reward and RMS ratio to the feedforward baseline against env steps and active
+    wall time, from an agent's learning_curve.csv (older agents: reward against steps only)."""
+    from matplotlib.figure import Figure
+
+    rows = np.genfromtxt(csv_path, delimiter=",", names=True)
+    rows = np.atleast_1d(rows)
+    cols = rows.dtype.names
+    has_ratio = "validation_ratio_rms_position" in cols
+    has_wall = "wall_time_s" in cols
+    fig = Figure(figsize=(11, 4.2 * (2 if has_ratio else 1)))
+    axes = np.atleast_2d(fig.subplots(2 if has_ratio else 1, 2 if has_wall else 1, squeeze=False))
+    xs = [("timesteps", "env steps")] + ([("wall_time_s", "active wall time [s]")] if has_wall else [])
+    ys = [("validation_mean_reward", "validation reward")] + (
+        [("validation_ratio_rms_position", "validation RMS position / feedforward baseline's")] if has_ratio else [])
+    for i, (ycol, ylabel) in enumerate(ys):
+        for j, (xcol, xlabel) in enumerate(xs):
+            ax = axes[i, j]
+            ax.plot(rows[xcol], rows[ycol], "o-", ms=3, lw=1)
+            if ycol == "validation_ratio_rms_position":
+                ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+    if not has_ratio:
+        axes[0, 0].set_title("(this agent's record has no validation RMS ratio or wall time)", fontsize=9)
+    fig.suptitle(title or "learning curve")
+    fig.tight_layout()
+    save_figure(fig, path)

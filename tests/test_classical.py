@@ -118,7 +118,8 @@ def test_feedforward_observation_is_unchanged_and_base_envs_are_deterministic():
     (dict(base_controller="task_pi", base_controller_kwargs={"ki": "fast"}), "ki must be a number; got 'fast'"),
     (dict(base_controller="task_pi", base_controller_kwargs={"gain": 0.5}),
      r"unknown gain\(s\) \['gain'\] for controller 'task_pi'"),
-    (dict(base_controller="repetitive", base_controller_kwargs={"forget": 1.5}), r"forget must be in \[0, 1\]; got 1.5"),
+    (dict(base_controller="repetitive", base_controller_kwargs={"forget": 1.5}),
+     r"forget must be in \[0, 1\]; got 1.5"),
     (dict(base_controller="repetitive", base_controller_kwargs={"lead_steps": 1.5}),
      "lead_steps must be a whole number of policy steps >= 0; got 1.5"),
     (dict(base_controller="feedforward", base_controller_kwargs={"kp": 1.0}), "base_controller 'feedforward' takes no "

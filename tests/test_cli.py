@@ -4,7 +4,6 @@ import json
 import pathlib
 
 import numpy as np
-import pytest
 
 from cspr_gym.cli import main
 from cspr_gym.core.orientation import quaternion_to_matrix

@@ -214,9 +214,25 @@ def test_sustained_slack_is_per_cable():
     env.reset(seed=0)
     a = np.zeros(6, np.float32)
     a[0] = 1.0
-    for k in range(60):
+    steps = 0
+    while steps < 60:
         *_, term, _, info = env.step(a)
+        steps += 1
         if term:
             break
     assert info["termination_reason"] == "sustained_slack" and info["cable_slack_time_s"][0] == pytest.approx(0.02)
-    assert k + 1 >= 0.15 / 0.02
+    assert steps >= 0.15 / 0.02
+
+
+def test_nan_state_terminates_and_mujoco_warnings_reach_the_user(tmp_path, monkeypatch):
+    """A state gone bad ends the episode as "nan" with a zero observation and reward -1; MuJoCo's
+    warnings are counted in info and logged (its own log file lands in the working folder, here
+    a temporary one, never the repository)."""
+    monkeypatch.chdir(tmp_path)
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1, fidelity="ideal").unwrapped
+    env.reset(seed=0)
+    env.data.qvel[:] = np.inf
+    with pytest.warns(UserWarning, match="MuJoCo warned"):
+        obs, reward, term, trunc, info = env.step(np.zeros(6, np.float32))
+    assert info["mujoco_warnings"] >= 1
+    assert term and info["termination_reason"] == "nan" and reward == -1.0 and not obs.any()

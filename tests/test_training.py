@@ -143,7 +143,7 @@ def test_missing_config_and_agent_files(tmp_path, tiny_run):
         (broken / name).write_bytes((out / name).read_bytes())
     with pytest.raises(FileNotFoundError, match="lacks 'model.zip' named in agent.json"):
         load_agent(broken)
-    with pytest.raises(FileNotFoundError, match="no checkpoint/state.json there to resume from"):
+    with pytest.raises(FileNotFoundError, match="no checkpoint/state.json to resume from"):
         train("unused.yaml", resume=str(tmp_path / "empty"), progress_bar=False)
 
 
@@ -208,7 +208,9 @@ def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
     agent = ship_agent(out, tmp_path / "agent")
     meta = json.loads((agent / "agent.json").read_text())
     assert meta["num_timesteps"] <= meta["run_num_timesteps"] and meta["machine"]
-    assert (agent / "learning_curve.csv").read_text().startswith("timesteps,wall_time_s,validation_mean_reward")
+    assert (agent / "learning_curve.csv").read_text().startswith("timesteps,segment,wall_time_s,validation_mean_reward")
+    assert (agent / "plots" / "learning_curve.png").stat().st_size > 10_000
+    assert not any(p.name.startswith(".tmp-") for p in agent.parent.iterdir())
     load_agent(agent)
     with pytest.raises(FileNotFoundError, match="not a finished run"):
         ship_agent(tmp_path, tmp_path / "x")
@@ -266,3 +268,17 @@ def test_evaluate_on_validation_plants_and_with_env_overrides(tiny_run):
         assert 0.0 <= rep[side]["slack_time_transition_s"] <= rep[side]["slack_time_s"]
     with pytest.raises(ValueError, match="plant set must be 'test' or 'validation'.*got 'train'"):
         evaluate(str(out), episodes=1, plant_set="train")
+
+
+def test_ship_refuses_a_damaged_run_and_writes_nothing(tiny_run, tmp_path):
+    import shutil
+
+    from cspr_gym.training.train import ship_agent
+
+    _, out = tiny_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    (run / "eval" / "evaluations.npz").write_bytes(b"not an npz")
+    with pytest.raises(ValueError, match="validation record .*evaluations.npz' is damaged"):
+        ship_agent(run, tmp_path / "agent")
+    assert not (tmp_path / "agent").exists() and not list(tmp_path.glob(".tmp-*"))

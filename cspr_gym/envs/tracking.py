@@ -279,6 +279,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._prev_action = np.zeros(6)
         self._slack_run = np.zeros(6, np.int64)
         self._episode_over = "before reset()"
+        self._last_tension = None
         self.plant_seed = None
 
     def control_context(self) -> ControlContext:
@@ -326,6 +327,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._prev_applied = np.zeros(6)
         self._slack_run = np.zeros(6, np.int64)
         self._episode_over = None
+        self._warnings_seen = self._mujoco_warnings()
+        self._last_tension = self.plant.cable_tension
         if self.base is not None:
             self.base.reset()
         obs = self._observation()
@@ -359,6 +362,13 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         res = self.plant.servo_unchecked(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp, sp.kd,
                                          dl, dr, self.residual_floor)
         self._k += 1
+        self._last_tension = res.tension[-1].copy()
+        warnings_now = self._mujoco_warnings()
+        if warnings_now > self._warnings_seen:
+            gym.logger.warn(f"MuJoCo warned {warnings_now - self._warnings_seen} time(s) in step {self._k} "
+                            f"(t = {self._k * self.dt:.2f} s, plant seed {self.plant_seed}): "
+                            f"{self._warning_names()}; the simulation may be unstable")
+        new_warnings, self._warnings_seen = warnings_now - self._warnings_seen, warnings_now
         slack_steps = int(res.slack.sum())
         cable = res.cable_slack
         self._slack_run = slack_runs(self._slack_run, cable)
@@ -377,8 +387,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         }
         reward = float(sum(terms.values()))
         reason = None
-        if not np.isfinite(obs).all() or not np.isfinite(p_err_mm):
-            reason = "nan"
+        if new_warnings or not np.isfinite(obs).all() or not np.isfinite(p_err_mm):
+            reason = "nan"  # MuJoCo warns when it resets a state gone non-finite (or huge)
         elif p_err_mm > self.divergence_mm or not (np.abs(obs) <= self.obs_bound).all():
             reason = "diverged"
             obs = np.clip(obs, -self.obs_bound, self.obs_bound)
@@ -401,10 +411,21 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                 "saturated_time_s": int(res.saturated.sum()) * self.plant.control_dt,
                 "residual_limited_time_s": int(res.residual_limited.sum()) * self.plant.control_dt,
                 "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
+                "mujoco_warnings": new_warnings,
                 "plant_seed": self.plant_seed, "termination_reason": reason, "t": self._k * self.dt}
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(terminated), bool(truncated), info
+
+    def _mujoco_warnings(self) -> int:
+        """MuJoCo's warning count since the plant's reset (mj_resetData clears it)."""
+        return sum(int(self.data.warning[i].number) for i in range(len(self.data.warning)))
+
+    def _warning_names(self) -> str:
+        import mujoco
+
+        names = {int(v): k for k, v in mujoco.mjtWarning.__members__.items() if k != "mjNWARNING"}
+        return ", ".join(names.get(i, str(i)) for i in range(len(self.data.warning)) if self.data.warning[i].number)
 
     def _observation(self) -> np.ndarray:
         return self._observe()[0]
@@ -446,7 +467,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                 w, h, _ = self._render_args
                 self._renderer = PlantRenderer(self.model, w, h)
                 self._renderer.set_path(self.table.p)
-            return self._renderer.render(self.data, camera=self._render_args[2])
+            return self._renderer.render(self.data, camera=self._render_args[2], tension=self._last_tension)
         if self._viewer is None:
             import mujoco.viewer
 

@@ -18,8 +18,18 @@ class PlantRenderer:
         step = max(1, len(pts) // max_points)
         self.path = pts[::step]
 
-    def render(self, data: mujoco.MjData, camera: str | int = "oblique") -> np.ndarray:
+    def render(self, data: mujoco.MjData, camera: str | int = "oblique", tension: np.ndarray | None = None,
+               tension_max_N: float = 1.5) -> np.ndarray:
+        """An RGB frame; with `tension` (6,), each cable coloured by it: grey when slack (<= 0),
+        then blue (low) to red (tension_max_N and above), drawn 4 mm thick."""
         r = self.renderer
+        if tension is not None:
+            m = r.model
+            for j, t in enumerate(np.asarray(tension, float)):
+                tid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, f"cable{j + 1}")
+                u = min(max(t / tension_max_N, 0.0), 1.0)
+                m.tendon_rgba[tid] = (0.6, 0.6, 0.6, 1.0) if t <= 0 else (u, 0.2, 1.0 - u, 1.0)
+                m.tendon_width[tid] = max(m.tendon_width[tid], 0.004)  # visual only: thick enough to see
         r.update_scene(data, camera=camera)
         if self.path is not None and len(self.path) > 1:
             scn = r.scene

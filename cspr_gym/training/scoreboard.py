@@ -36,8 +36,9 @@ def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> l
 
 
 def run_episode(env, policy, plant_seed: int, noise_seed: int) -> dict:
-    """One episode of `policy` (obs -> action; its reset() is called first if it has one)."""
-    obs, _ = env.reset(seed=noise_seed, options={"plant_seed": plant_seed})
+    """One episode of `policy` (obs -> action; its reset() is called first if it has one) on the
+    plant of `plant_seed` (None: the env's fixed plant)."""
+    obs, _ = env.reset(seed=noise_seed, options=None if plant_seed is None else {"plant_seed": plant_seed})
     if hasattr(policy, "reset"):
         policy.reset()
     rec = {k: [] for k in _RECORD}
@@ -202,12 +203,13 @@ def controller_budget(trajectory: str, trajectory_params: dict | None, transitio
     for cond in conditions:
         kwargs = {"trajectory": trajectory, "trajectory_params": trajectory_params,
                   "transition_periods": transition_periods, "periods": periods, **_CONDITION_KWARGS[cond]}
+        fixed = seed is None or cond == "ideal"
         if seed is None:
             kwargs["randomize"] = False
-        else:
+        elif not fixed:
             kwargs["plant_seeds"] = [seed]
         runs, transition_s = run_controllers("cspr_gym/Tracking-v0", kwargs, (FEEDFORWARD, *CLASSICAL),
-                                             [0 if seed is None else seed], [0])
+                                             [None if fixed else seed], [0])
         out[cond] = {name: {k: m[k] for k in ("rms_position_mm", "rms_orientation_deg", "slack_time_s")}
                      for name, m in ((n, summary(e, transition_s)) for n, e in runs.items())}
     return out

@@ -9,8 +9,9 @@ Run folder:
     config.yaml             the config, as given
     progress.json           steps and active wall time over every segment (rewritten each rollout)
     checkpoint/             state.json naming the newest complete model/normalisation pair
-    eval/evaluations.npz    every validation evaluation of every segment (steps, wall time,
-                            rewards, lengths, RMS position error, its ratio to the baseline's)
+    eval/evaluations.npz    every validation evaluation of every segment (steps, segment, wall
+                            time, rewards, lengths, RMS position error, its ratio to the
+                            feedforward baseline's); a resumed segment may evaluate a step again
     best/                   the best validation model of the whole run (an agent folder)
     tb/                     TensorBoard logs
     agent files             the last model (model.zip, vecnormalize.npz, agent.json)
@@ -126,11 +127,12 @@ def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None
     d = read_evaluations(pathlib.Path(run_dir))
     if not d:
         return
-    rows = ["timesteps,wall_time_s,validation_mean_reward,validation_std_reward,validation_rms_position_mm,"
+    rows = ["timesteps,segment,wall_time_s,validation_mean_reward,validation_std_reward,validation_rms_position_mm,"
             "validation_ratio_rms_position"]
     for i in range(len(d["timesteps"])):
         r = d["results"][i]
-        rows.append(f"{int(d['timesteps'][i])},{float(d['wall_time_s'][i]):.1f},{float(np.mean(r)):.6g},"
+        rows.append(f"{int(d['timesteps'][i])},{int(d['segment'][i])},{float(d['wall_time_s'][i]):.1f},"
+                    f"{float(np.mean(r)):.6g},"
                     f"{float(np.std(r)):.6g},{float(d['rms_position_mm'][i]):.6g},"
                     f"{float(d['ratio_rms_position'][i]):.6g}")
     atomic_write(str(pathlib.Path(agent_dir) / "learning_curve.csv"), lambda f: f.write("\n".join(rows) + "\n"))
@@ -139,22 +141,21 @@ def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None
 def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock):
     """Validation on held-out plants (best model to out/best), checkpoints, the progress clock."""
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import sync_envs_normalization
 
     n_envs = int(cfg["zoo"].get("n_envs", 1))
     cs = cfg["cspr"]
     n_eval = cs["eval_episodes"]
 
-    def episodes(policy_step):
+    def episodes(policy_step, env=eval_env):
         """n_eval validation episodes, the same plants and noise every time: (returns, lengths, rms)."""
-        eval_env.seed(int(cs["seed"]) + VALIDATION_NOISE_SEED)
-        obs = eval_env.reset()
+        env.seed(int(cs["seed"]) + VALIDATION_NOISE_SEED)
+        obs = env.reset()
         errors, returns, lengths, ret, n = [], [], [], 0.0, 0
         while len(returns) < n_eval:
-            obs, reward, done, info = eval_env.step(policy_step(obs))
+            obs, reward, done, info = env.step(policy_step(obs))
             errors.append(info[0]["position_error_mm"])
-            ret += float(eval_env.get_original_reward()[0])
+            ret += float(reward[0] if env is not eval_env else eval_env.get_original_reward()[0])
             n += 1
             if done[0]:
                 returns.append(ret)
@@ -168,10 +169,18 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
 
         def _init_callback(self):
             self.record = {k: list(v) for k, v in read_evaluations(out).items()}
+            self.segment = int(max(self.record["segment"])) + 1 if self.record.get("segment") else 0
             means = [float(np.mean(r)) for r in self.record.get("results", [])]
             self.best = max(means) if means else -math.inf
+            # the feedforward baseline on the same plants and noise (a classical base's own env with
+            # a zero action would be that base, not the baseline)
+            from cspr_gym.training.scoreboard import feedforward_env_kwargs
+
             zero = np.zeros((1, 6), np.float32)
-            self.baseline_rms = episodes(lambda obs: zero)[2]
+            ff_env = make_env(cfg["env_id"], 1, feedforward_env_kwargs(cfg["zoo"].get("env_kwargs") or {}),
+                              int(cs["seed"]) + VALIDATION_NOISE_SEED, "dummy", "validation")
+            self.baseline_rms = episodes(lambda obs: zero, ff_env)[2]
+            ff_env.close()
             self.every = max(1, cs["eval_freq"] // n_envs)
 
         def _on_step(self) -> bool:
@@ -180,7 +189,7 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
             sync_envs_normalization(self.training_env, eval_env)
             print(f"validation at step {self.num_timesteps}", flush=True)
             returns, lengths, rms = episodes(lambda obs: self.model.predict(obs, deterministic=True)[0])
-            row = {"timesteps": self.num_timesteps, "wall_time_s": clock(), "results": returns,
+            row = {"timesteps": self.num_timesteps, "segment": self.segment, "wall_time_s": clock(), "results": returns,
                    "ep_lengths": lengths, "rms_position_mm": rms, "ratio_rms_position": rms / self.baseline_rms}
             for k, v in row.items():
                 self.record.setdefault(k, []).append(v)
@@ -293,21 +302,23 @@ def _initial_agent(path: str, venv):
 
 
 def _resume_state(run: pathlib.Path, config_path: str | None, timesteps: int | None):
-    """The run's config, its checkpoint state and the wall time of its earlier segments."""
+    """The run's config, its checkpoint state (None: killed before its first checkpoint, so it
+    starts again from step 0) and the wall time of its earlier segments."""
     state_path = run / "checkpoint" / "state.json"
-    if not state_path.is_file():
-        raise FileNotFoundError(f"--resume {str(run)!r}: no checkpoint/state.json there to resume from")
+    if not (run / "config.yaml").is_file():
+        raise FileNotFoundError(f"--resume {str(run)!r}: no run there (no config.yaml, no checkpoint/state.json "
+                                "to resume from)")
     cfg = load_config(run / "config.yaml", check_env=True)
     if config_path is not None and pathlib.Path(config_path).is_file():
         given = load_config(config_path)
         if (given["env_id"], given["zoo"], given["cspr"]) != (cfg["env_id"], cfg["zoo"], cfg["cspr"]):
             raise ValueError(f"--resume {str(run)!r} continues with the run's own config.yaml, and {config_path!r} "
                              "differs from it: pass the run's config (or the same settings), or start a new run")
-    state = json.loads(state_path.read_text())
-    if timesteps is not None and timesteps < state["num_timesteps"]:
+    state = json.loads(state_path.read_text()) if state_path.is_file() else None
+    if state is not None and timesteps is not None and timesteps < state["num_timesteps"]:
         raise ValueError(f"--timesteps {timesteps} is below the {state['num_timesteps']} steps the run "
                          f"{str(run)!r} has done; give a total of at least that")
-    before = float(state.get("wall_time_s", 0.0))
+    before = float(state.get("wall_time_s", 0.0)) if state else 0.0
     if (run / PROGRESS).is_file():
         before = max(before, float(json.loads((run / PROGRESS).read_text()).get("wall_time_s", 0.0)))
     return cfg, state, before
@@ -346,8 +357,8 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write(str(out_dir / "config.yaml"), lambda f: f.write(cfg["text"]))
     else:
-        print(f"resuming {out_dir} at step {state['num_timesteps']} of {total} "
-              f"({wall_before:.0f} s of wall time before)", flush=True)
+        print(f"resuming {out_dir} at step {state['num_timesteps'] if state else 0} of {total} "
+              f"({wall_before:.1f} s of wall time before)", flush=True)
     torch.set_num_threads(int(cs["torch_threads"]))
 
     n_envs = int(zoo.get("n_envs", 1))
@@ -472,6 +483,12 @@ def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path) -> pa
             if info["wall_time_to_this_model_s"] is not None:
                 info["wall_time_to_this_model_including_init_s"] = info["wall_time_to_this_model_s"] + chain_wall
         write_learning_curve(run, tmp)
+        if (tmp / "learning_curve.csv").is_file():
+            from cspr_gym.plotting import plot_learning_curve
+
+            (tmp / "plots").mkdir(exist_ok=True)
+            plot_learning_curve(str(tmp / "learning_curve.csv"), str(tmp / "plots" / "learning_curve.png"),
+                                f"{final['env_id']}: validation during training (chosen at step {steps_best})")
         write_manifest(tmp, info)
         if out.exists():
             old = out.with_name(f".old-{out.name}")

@@ -1,0 +1,47 @@
+"""The RL Zoo path keeps working: every committed config trains a few thousand steps with
+`rl_zoo3.train --gym-packages cspr_gym` and replays with `rl_zoo3.enjoy --no-render`; our
+top-level `cspr:` block does not reach RL Zoo's hyperparameters."""
+
+import pathlib
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+pytest.importorskip("rl_zoo3")
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / "configs").glob("*.yaml"))
+
+
+class _Loader(yaml.SafeLoader):
+    """RL Zoo writes its config.yml as a tagged OrderedDict: read it as plain pairs, run nothing."""
+
+
+_Loader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict",
+                        lambda loader, node: dict(loader.construct_sequence(node.value[0], deep=True)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", CONFIGS, ids=[c.stem for c in CONFIGS])
+def test_rl_zoo_trains_and_replays_each_committed_config(config, tmp_path):
+    data = yaml.safe_load(config.read_text())
+    (env_id, block), = ((k, v) for k, v in data.items() if k != "cspr")
+    assert "cspr" in data  # the extra top-level key RL Zoo must ignore
+    logs = tmp_path / "logs"
+    train = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", env_id,
+                            "--gym-packages", "cspr_gym", "-conf", str(config), "-n", "2048", "-f", str(logs),
+                            "--seed", "0", "--eval-freq", "-1"], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=600)
+    assert train.returncode == 0, train.stdout[-3000:] + train.stderr[-3000:]
+    run = logs / "ppo" / f"{env_id.replace('/', '-')}_1"
+    assert (run / f"{env_id.replace('/', '-')}.zip").is_file()
+    used = yaml.load((run / env_id.replace("/", "-") / "config.yml").read_text(), Loader=_Loader)
+    assert set(used) == set(block) and not set(used) & set(data["cspr"])
+    for key in ("n_envs", "n_steps", "batch_size", "gamma", "env_kwargs"):
+        if key in block:
+            assert used[key] == block[key], key
+    enjoy = subprocess.run([sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", env_id,
+                            "--gym-packages", "cspr_gym", "-f", str(logs), "--no-render", "-n", "200", "--exp-id",
+                            "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert enjoy.returncode == 0, enjoy.stdout[-3000:] + enjoy.stderr[-3000:]
