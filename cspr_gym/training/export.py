@@ -25,7 +25,6 @@ OPSET = 17
 
 def _deterministic_actor(model, stats):
     import torch
-
     from stable_baselines3.common.policies import ActorCriticPolicy
 
     policy = model.policy
@@ -70,7 +69,7 @@ def sidecar(agent_dir: pathlib.Path, cfg: dict, meta: dict) -> dict:
                        "meaning": meaning})
         index += n
     out = {
-        "format": "cspr_gym policy, ONNX opset %d" % OPSET,
+        "format": f"cspr_gym policy, ONNX opset {OPSET}",
         "input": {"name": "observation", "dtype": "float32", "shape": ["batch", index]},
         "output": {"name": "action", "dtype": "float32", "shape": ["batch", 6], "range": [-1.0, 1.0]},
         "observation_layout": layout,
