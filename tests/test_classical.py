@@ -144,7 +144,7 @@ def test_repetitive_control_learns_over_the_periods():
         last = e[int(start + 3 * period_steps):int(start + 4 * period_steps)]
         return math.sqrt(np.mean(first**2)), math.sqrt(np.mean(last**2))
 
-    rc_first, rc_last = per_period("repetitive", {"gain": 0.4})
+    rc_first, rc_last = per_period("repetitive")  # its tuned gains
     pi_first, pi_last = per_period("task_pi")
     assert rc_last < rc_first
     assert rc_last / rc_first < pi_last / pi_first

@@ -306,7 +306,7 @@ def test_residual_tension_floor_cuts_only_the_residual():
     assert (expect != base.command[0] + u_res).any() and cut.residual_limited[0]
     assert (cut.tension[0] >= bound - 1e-9).all()
     np.testing.assert_array_equal(run(np.zeros((1, 6)), np.zeros((1, 6)), floor).command, base.command)
-    with pytest.raises(ValueError, match="residual_floor_N must be a finite number of newtons or None; got nan"):
+    with pytest.raises(ValueError, match="residual_floor_N must be a finite number of newtons >= 0 or None; got nan"):
         plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl, dr, float("nan"))
     with pytest.raises(ValueError, match=r"length_residual must have shape \(1, 6\)"):
         plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl[:, :3], dr, None)

@@ -359,6 +359,8 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     else:
         print(f"resuming {out_dir} at step {state['num_timesteps'] if state else 0} of {total} "
               f"({wall_before:.1f} s of wall time before)", flush=True)
+        for orphan in [*out_dir.rglob(".tmp-*"), *out_dir.rglob(".staged-*")]:  # writes a kill cut short
+            orphan.unlink(missing_ok=True)
     torch.set_num_threads(int(cs["torch_threads"]))
 
     n_envs = int(zoo.get("n_envs", 1))
