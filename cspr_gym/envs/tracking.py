@@ -226,6 +226,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self.plant = CablePlant(self.reference.robot, self.base_config, control_dt=drive_dt)
         self.model = self.plant.model
         self.data = self.plant.data
+        self._warning_counts = self.data.warning.number  # a live view of MuJoCo's counters
         cameras = [self.model.camera(i).name for i in range(self.model.ncam)]
         if camera not in cameras:
             raise ValueError(f"camera must be one of the model's cameras {cameras}; got {camera!r}")
@@ -343,9 +344,9 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if arr.shape != (6,):
             raise ValueError(f"action must have shape (6,); got {arr.shape}")
         a = arr.astype(np.float64)
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite; got {a.tolist()}")
-        if not (np.abs(a) <= 1.0).all():
+        if not (np.abs(a) <= 1.0).all():  # also False for NaN
+            if not np.isfinite(a).all():
+                raise ValueError(f"action must be finite; got {a.tolist()}")
             raise ValueError(f"action must lie in the action space [-1, 1]^6; got {a.tolist()}")
         sp, n = self.setpoints, self.drive_steps
         i0 = self._k * n
@@ -371,7 +372,10 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         new_warnings, self._warnings_seen = warnings_now - self._warnings_seen, warnings_now
         slack_steps = int(res.slack.sum())
         cable = res.cable_slack
-        self._slack_run = slack_runs(self._slack_run, cable)
+        if slack_steps:
+            self._slack_run = slack_runs(self._slack_run, cable)
+        else:
+            self._slack_run[:] = 0
         da = a - self._prev_action
         action_rate = float(da @ da)
         self._prev_action = a
@@ -407,7 +411,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                 "tension_min_N": float(res.tension.min()), "tension_max_N": float(res.tension.max()),
                 "tension_N": res.tension[-1].copy(),
                 "slack_time_s": slack_steps * self.plant.control_dt,
-                "cable_slack_time_s": cable.sum(axis=0) * self.plant.control_dt,
+                "cable_slack_time_s": cable.sum(axis=0) * self.plant.control_dt if slack_steps else np.zeros(6),
                 "saturated_time_s": int(res.saturated.sum()) * self.plant.control_dt,
                 "residual_limited_time_s": int(res.residual_limited.sum()) * self.plant.control_dt,
                 "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
@@ -419,7 +423,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
 
     def _mujoco_warnings(self) -> int:
         """MuJoCo's warning count since the plant's reset (mj_resetData clears it)."""
-        return sum(int(self.data.warning[i].number) for i in range(len(self.data.warning)))
+        return int(self._warning_counts.sum())
 
     def _warning_names(self) -> str:
         import mujoco
