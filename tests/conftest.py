@@ -1,3 +1,22 @@
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first mujoco import
+
+
+# the smallest training run worth the name: ~1k steps of a 16-unit policy, one env, one period
+TINY = """cspr_gym/Ellipse-v0:
+  n_timesteps: 1024
+  policy: MlpPolicy
+  n_envs: 1
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[16], vf=[16]))"
+  n_steps: 256
+  batch_size: 128
+  n_epochs: 1
+  env_kwargs:
+    periods: 1
+cspr:
+  eval_freq: 512
+  eval_episodes: 1
+  checkpoint_freq: 512
+"""

@@ -11,25 +11,12 @@ import zipfile
 
 import numpy as np
 import pytest
+from conftest import TINY
 
 from cspr_gym.training.train import load_agent, read_evaluations
 
-CONFIG = """cspr_gym/Ellipse-v0:
-  n_timesteps: 3072
-  policy: MlpPolicy
-  n_envs: 1
-  normalize: "dict(norm_obs=True, norm_reward=False)"
-  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[16], vf=[16]))"
-  n_steps: 256
-  batch_size: 128
-  n_epochs: 1
-  env_kwargs:
-    periods: 1
-cspr:
-  eval_freq: 512
-  eval_episodes: 2
-  checkpoint_freq: 1024
-"""
+CONFIG = (TINY.replace("n_timesteps: 1024", "n_timesteps: 3072").replace("eval_episodes: 1", "eval_episodes: 2")
+          .replace("checkpoint_freq: 512", "checkpoint_freq: 1024"))
 
 
 def _start(cfg, run, resume):

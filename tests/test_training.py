@@ -5,6 +5,7 @@ import pathlib
 
 import numpy as np
 import pytest
+from conftest import TINY
 
 from cspr_gym.training import train as train_mod
 from cspr_gym.training.config import ConfigError, load_config
@@ -12,22 +13,6 @@ from cspr_gym.training.evaluate import evaluate, held_out_plant_seeds
 from cspr_gym.training.train import load_agent, save_agent, train
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-TINY = """cspr_gym/Ellipse-v0:
-  n_timesteps: 1024
-  policy: MlpPolicy
-  n_envs: 1
-  normalize: "dict(norm_obs=True, norm_reward=False)"
-  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[16], vf=[16]))"
-  n_steps: 256
-  batch_size: 128
-  n_epochs: 1
-  env_kwargs:
-    periods: 1
-cspr:
-  eval_freq: 512
-  eval_episodes: 1
-  checkpoint_freq: 512
-"""
 
 
 @pytest.fixture(scope="module")
