@@ -282,16 +282,9 @@ def cmd_compare(args) -> int:
 
 
 def cmd_tune(args) -> int:
-    from cspr_gym.control.classical import default_gains
     from cspr_gym.training.tuning import tune
 
-    env_id = _env_id(args.name)
-    import cspr_gym
-
-    base = None
-    if args.controller == "repetitive":  # on top of the task-space PI's tuned gains
-        base = {k: v for k, v in default_gains("task_pi", cspr_gym.ENV_IDS.get(env_id, "ellipse")).items()}
-    rep = tune(args.controller, env_id, plants=args.plants, max_slack_ratio=args.max_slack_ratio, base_gains=base,
+    rep = tune(args.controller, _env_id(args.name), plants=args.plants, max_slack_ratio=args.max_slack_ratio,
                env_kwargs=_parse_env_sets(args.set))
     if args.json:
         print(json.dumps(rep, indent=2))

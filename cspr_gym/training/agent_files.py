@@ -179,7 +179,8 @@ def read_manifest(folder: pathlib.Path) -> dict:
     return meta
 
 
-def _archive_settings(path: pathlib.Path) -> dict:
+def archive_settings(path: pathlib.Path) -> dict:
+    """The JSON settings in SB3's archive, as stored (cloudpickled entries left as they are)."""
     try:
         with zipfile.ZipFile(path) as z:
             return json.loads(z.read("data"))
@@ -194,7 +195,7 @@ def load_model(path: pathlib.Path, observation_space, action_space, zoo: dict, e
     from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.common.utils import FloatSchedule
 
-    data = _archive_settings(path)
+    data = archive_settings(path)
     supplied = {"policy_class": ActorCriticPolicy, "observation_space": observation_space,
                 "action_space": action_space,
                 "lr_schedule": FloatSchedule(float(data.get("learning_rate", zoo.get("learning_rate", 3e-4)))),

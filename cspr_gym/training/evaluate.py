@@ -86,7 +86,6 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
                                          extra={POLICY: (env, policy)})
     runs = {n: runs[n] for n in names}
     report = scoreboard(runs, transition_s, subject=POLICY, seed=seed)
-    report["controllers"] = report.pop("controllers")
     if FEEDFORWARD in runs:  # the keys of earlier reports, for existing users
         report["baseline"] = report["controllers"][FEEDFORWARD]
         report["ratio_rms_position"] = report["comparisons"][f"{POLICY}_vs_{FEEDFORWARD}"]["ratio_rms_position"]

@@ -109,7 +109,7 @@ def compare(a: list[dict], b: list[dict], seed: int = 0) -> dict:
         return np.sqrt((ssa.sum(axis) / na.sum(axis)) / (ssb.sum(axis) / nb.sum(axis)))
 
     def slack_sum(da, axis=-1):
-        return da.sum(axis) * 1.0
+        return da.sum(axis)
 
     rms_a, rms_b = np.sqrt(ssa / na), np.sqrt(ssb / nb)
     return {

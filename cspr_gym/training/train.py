@@ -38,6 +38,7 @@ from cspr_gym.training.agent_files import (
     AGENT_FILES,
     MANIFEST,
     NormStats,
+    archive_settings,
     atomic_json,
     load_model,
     read_manifest,
@@ -270,9 +271,7 @@ def load_agent(agent_dir: str | pathlib.Path):
 
 def _archived_shape(path: pathlib.Path):
     """The observation shape recorded (as plain JSON) in SB3's archive, if it is there."""
-    from cspr_gym.training.agent_files import _archive_settings
-
-    space = _archive_settings(path).get("observation_space", {})
+    space = archive_settings(path).get("observation_space", {})
     shape = space.get("_shape") if isinstance(space, dict) else None
     return shape if isinstance(shape, list) else None
 
@@ -330,6 +329,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     (SIGINT, SIGTERM) that stopped it early, else false."""
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
 
     if resume is not None and init_from is not None:
         raise ValueError("--init-from starts a new run from an agent; --resume continues a run: pass one of them")
@@ -376,8 +376,6 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         model = load_model(ckpt / state["model"], obs_space, act_space, zoo, env=venv)
         model.tensorboard_log = str(out_dir / "tb")
     else:
-        from stable_baselines3.common.vec_env import VecNormalize
-
         init = init_from if init_from is not None else cs["init_from"]
         ppo_kwargs = {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize",
                                                                "env_kwargs"}}
@@ -390,8 +388,6 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         if init:
             load_weights(model)
             atomic_json(init_record, out_dir / "init_from.json")
-    from stable_baselines3.common.vec_env import VecNormalize
-
     eval_env = VecNormalize(eval_env, training=False, norm_reward=False, norm_obs=bool(venv.norm_obs))
     clock = Clock(wall_before)
     callbacks = _callbacks(cfg, out_dir, eval_env, total, clock)

@@ -18,7 +18,7 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from cspr_gym.control.classical import CONTROLLERS
+from cspr_gym.control.classical import CONTROLLERS, default_gains
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.training.scoreboard import classical_policy, run_episode, summary
 
@@ -43,8 +43,9 @@ def _score(env, policy, seeds) -> dict:
 
 def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float = 4.0, base_gains: dict | None = None,
          env_kwargs: dict | None = None, log=print) -> dict:
-    """Grid-search `controller`'s gains (GRIDS) on `plants` training plants; returns the choice
-    and every candidate's RMS ratio and slack time against the feedforward baseline."""
+    """Grid-search `controller`'s gains (GRIDS) on `plants` training plants, on top of base_gains
+    (for "repetitive", default: the PI's tuned gains); returns the choice and every candidate's
+    RMS ratio and slack time against the feedforward baseline."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose one of {sorted(CONTROLLERS)}")
     if not (isinstance(max_slack_ratio, (int, float)) and math.isfinite(max_slack_ratio) and max_slack_ratio > 0):
@@ -53,6 +54,8 @@ def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float =
 
     seeds = training_plants(plants)
     env = gym.make(env_id, **(env_kwargs or {})).unwrapped
+    if controller == "repetitive" and base_gains is None:  # on top of the task-space PI's tuned gains
+        base_gains = default_gains("task_pi", env.reference.trajectory.name)
     zero = np.zeros(6, np.float32)
     ff = _score(env, lambda obs: zero, seeds)
     log(f"{env_id}: {controller} on training plants {seeds[0]}..{seeds[-1]}; feedforward RMS "
