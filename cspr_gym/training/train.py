@@ -118,9 +118,17 @@ def read_evaluations(run: pathlib.Path) -> dict:
         return {}
     try:
         with np.load(path, allow_pickle=False) as d:
-            return {k: d[k] for k in d.files}
+            record = {k: d[k] for k in d.files}
     except (OSError, ValueError) as e:
         raise ValueError(f"validation record {str(path)!r} is damaged: {e}") from None
+    if "timesteps" not in record or "results" not in record:
+        raise ValueError(f"validation record {str(path)!r} lacks timesteps or results")
+    n = len(record["timesteps"])
+    # a record of an older cspr_gym (or SB3's EvalCallback) lacks these: one segment, unknown values
+    record.setdefault("segment", np.zeros(n, np.int64))
+    for key in ("wall_time_s", "rms_position_mm", "ratio_rms_position"):
+        record.setdefault(key, np.full(n, np.nan))
+    return record
 
 
 def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None:
