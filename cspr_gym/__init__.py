@@ -1,10 +1,15 @@
 """cspr_gym: a learning environment for 6-DOF cable-suspended parallel robots.
 
-The analytic core (cspr_gym.core) imports numpy and numba only. Importing the package
-registers the Gymnasium ids below; the environments themselves load on gymnasium.make.
+The analytic core (cspr_gym.core) imports numpy and numba only, so `import cspr_gym.core` loads
+no MuJoCo, Gymnasium or torch. The Gymnasium ids below are registered as soon as both cspr_gym
+and gymnasium are imported, in either order: at once if gymnasium is loaded already, otherwise
+right after gymnasium's own import (so `import cspr_gym` then `gym.make(...)` works, as do
+`gym.make("cspr_gym:cspr_gym/Ellipse-v0")` and RL Zoo's `--gym-packages cspr_gym`).
 """
 
-from gymnasium.envs.registration import register
+import importlib.abc
+import importlib.util
+import sys
 
 __version__ = "0.1.0"
 
@@ -15,8 +20,40 @@ ENV_IDS = {
     "cspr_gym/Combined-v0": "combined",
 }
 GENERAL_ENV_ID = "cspr_gym/Tracking-v0"
+ENTRY_POINT = "cspr_gym.envs.tracking:CsprTrackingEnv"
 
-for _id, _traj in ENV_IDS.items():
-    register(id=_id, entry_point="cspr_gym.envs.tracking:CsprTrackingEnv", kwargs={"trajectory": _traj},
-             max_episode_steps=None)
-register(id=GENERAL_ENV_ID, entry_point="cspr_gym.envs.tracking:CsprTrackingEnv")
+
+def register_envs() -> None:
+    """Register the five ids with Gymnasium (again is harmless)."""
+    from gymnasium.envs.registration import register, registry
+
+    for env_id, trajectory in ENV_IDS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point=ENTRY_POINT, kwargs={"trajectory": trajectory}, max_episode_steps=None)
+    if GENERAL_ENV_ID not in registry:
+        register(id=GENERAL_ENV_ID, entry_point=ENTRY_POINT)
+
+
+class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):
+    """Finds nothing itself: when gymnasium is first imported, registers the ids after it loads."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.loader is not None:
+            load = spec.loader.exec_module
+
+            def exec_module(module):
+                load(module)
+                register_envs()
+
+            spec.loader.exec_module = exec_module
+        return spec
+
+
+if "gymnasium" in sys.modules:
+    register_envs()
+elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterAfterGymnasium())

@@ -129,3 +129,18 @@ def test_analytic_core_imports_only_numpy_numba_and_stdlib():
                      else [node.module] if isinstance(node, ast.ImportFrom) else [])
             for name in names:
                 assert name.split(".")[0] in allowed, f"{f.name} imports {name}"
+
+
+def test_importing_the_core_loads_no_simulator_or_learning_library():
+    """In a fresh process: every module of cspr_gym.core imports without MuJoCo, Gymnasium, torch
+    or SB3; and `import cspr_gym` then gymnasium registers the ids all the same."""
+    import subprocess
+    import sys
+
+    code = ("import sys, pkgutil, importlib, cspr_gym.core as core\n"
+            "[importlib.import_module('cspr_gym.core.' + m.name) for m in pkgutil.iter_modules(core.__path__)]\n"
+            "print(sorted(m for m in ('mujoco', 'gymnasium', 'torch', 'stable_baselines3') if m in sys.modules))\n"
+            "import gymnasium\n"
+            "print('cspr_gym/Combined-v0' in gymnasium.envs.registration.registry)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["[]", "True"]

@@ -28,11 +28,19 @@ import numpy as np
 
 
 def _mj_step_c():
+    """MuJoCo's C mj_step from the library the Python binding ships (the kernel calls it between
+    its own drive updates, with no Python in between); refused unless it is the binding's version."""
     folder = os.path.dirname(mujoco.__file__)
     for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
         hits = sorted(glob.glob(os.path.join(folder, pattern)))
         if hits:
-            fn = ctypes.CDLL(hits[0]).mj_step
+            lib = ctypes.CDLL(hits[0])
+            lib.mj_versionString.restype = ctypes.c_char_p
+            version = lib.mj_versionString().decode()
+            if version != mujoco.mj_versionString():
+                raise ImportError(f"the MuJoCo library {hits[0]} is version {version}, the Python binding "
+                                  f"{mujoco.mj_versionString()}: reinstall mujoco")
+            fn = lib.mj_step
             fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
             fn.restype = None
             return fn
