@@ -1,5 +1,7 @@
 import os
 
+import pytest
+
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first mujoco import
 
 
@@ -20,3 +22,12 @@ cspr:
   eval_episodes: 1
   checkpoint_freq: 512
 """
+
+
+@pytest.fixture(scope="session", autouse=True)
+def no_files_left_in_the_working_folder():
+    """No test may leave files where it was started (MuJoCo's log, a default --out, ...)."""
+    before = set(os.listdir("."))
+    yield
+    left = sorted(set(os.listdir(".")) - before - {".pytest_cache"})
+    assert not left, f"tests left {left} in {os.getcwd()}"
