@@ -30,19 +30,21 @@ def _session(path):
 
 
 def test_onnx_equals_sb3_predict_on_recorded_observations(exported):
-    """1,000+ observations of an episode of the policy itself: the ONNX action equals SB3's
+    """The observations of two episodes of the policy itself (1,720): the ONNX action equals SB3's
     predict(deterministic=True) (clipped to the action space, as the evaluation acts) to 1e-5."""
     model, stats, cfg, _ = load_agent("agents/combined")
     env = gym.make(cfg["env_id"], **cfg["zoo"]["env_kwargs"]).unwrapped
-    obs, _ = env.reset(seed=0, options={"plant_seed": 2_000_001})
-    observations, done = [], False
-    while not done:
-        observations.append(obs)
-        action, _ = model.predict(stats.normalize_obs(obs[None]), deterministic=True)
-        obs, _, term, trunc, _ = env.step(np.clip(action[0], -1, 1).astype(np.float32))
-        done = term or trunc
+    observations = []
+    for plant in (2_000_001, 2_000_002):
+        obs, _ = env.reset(seed=0, options={"plant_seed": plant})
+        done = False
+        while not done:
+            observations.append(obs)
+            action, _ = model.predict(stats.normalize_obs(obs[None]), deterministic=True)
+            obs, _, term, trunc, _ = env.step(np.clip(action[0], -1, 1).astype(np.float32))
+            done = term or trunc
     batch = np.array(observations, np.float32)
-    assert len(batch) >= 1000 or env.n_steps < 1000
+    assert len(batch) >= 1000
     reference, _ = model.predict(stats.normalize_obs(batch), deterministic=True)
     onnx_action = _session(exported).run(None, {"observation": batch})[0]
     assert onnx_action.dtype == np.float32 and onnx_action.shape == (len(batch), 6)
