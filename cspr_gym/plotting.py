@@ -4,21 +4,18 @@ from __future__ import annotations
 
 import io
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from cspr_gym.core.atomic import atomic_write  # noqa: E402
-from cspr_gym.core.feedforward import inverse_dynamics  # noqa: E402
-from cspr_gym.core.trajectories import TransitionFromRest  # noqa: E402
+from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.feedforward import inverse_dynamics
+from cspr_gym.core.trajectories import TransitionFromRest
 
 
 def save_figure(fig, path: str) -> None:
+    """A matplotlib Figure (no pyplot, no backend switch) written atomically; the format from path."""
     buf = io.BytesIO()
     fig.savefig(buf, format=path.rsplit(".", 1)[-1] if "." in path else "png", dpi=120)
-    plt.close(fig)
     atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
 
 
@@ -29,7 +26,9 @@ def plot_trajectory(reference: TransitionFromRest, path: str, periods: int = 1) 
     s = reference.sample(t)
     ff = inverse_dynamics(traj.robot, s)
     tr = t < reference.duration
-    fig = plt.figure(figsize=(13, 5.2))
+    import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-d projection)
+
+    fig = Figure(figsize=(13, 5.2))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     b = traj.robot.b
     ring = np.vstack([b, b[:1]])

@@ -48,17 +48,15 @@ class PlantRenderer:
 
 
 def save_png(path: str, image: np.ndarray) -> None:
+    """An RGB image as PNG, atomically."""
     import io
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.image import imsave
 
     from cspr_gym.core.atomic import atomic_write
 
     buf = io.BytesIO()
-    plt.imsave(buf, image, format="png")
+    imsave(buf, image, format="png")
     atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
 
 
