@@ -11,7 +11,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import cspr_gym
 from cspr_gym.control.rollout import reset_plant_to_reference
-from cspr_gym.envs import OBSERVATION_LAYOUT, PLANT_SEED_SETS
+from cspr_gym.envs import PLANT_SEED_SETS
 from cspr_gym.plant.config import randomize
 from cspr_gym.plant.plant import CablePlant
 
@@ -34,7 +34,7 @@ def test_model_dt_and_spaces():
     assert env.dt == pytest.approx(0.02)
     assert env.model.opt.timestep == 0.0005
     assert env.action_space.shape == (6,) and env.action_space.dtype == np.float32
-    assert env.observation_space.shape == (sum(n for _, n, _, _, _ in OBSERVATION_LAYOUT),)
+    assert env.observation_space.shape == (39,)  # the README table: 3+3+3+3+2+1+6+6+6+6
 
 
 def test_zero_action_reproduces_the_baseline_bit_for_bit():
@@ -236,3 +236,38 @@ def test_nan_state_terminates_and_mujoco_warnings_reach_the_user(tmp_path, monke
         obs, reward, term, trunc, info = env.step(np.zeros(6, np.float32))
     assert info["mujoco_warnings"] >= 1
     assert term and info["termination_reason"] == "nan" and reward == -1.0 and not obs.any()
+
+
+def test_observation_entries_by_hand_from_mujoco_state():
+    """Each observation entry recomputed here from MuJoCo's qpos/qvel and the analytic core's
+    reference sample (ideal plant, no noise, where the encoder is the geometric cable length),
+    with SciPy's rotations for the orientation error: nothing of the env's own observation code."""
+    from scipy.spatial.transform import Rotation
+
+    from cspr_gym.core.feedforward import inverse_dynamics
+
+    env = gym.make("cspr_gym/Combined-v0", periods=1, fidelity="ideal", position_noise_mm=0.0,
+                   orientation_noise_deg=0.0, velocity_noise=0.0, length_noise_mm=0.0).unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(2)
+    steps = 299
+    for _ in range(steps):
+        obs, *_ = env.step(rng.uniform(-0.5, 0.5, 6).astype(np.float32))
+    t = steps * env.dt
+    ref = env.reference.sample(np.array([t]))
+    qpos, qvel = env.data.qpos, env.data.qvel  # the free joint is the model's only joint
+    p, quat, v, w = qpos[0:3], qpos[3:7], qvel[0:3], qvel[3:6]
+    R = Rotation.from_quat(quat, scalar_first=True)
+    R_ref = Rotation.from_quat(ref.quat[0], scalar_first=True)
+    np.testing.assert_allclose(obs[0:3], 1000 * (p - ref.p[0]), atol=1e-3)
+    np.testing.assert_allclose(obs[3:6], np.degrees((R_ref.inv() * R).as_rotvec()), atol=1e-4)
+    np.testing.assert_allclose(obs[6:9], v - ref.p_dot[0], atol=1e-6)
+    np.testing.assert_allclose(obs[9:12], w - ref.omega[0], atol=1e-5)
+    omega = env.reference.trajectory.omega
+    np.testing.assert_allclose(obs[12:14], [np.cos(omega * t), np.sin(omega * t)], atol=1e-6)
+    assert obs[14] == pytest.approx(min(t / env.reference.duration, 1.0), abs=1e-6)
+    robot = env.reference.robot
+    np.testing.assert_allclose(obs[15:21], inverse_dynamics(robot, ref).tension[0], rtol=1e-5)
+    lengths = np.linalg.norm(p[:, None] + R.as_matrix() @ robot.a.T - robot.b.T, axis=0)
+    np.testing.assert_allclose(obs[21:27], lengths, atol=1e-6)
+    np.testing.assert_allclose(obs[27:33], 1000 * (lengths - robot.cable_lengths(ref.p[0], ref.Q[0])), atol=1e-3)
