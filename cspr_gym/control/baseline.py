@@ -38,7 +38,6 @@ class ReferenceTable:
     tension_ff: np.ndarray  # (N, 6) feedforward held over step k (sampled at t_k + dt/2)
     tension_at_t: np.ndarray  # (N+1, 6) exact tensions at t_k
     phase: np.ndarray  # (N+1,) phase of the periodic motion in [0, 2 pi)
-    transition_s: float
     dt: float
 
 
@@ -62,7 +61,7 @@ def reference_table(reference: TransitionFromRest, dt: float, n_steps: int,
     phase = np.mod(traj.omega * t, 2 * math.pi)
     return ReferenceTable(t=t, p=s.p, quat=s.quat, Q=s.Q, v=s.p_dot, omega=s.omega,
                           cable_length=ff_t.cable_length, tension_ff=ff_mid, tension_at_t=ff_t.tension,
-                          phase=phase, transition_s=reference.duration, dt=dt)
+                          phase=phase, dt=dt)
 
 
 @dataclass(frozen=True)

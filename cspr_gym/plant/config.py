@@ -113,9 +113,6 @@ class PlantConfig:
             return math.inf
         return 500.0 if self.elasticity else self.EA_rigid
 
-    def as_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-
 
 # Randomisation: (low, high) of a uniform draw per cable.
 RANDOMIZATION_RANGES: dict[str, tuple[float, float]] = {

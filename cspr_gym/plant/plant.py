@@ -168,10 +168,6 @@ class CablePlant:
     # ------------------------------------------------------------------ state
 
     @property
-    def time(self) -> float:
-        return float(self.data.time)
-
-    @property
     def position(self) -> np.ndarray:
         return self.data.qpos[self._qp:self._qp + 3]
 
