@@ -338,6 +338,46 @@ class CsprTrackingEnv(gym.Env, EzPickle):
     def step(self, action):
         if self._episode_over is not None:
             raise RuntimeError(f"step() called {self._episode_over}; call reset()")
+        a = self._check_action(action)
+        applied = a if self.base is None else np.clip(self._base_action + a, -1.0, 1.0)
+        res = self._drive(applied)
+        self._k += 1
+        self._last_tension = res.tension[-1].copy()
+        new_warnings = self._new_mujoco_warnings()
+        slack_steps = int(res.slack.sum())
+        if slack_steps:
+            self._slack_run = slack_runs(self._slack_run, res.cable_slack)
+        else:
+            self._slack_run[:] = 0
+        da = a - self._prev_action
+        self._prev_action = a
+        self._prev_applied = applied
+        obs, p_err_mm, o_err_deg = self._observe()
+        reward, terms = self._get_rew(p_err_mm, o_err_deg, float(da @ da), slack_steps, res.tension)
+        obs, reward, reason = self._termination(obs, reward, p_err_mm, new_warnings)
+        terminated = reason is not None
+        truncated = (not terminated) and self._k >= self.n_steps
+        if terminated:
+            self._episode_over = f"after the episode terminated ({reason})"
+        elif truncated:
+            self._episode_over = "after the episode ended (truncated at its last period)"
+        dt = self.plant.control_dt
+        info = {**terms, "position_error_mm": p_err_mm, "orientation_error_deg": o_err_deg,
+                "tension_min_N": float(res.tension.min()), "tension_max_N": float(res.tension.max()),
+                "tension_N": res.tension[-1].copy(),
+                "slack_time_s": slack_steps * dt,
+                "cable_slack_time_s": res.cable_slack.sum(axis=0) * dt if slack_steps else np.zeros(6),
+                "saturated_time_s": int(res.saturated.sum()) * dt,
+                "residual_limited_time_s": int(res.residual_limited.sum()) * dt,
+                "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
+                "mujoco_warnings": new_warnings,
+                "plant_seed": self.plant_seed, "termination_reason": reason, "t": self._k * self.dt}
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, bool(terminated), bool(truncated), info
+
+    def _check_action(self, action) -> np.ndarray:
+        """The action as float64, refused unless six finite real numbers with |a_j| <= 1."""
         arr = np.asarray(action)
         if arr.dtype.kind not in "fiu":
             raise ValueError(f"action must be real numbers (float or int); got {action!r} of dtype {arr.dtype}")
@@ -348,78 +388,58 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             if not np.isfinite(a).all():
                 raise ValueError(f"action must be finite; got {a.tolist()}")
             raise ValueError(f"action must lie in the action space [-1, 1]^6; got {a.tolist()}")
+        return a
+
+    def _drive(self, applied: np.ndarray):
+        """One env step of the drives: the baseline's set-points plus the correction, ramped
+        from the previous one over the step (none at all: exactly the baseline's)."""
         sp, n = self.setpoints, self.drive_steps
         i0 = self._k * n
-        applied = a if self.base is None else np.clip(self._base_action + a, -1.0, 1.0)
         prev = self._prev_applied * self.action_scale
         corr = applied * self.action_scale
-        if corr.any() or prev.any():  # the correction, ramped from the previous one over the step
+        if corr.any() or prev.any():
             dl, dr = self._dl, self._dr
             np.multiply(self._ramp, corr - prev, out=dl)
             dl += prev
             dr[:] = (corr - prev) / self.dt
-        else:  # none: exactly the baseline's set-points
+        else:
             dl = dr = None
-        res = self.plant.servo_unchecked(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp, sp.kd,
-                                         dl, dr, self.residual_floor)
-        self._k += 1
-        self._last_tension = res.tension[-1].copy()
-        warnings_now = self._mujoco_warnings()
-        if warnings_now > self._warnings_seen:
-            gym.logger.warn(f"MuJoCo warned {warnings_now - self._warnings_seen} time(s) in step {self._k} "
+        return self.plant.servo_unchecked(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp, sp.kd,
+                                          dl, dr, self.residual_floor)
+
+    def _new_mujoco_warnings(self) -> int:
+        """MuJoCo's warnings since the last step, each batch logged."""
+        now = self._mujoco_warnings()
+        if now > self._warnings_seen:
+            gym.logger.warn(f"MuJoCo warned {now - self._warnings_seen} time(s) in step {self._k} "
                             f"(t = {self._k * self.dt:.2f} s, plant seed {self.plant_seed}): "
                             f"{self._warning_names()}; the simulation may be unstable")
-        new_warnings, self._warnings_seen = warnings_now - self._warnings_seen, warnings_now
-        slack_steps = int(res.slack.sum())
-        cable = res.cable_slack
-        if slack_steps:
-            self._slack_run = slack_runs(self._slack_run, cable)
-        else:
-            self._slack_run[:] = 0
-        da = a - self._prev_action
-        action_rate = float(da @ da)
-        self._prev_action = a
-        self._prev_applied = applied
-        obs, p_err_mm, o_err_deg = self._observe()
+        new, self._warnings_seen = now - self._warnings_seen, now
+        return new
+
+    def _get_rew(self, p_err_mm: float, o_err_deg: float, action_rate: float, slack_steps: int,
+                 tension: np.ndarray) -> tuple[float, dict]:
+        """The reward (README, "Reward") and its terms."""
+        w = self.weights
         terms = {
-            "reward_position": self.weights["position"] * math.exp(-(p_err_mm / self.position_scale) ** 2),
-            "reward_orientation": self.weights["orientation"] * math.exp(-(o_err_deg / self.orientation_scale) ** 2),
-            "reward_action_rate": -self.weights["action_rate"] * action_rate,
-            "reward_slack": -self.weights["slack"] * slack_steps / n,
-            "reward_tension_margin": 0.0 if not self.weights["tension_margin"] else -self.weights["tension_margin"]
-            * float(np.maximum(0.0, 1.0 - res.tension.min(axis=1) / self.tension_margin).mean()),
+            "reward_position": w["position"] * math.exp(-(p_err_mm / self.position_scale) ** 2),
+            "reward_orientation": w["orientation"] * math.exp(-(o_err_deg / self.orientation_scale) ** 2),
+            "reward_action_rate": -w["action_rate"] * action_rate,
+            "reward_slack": -w["slack"] * slack_steps / self.drive_steps,
+            "reward_tension_margin": 0.0 if not w["tension_margin"] else -w["tension_margin"]
+            * float(np.maximum(0.0, 1.0 - tension.min(axis=1) / self.tension_margin).mean()),
         }
-        reward = float(sum(terms.values()))
-        reason = None
+        return float(sum(terms.values())), terms
+
+    def _termination(self, obs: np.ndarray, reward: float, p_err_mm: float, new_warnings: int):
+        """(obs, reward, reason): the termination rules in order (README, "Termination")."""
         if new_warnings or not np.isfinite(obs).all() or not np.isfinite(p_err_mm):
-            reason = "nan"  # MuJoCo warns when it resets a state gone non-finite (or huge)
-        elif p_err_mm > self.divergence_mm or not (np.abs(obs) <= self.obs_bound).all():
-            reason = "diverged"
-            obs = np.clip(obs, -self.obs_bound, self.obs_bound)
-        elif self._slack_run.max() >= self.max_slack_steps:
-            reason = "sustained_slack"
-        terminated = reason is not None
-        if terminated and reason == "nan":
-            obs = np.zeros(self.obs_dim, np.float32)
-            reward = -1.0
-        truncated = (not terminated) and self._k >= self.n_steps
-        if terminated:
-            self._episode_over = f"after the episode terminated ({reason})"
-        elif truncated:
-            self._episode_over = "after the episode ended (truncated at its last period)"
-        info = {**terms, "position_error_mm": p_err_mm, "orientation_error_deg": o_err_deg,
-                "tension_min_N": float(res.tension.min()), "tension_max_N": float(res.tension.max()),
-                "tension_N": res.tension[-1].copy(),
-                "slack_time_s": slack_steps * self.plant.control_dt,
-                "cable_slack_time_s": cable.sum(axis=0) * self.plant.control_dt if slack_steps else np.zeros(6),
-                "saturated_time_s": int(res.saturated.sum()) * self.plant.control_dt,
-                "residual_limited_time_s": int(res.residual_limited.sum()) * self.plant.control_dt,
-                "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
-                "mujoco_warnings": new_warnings,
-                "plant_seed": self.plant_seed, "termination_reason": reason, "t": self._k * self.dt}
-        if self.render_mode == "human":
-            self.render()
-        return obs, reward, bool(terminated), bool(truncated), info
+            return np.zeros(self.obs_dim, np.float32), -1.0, "nan"  # MuJoCo resets a state gone non-finite
+        if p_err_mm > self.divergence_mm or not (np.abs(obs) <= self.obs_bound).all():
+            return np.clip(obs, -self.obs_bound, self.obs_bound), reward, "diverged"
+        if self._slack_run.max() >= self.max_slack_steps:
+            return obs, reward, "sustained_slack"
+        return obs, reward, None
 
     def _mujoco_warnings(self) -> int:
         """MuJoCo's warning count since the plant's reset (mj_resetData clears it)."""
