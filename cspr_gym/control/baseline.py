@@ -24,6 +24,10 @@ from cspr_gym.core.feedforward import closed_form_stiffness, inverse_dynamics
 from cspr_gym.core.trajectories import TransitionFromRest
 
 
+DRIVE_KP = 150.0  # the drives' PD stiffness [N/m] (1 mm of length is 0.15 N of command)
+DRIVE_KD = 12.0  # and damping [N s/m]
+
+
 @dataclass(frozen=True)
 class ReferenceTable:
     """The reference and its feedforward on the control grid, for one episode."""
@@ -77,7 +81,7 @@ class Setpoints:
 
 
 def baseline_setpoints(table: ReferenceTable, nominal_EA: float = math.inf, drum_mass: float = 0.0,
-                       kp: float = 150.0, kd: float = 12.0) -> Setpoints:
+                       kp: float = DRIVE_KP, kd: float = DRIVE_KD) -> Setpoints:
     """The analytic baseline: exact feedforward (plus the nominal drum's inertia) and the
     stretch-compensated point-eyelet cable lengths, for a PD of kp [N/m], kd [N s/m]."""
     check_range("kp", kp, low=0.0)

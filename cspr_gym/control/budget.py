@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from cspr_gym.control.baseline import baseline_setpoints, reference_table
+from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
 from cspr_gym.control.rollout import reset_plant_to_reference, run
 from cspr_gym.core.feedforward import inverse_dynamics
 from cspr_gym.core.trajectories import TransitionFromRest
@@ -24,7 +24,7 @@ def plant_config(condition: str, seed: int | None) -> PlantConfig:
 
 
 def baseline_run(reference: TransitionFromRest, config: PlantConfig, periods: int,
-                 kp: float = 150.0, kd: float = 12.0, closed_form: bool = False) -> dict:
+                 kp: float = DRIVE_KP, kd: float = DRIVE_KD, closed_form: bool = False) -> dict:
     plant = CablePlant(reference.robot, config)
     n = int(round((reference.duration + periods * reference.trajectory.period) / plant.control_dt))
     table = reference_table(reference, plant.control_dt, n, closed_form=closed_form)

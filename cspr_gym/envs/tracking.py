@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from cspr_gym.control.baseline import baseline_setpoints, reference_table
+from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
 from cspr_gym.control.classical import CONTROLLERS, ControlContext, default_gains, make_controller
 from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range
 from cspr_gym.core.feasibility import assert_feasible
@@ -144,7 +144,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  spools: bool = True, randomize: bool = True, plant_seeds="train",
                  control_rate_hz: float = 50.0, drive_rate_hz: float = 500.0,
                  transition_periods: int = 4, periods: int = 3, action_scale_mm: float = 10.0,
-                 kp: float = 150.0, kd: float = 12.0, w_position: float = 1.0, w_orientation: float = 0.5,
+                 kp: float = DRIVE_KP, kd: float = DRIVE_KD, w_position: float = 1.0, w_orientation: float = 0.5,
                  w_action_rate: float = 0.05, w_slack: float = 1.0, position_scale_mm: float = 5.0,
                  orientation_scale_deg: float = 1.0, position_noise_mm: float = 0.1,
                  orientation_noise_deg: float = 0.05, velocity_noise: float = 0.005,
