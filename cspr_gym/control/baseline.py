@@ -23,7 +23,6 @@ from cspr_gym.core.errors import check_range
 from cspr_gym.core.feedforward import closed_form_stiffness, inverse_dynamics
 from cspr_gym.core.trajectories import TransitionFromRest
 
-
 DRIVE_KP = 150.0  # the drives' PD stiffness [N/m] (1 mm of length is 0.15 N of command)
 DRIVE_KD = 12.0  # and damping [N s/m]
 
