@@ -157,7 +157,8 @@ def test_agent_for_another_observation_space_is_refused(tmp_path, tiny_run):
 TORQUE_LIMIT_N = 0.04 / 0.015  # what the weakest drum can pull: torque limit 0.04 N m / radius 0.015 m
 
 
-@pytest.mark.parametrize("name", ["ellipse", "combined", "ellipse_base", "combined_base", "ellipse_pi"])
+@pytest.mark.parametrize("name", ["ellipse", "combined", "ellipse_base", "combined_base", "ellipse_pi",
+                                  "combined_pi"])
 def test_shipped_agents_load_and_beat_the_baseline(name):
     """On one held-out test plant the policy's RMS error is below the baseline's, and its cable
     tensions stay within what the weakest drum can pull."""
@@ -231,7 +232,7 @@ def test_init_from_starts_from_the_agents_weights_and_statistics(tiny_run, tmp_p
 
 @pytest.mark.parametrize("agent, config", [("ellipse_base", "ellipse"), ("combined_base", "combined"),
                                            ("ellipse", "ellipse_finetune"), ("combined", "combined_finetune"),
-                                           ("ellipse_pi", "ellipse_pi")])
+                                           ("ellipse_pi", "ellipse_pi"), ("combined_pi", "combined_pi")])
 def test_shipped_agents_were_trained_with_the_committed_configs(agent, config):
     """The config an agent was trained with is the committed one (comments aside), but for
     n_timesteps where its run was started shorter and resumed with --timesteps to (at most)
