@@ -62,9 +62,11 @@ class TaskSpacePI:
     """Task-space PI(D): u = -(kp dl + ki int dl dt + kd dl_dot), dl = J(reference pose) [e_p, e_o].
 
     kp [-], ki [1/s], kd [s] act on the cable-length error dl [m] that the observed pose error
-    implies; the derivative acts on the observed velocity errors through the same Jacobian.
-    Anti-windup: the integral term ki int dl is kept within the action bound, and it does not
-    integrate further on a cable whose output is saturated in the same direction."""
+    implies; the derivative acts on the observed velocity errors through the same Jacobian,
+    low-passed by rate_filter (0: none; a: x <- a x + (1 - a) x_new each step). Anti-windup: the
+    integral term ki int dl is kept within the action bound, and it does not integrate further
+    on a cable whose output is saturated in the same direction. tension_floor_N (None: off)
+    limits each cable's pay-out to what its analytic feedforward tension allows above it."""
 
     name = "task_pi"
 
@@ -113,7 +115,7 @@ class TaskSpacePI:
 
     def upper_bound(self, obs: np.ndarray) -> np.ndarray:
         """The largest pay-out per cable [m]: the action bound, and with a tension floor F no more
-        than (feedforward tension - F) / drive_kp, so the correction alone cannot slacken a cable."""
+        than (analytic feedforward tension - F) / drive_kp (the plant's true tension may differ)."""
         if self.tension_floor is None:
             return np.full(6, self.bound)
         ff = np.asarray(obs[15:21], dtype=float)
