@@ -23,6 +23,17 @@ GENERAL_ENV_ID = "cspr_gym/Tracking-v0"
 ENTRY_POINT = "cspr_gym.envs.tracking:CsprTrackingEnv"
 
 
+def env_id(name: str) -> str:
+    """A registered id from a trajectory name (ellipse, combined, ...) or an id itself."""
+    by_family = {traj: i for i, traj in ENV_IDS.items()}
+    if name in by_family:
+        return by_family[name]
+    if name in ENV_IDS or name == GENERAL_ENV_ID:
+        return name
+    raise ValueError(f"NAME must be a trajectory ({', '.join(by_family)}) or an env id "
+                     f"({', '.join([*ENV_IDS, GENERAL_ENV_ID])}); got {name!r}")
+
+
 def register_envs() -> None:
     """Register the five ids with Gymnasium (again is harmless)."""
     from gymnasium.envs.registration import register, registry

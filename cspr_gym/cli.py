@@ -10,6 +10,7 @@ import operator
 import signal
 import sys
 
+from cspr_gym import env_id
 from cspr_gym.core.errors import InfeasibleTrajectoryError
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 
@@ -254,22 +255,10 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-def _env_id(name: str) -> str:
-    import cspr_gym
-
-    by_family = {traj: env_id for env_id, traj in cspr_gym.ENV_IDS.items()}
-    if name in by_family:
-        return by_family[name]
-    if name in cspr_gym.ENV_IDS or name == cspr_gym.GENERAL_ENV_ID:
-        return name
-    raise ValueError(f"NAME must be a trajectory ({', '.join(by_family)}) or an env id "
-                     f"({', '.join([*cspr_gym.ENV_IDS, cspr_gym.GENERAL_ENV_ID])}); got {name!r}")
-
-
 def cmd_compare(args) -> int:
     from cspr_gym.training.evaluate import compare_controllers
 
-    rep = compare_controllers(_env_id(args.name), _parse_env_sets(args.set), episodes=args.episodes, seed=args.seed,
+    rep = compare_controllers(env_id(args.name), _parse_env_sets(args.set), episodes=args.episodes, seed=args.seed,
                               plant_set=args.plants, controllers=_controllers_arg(args.controllers),
                               plot_dir=args.plot)
     if args.json:
@@ -284,7 +273,7 @@ def cmd_compare(args) -> int:
 def cmd_tune(args) -> int:
     from cspr_gym.training.tuning import tune
 
-    rep = tune(args.controller, _env_id(args.name), plants=args.plants, max_slack_ratio=args.max_slack_ratio,
+    rep = tune(args.controller, env_id(args.name), plants=args.plants, max_slack_ratio=args.max_slack_ratio,
                env_kwargs=_parse_env_sets(args.set))
     if args.json:
         print(json.dumps(rep, indent=2))
@@ -307,7 +296,7 @@ def cmd_render(args) -> int:
         return 0
     if args.frames < 1:
         raise ValueError(f"--frames must be a whole number >= 1; got {args.frames}")
-    env = gym.make(_env_id(args.env_id), render_mode="rgb_array", width=args.width, height=args.height,
+    env = gym.make(env_id(args.env_id), render_mode="rgb_array", width=args.width, height=args.height,
                    camera=args.camera, periods=1)
     env.reset(seed=args.seed)
     n = env.unwrapped.n_steps

@@ -43,7 +43,14 @@ OBSERVATION_LAYOUT = (
     ("previous_action", 6, "-", 1.0, "the previous action, in [-1, 1]"),
 )
 OBS_DIM = sum(n for _, n, _, _, _ in OBSERVATION_LAYOUT)
-OBS_BOUND = np.concatenate([np.full(n, b) for _, n, _, b, _ in OBSERVATION_LAYOUT]).astype(np.float32)
+
+
+def observation_bound(layout) -> np.ndarray:
+    """The observation space's bound per entry (float32) for a layout."""
+    return np.concatenate([np.full(n, b) for _, n, _, b, _ in layout]).astype(np.float32)
+
+
+OBS_BOUND = observation_bound(OBSERVATION_LAYOUT)
 # appended to the observation when a classical controller is the base (base_controller != "feedforward")
 BASE_CORRECTION_ENTRY = ("base_correction", 6, "-", 1.0,
                          "the base controller's correction for this step, in action units (x action_scale_mm)")
@@ -265,8 +272,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             self.base = make_controller(base_controller, self.control_context(), **gains)
         self.observation_layout = observation_layout(base_controller)
         self.obs_dim = sum(n for _, n, _, _, _ in self.observation_layout)
-        self.obs_bound = np.concatenate([np.full(n, b) for _, n, _, b, _ in self.observation_layout]
-                                        ).astype(np.float32)
+        self.obs_bound = observation_bound(self.observation_layout)
         self._base_action = np.zeros(6)
         self._prev_applied = np.zeros(6)
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)

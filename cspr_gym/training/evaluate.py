@@ -20,7 +20,7 @@ from cspr_gym.training.scoreboard import (
     run_controllers,
     scoreboard,
 )
-from cspr_gym.training.train import load_agent
+from cspr_gym.training.train import deterministic_policy, load_agent
 
 POLICY = "policy"
 ALL_CONTROLLERS = (FEEDFORWARD, *CLASSICAL, POLICY)
@@ -78,10 +78,7 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
 
     env = gym.make(cfg["env_id"], **env_kwargs).unwrapped
 
-    def policy(obs):
-        action, _ = model.predict(vecnorm.normalize_obs(obs[None]), deterministic=True)
-        return np.clip(action[0], -1.0, 1.0).astype(np.float32)  # the Gaussian's mean, as PPO acts
-
+    policy = deterministic_policy(model, vecnorm)
     runs, transition_s = run_controllers(cfg["env_id"], env_kwargs, [n for n in names if n != POLICY], seeds, noise,
                                          extra={POLICY: (env, policy)})
     runs = {n: runs[n] for n in names}

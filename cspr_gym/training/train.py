@@ -75,11 +75,10 @@ def observation_space_for(zoo: dict):
     """The observation and action spaces of the env a config trains on."""
     import gymnasium as gym
 
-    from cspr_gym.envs.tracking import observation_layout
+    from cspr_gym.envs.tracking import observation_bound, observation_layout
 
     base = (zoo.get("env_kwargs") or {}).get("base_controller", "feedforward")
-    layout = observation_layout(base)
-    bound = np.concatenate([np.full(n, b) for _, n, _, b, _ in layout]).astype(np.float32)
+    bound = observation_bound(observation_layout(base))
     return gym.spaces.Box(-bound, bound, bound.shape, np.float32), gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
 
 
@@ -275,6 +274,15 @@ def load_agent(agent_dir: str | pathlib.Path):
         raise ValueError(f"agent {str(folder)!r}: its normalisation is for observations of shape "
                          f"{stats.obs_mean.shape}; the env gives {obs_space.shape}")
     return model, stats, cfg, meta
+
+
+def deterministic_policy(model, stats: NormStats):
+    """obs -> action as PPO acts when evaluated: the Gaussian's mean of the normalised
+    observation, clipped to the action space."""
+    def policy(obs):
+        action, _ = model.predict(stats.normalize_obs(obs[None]), deterministic=True)
+        return np.clip(action[0], -1.0, 1.0).astype(np.float32)
+    return policy
 
 
 def _archived_shape(path: pathlib.Path):

@@ -36,8 +36,7 @@ def render_video(target: str, out: str, plant_seed: int | None = None, width: in
     import imageio.v2 as imageio
 
     import cspr_gym  # noqa: F401
-    from cspr_gym.cli import _env_id
-    from cspr_gym.training.train import load_agent, resolve_agent_dir
+    from cspr_gym.training.train import deterministic_policy, load_agent, resolve_agent_dir
 
     if not str(out).endswith((".mp4", ".gif")):
         raise ValueError(f"--video must name an .mp4 or .gif file; got {out!r}")
@@ -54,17 +53,14 @@ def render_video(target: str, out: str, plant_seed: int | None = None, width: in
 
         kwargs = {**(cfg["zoo"].get("env_kwargs") or {}), "plant_seeds": "test", **render}
 
-        def policy(obs):
-            action, _ = model.predict(stats.normalize_obs(obs[None]), deterministic=True)
-            return np.clip(action[0], -1.0, 1.0).astype(np.float32)
-
+        policy = deterministic_policy(model, stats)
         seed = 2_000_000 if plant_seed is None else plant_seed
         left = _frames(cfg["env_id"], feedforward_env_kwargs(kwargs), lambda obs: zero, seed, limit)
         right = _frames(cfg["env_id"], kwargs, policy, seed, limit)
         n = min(len(left), len(right))
         frames = [np.concatenate([a, b], axis=1) for a, b in zip(left[:n], right[:n])]
     else:
-        frames = _frames(_env_id(target), render, lambda obs: zero, plant_seed, limit)
+        frames = _frames(cspr_gym.env_id(target), render, lambda obs: zero, plant_seed, limit)
     frames = frames[::every]
     fps = 50 / every
     path = pathlib.Path(out)
