@@ -1,7 +1,7 @@
-# Residual PPO for the paper's extended combined trajectory on the realistic randomised plant.
+# Residual PPO on the task-space PI base, extended combined motion, realistic randomised plant.
 # RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Combined-v0 --gym-packages cspr_gym -conf configs/combined.yaml`
 cspr_gym/Combined-v0:
-  n_timesteps: 5000000
+  n_timesteps: 2000000
   policy: MlpPolicy
   n_envs: 4
   normalize: "dict(norm_obs=True, norm_reward=False)"
@@ -17,6 +17,7 @@ cspr_gym/Combined-v0:
   env_kwargs:
     periods: 3
     w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
+    base_controller: task_pi      # the residual corrects what the task-space PI leaves
     position_scale_mm: 15.0       # the baseline's error here is 10-15 mm RMS: keep the reward's slope there
     orientation_scale_deg: 3.0
 cspr:

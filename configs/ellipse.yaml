@@ -1,7 +1,7 @@
-# Residual PPO for the paper's extended ellipse trajectory on the realistic randomised plant.
+# Residual PPO on the repetitive-control base, extended ellipse, realistic randomised plant.
 # RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf configs/ellipse.yaml`
 cspr_gym/Ellipse-v0:
-  n_timesteps: 3000000
+  n_timesteps: 2000000
   policy: MlpPolicy
   n_envs: 4
   normalize: "dict(norm_obs=True, norm_reward=False)"
@@ -17,6 +17,7 @@ cspr_gym/Ellipse-v0:
   env_kwargs:
     periods: 3
     w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
+    base_controller: repetitive   # the residual corrects what repetitive control leaves
 cspr:
   vec_env: dummy
   seed: 0

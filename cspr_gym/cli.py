@@ -3,53 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import ast
 import json
-import math
-import operator
 import signal
 import sys
 
 from cspr_gym import env_id
 from cspr_gym.core.errors import InfeasibleTrajectoryError
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
-
-_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
-        ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
-        ast.UAdd: operator.pos}
-
-
-def _number(text: str):
-    """A number or an arithmetic expression in pi (e.g. pi/4); anything else stays a string."""
-    def ev(node):
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
-            return float(node.value)
-        if isinstance(node, ast.Name) and node.id == "pi":
-            return math.pi
-        if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.left), ev(node.right))
-        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.operand))
-        raise ValueError
-    try:
-        return ev(ast.parse(text, mode="eval").body)
-    except (SyntaxError, ValueError, ZeroDivisionError, OverflowError, TypeError):
-        if text.lower() in ("nan", "inf", "-inf", "+inf"):
-            return float(text)
-        return text
-
-
-def parse_sets(items: list[str] | None) -> dict:
-    out = {}
-    for item in items or []:
-        if "=" not in item:
-            raise ValueError(f"--set expects key=value; got {item!r}")
-        key, value = item.split("=", 1)
-        out[key.strip()] = _number(value.strip())
-    return out
+from cspr_gym.core.values import parse_sets
 
 
 def build_reference(name: str, sets: list[str] | None, transition_periods: int) -> TransitionFromRest:
+    """The named trajectory with --set parameters, preceded by its transition from rest."""
     return TransitionFromRest(make_trajectory(name, **parse_sets(sets)), n_periods=transition_periods)
 
 
@@ -64,6 +29,7 @@ def _add_trajectory_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_trajectory(args) -> int:
+    """`cspr trajectory`: feasibility, tensions and static workspace of a trajectory."""
     from cspr_gym.core.report import trajectory_report
 
     ref = build_reference(args.name, args.set, args.transition_periods)
@@ -100,6 +66,7 @@ def cmd_trajectory(args) -> int:
 
 
 def cmd_export(args) -> int:
+    """`cspr export`: the set-points (pose, cable lengths, tensions) as CSV."""
     from cspr_gym.core.report import export_csv
 
     ref = build_reference(args.name, args.set, args.transition_periods)
@@ -113,6 +80,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_baseline(args) -> int:
+    """`cspr baseline`: the analytic baseline's error budget per plant condition."""
     from cspr_gym.control.budget import BUDGET_KEYS, error_budget
 
     ref = build_reference(args.name, args.set, args.transition_periods)
@@ -149,6 +117,7 @@ def cmd_baseline(args) -> int:
 
 
 def cmd_train(args) -> int:
+    """`cspr train`: train or resume a run; exit 128+signal if a signal stopped it."""
     from cspr_gym.training.train import train
 
     out = train(args.config, timesteps=args.timesteps, seed=args.seed, out=args.out, resume=args.resume,
@@ -160,7 +129,19 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """`cspr sweep`: seeds and a grid of training runs on Ray, then the aggregate table."""
+    from cspr_gym.training.sweep import sweep
+
+    folder = sweep(args.config, args.seeds, args.grid, address=args.address, cpus_per_trial=args.cpus_per_trial,
+                   out=args.out, timesteps=args.timesteps)
+    print((folder / "sweep.md").read_text())
+    print(f"sweep written to {folder} (sweep.md, sweep.csv, sweep.json, sweep_curves.png)")
+    return 0
+
+
 def cmd_export_policy(args) -> int:
+    """`cspr export-policy`: the agent's deterministic policy as ONNX with a JSON sidecar."""
     from cspr_gym.training.export import export_policy
 
     onnx_path, side = export_policy(args.agent or default_agent(), args.out)
@@ -169,6 +150,7 @@ def cmd_export_policy(args) -> int:
 
 
 def cmd_learning_curve(args) -> int:
+    """`cspr learning-curve`: redraw an agent's learning curve PNG."""
     import pathlib
 
     from cspr_gym.plotting import plot_learning_curve
@@ -185,6 +167,7 @@ def cmd_learning_curve(args) -> int:
 
 
 def cmd_convert_agent(args) -> int:
+    """`cspr convert-agent`: rewrite an older, pickled agent folder as npz with hashes."""
     from cspr_gym.training.train import convert_pickle_agent
 
     if not args.trust_pickle:
@@ -195,6 +178,7 @@ def cmd_convert_agent(args) -> int:
 
 
 def cmd_ship(args) -> int:
+    """`cspr ship`: copy a run's best validation model into an agent folder."""
     from cspr_gym.training.train import ship_agent
 
     print(f"agent written to {ship_agent(args.run, args.agent)}")
@@ -202,22 +186,10 @@ def cmd_ship(args) -> int:
 
 
 def default_agent() -> str:
+    """The shipped combined-motion agent's folder, the default of evaluate and export-policy."""
     from cspr_gym.training.train import shipped_agent_dir
 
     return str(shipped_agent_dir("combined"))
-
-
-def _parse_env_sets(items) -> dict:
-    """KEY=VALUE pairs, each VALUE read as YAML (numbers, true/false, null)."""
-    import yaml
-
-    out = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set takes KEY=VALUE; got {item!r}")
-        out[key] = yaml.safe_load(value)
-    return out
 
 
 def _controllers_arg(text):
@@ -233,6 +205,7 @@ def _print_board(rep: dict, what: str) -> None:
 
 
 def cmd_evaluate(args) -> int:
+    """`cspr evaluate`: an agent against the baseline and the classical controllers."""
     from cspr_gym.training.evaluate import evaluate, write_report
 
     agent = args.agent or default_agent()
@@ -243,7 +216,7 @@ def cmd_evaluate(args) -> int:
     if args.write_report and args.controllers:
         raise ValueError("--write-report records every controller; got --controllers " + args.controllers)
     rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot, plant_set=args.plants,
-                   env_overrides=_parse_env_sets(args.set), controllers=_controllers_arg(args.controllers))
+                   env_overrides=parse_sets(args.set), controllers=_controllers_arg(args.controllers))
     if args.write_report:
         write_report(agent, rep)
     if args.json:
@@ -256,9 +229,10 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    """`cspr compare`: the baseline and the classical controllers, no agent."""
     from cspr_gym.training.evaluate import compare_controllers
 
-    rep = compare_controllers(env_id(args.name), _parse_env_sets(args.set), episodes=args.episodes, seed=args.seed,
+    rep = compare_controllers(env_id(args.name), parse_sets(args.set), episodes=args.episodes, seed=args.seed,
                               plant_set=args.plants, controllers=_controllers_arg(args.controllers),
                               plot_dir=args.plot)
     if args.json:
@@ -271,16 +245,18 @@ def cmd_compare(args) -> int:
 
 
 def cmd_tune(args) -> int:
+    """`cspr tune`: grid-search a classical controller's gains on training plants."""
     from cspr_gym.training.tuning import tune
 
     rep = tune(args.controller, env_id(args.name), plants=args.plants, max_slack_ratio=args.max_slack_ratio,
-               env_kwargs=_parse_env_sets(args.set))
+               env_kwargs=parse_sets(args.set))
     if args.json:
         print(json.dumps(rep, indent=2))
     return 0
 
 
 def cmd_render(args) -> int:
+    """`cspr render`: a picture or a video of an episode."""
     import gymnasium as gym
     import numpy as np
 
@@ -314,6 +290,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_errata(args) -> int:
+    """`cspr errata`: measure where the paper's printed formulas are wrong."""
     from cspr_gym.core.errata import report
 
     print(json.dumps(report(), indent=2))
@@ -330,6 +307,7 @@ def _add_scoreboard_args(p: argparse.ArgumentParser) -> None:
 
 
 def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of every `cspr` command."""
     parser = argparse.ArgumentParser(prog="cspr", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -367,6 +345,20 @@ def make_parser() -> argparse.ArgumentParser:
                    "(fine-tuning; overrides the config's cspr.init_from)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("sweep", help="seeds and a grid of cspr train runs on Ray (local or a cluster), "
+                       "aggregated with rliable")
+    p.add_argument("config", help="YAML config, e.g. configs/ellipse.yaml")
+    p.add_argument("--seeds", required=True, help="seeds: a range 0-4, a list 0,3,7, or both 0-2,5")
+    p.add_argument("--grid", action="append", metavar="KEY=V1,V2",
+                   help="a config key and its values (PPO argument, env keyword, cspr key; a dotted path "
+                   "such as env_kwargs.w_slack or policy_kwargs.log_std_init where needed); repeat for a product")
+    p.add_argument("--address", help="a Ray cluster's HOST:PORT (or ray://HOST:PORT, or auto); "
+                   "default: a local Ray on this machine's cores")
+    p.add_argument("--cpus-per-trial", type=int, default=1, help="Ray CPUs each trial takes (default 1)")
+    p.add_argument("--timesteps", type=int, help="override n_timesteps of every trial")
+    p.add_argument("--out", help="sweep folder (default sweeps/<config name>); rerun into it to continue")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("export-policy", help="the agent's deterministic policy as ONNX (normalisation and clip "
                        "inside) with a JSON sidecar")
@@ -440,6 +432,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run a `cspr` command; bad input prints `cspr CMD: error: ...` and returns 2."""
     parser = make_parser()
     args = parser.parse_args(argv)
     try:

@@ -248,7 +248,7 @@ CLI = [
     (["trajectory", "ellipse", "--set", "radius=2"], "radius", "radius"),
     (["trajectory", "ellipse", "--set", "z_s=0.2"], "z_s", "0.2"),
     (["trajectory", "ellipse", "--set", "mu1=nan"], "mu1", "nan"),
-    (["trajectory", "ellipse", "--set", "mu2=True"], "mu2", "'True'"),
+    (["trajectory", "ellipse", "--set", "mu2=True"], "mu2", "got True"),
     (["trajectory", "ellipse", "--set", "mu1=2**1000"], "too large", "mu1=2**1000"),
     (["trajectory", "combined", "--set", "theta0=2"], "theta0", "2"),
     (["trajectory", "ellipse", "--set", "mu1=2.5"], "condition (69)", "0.184361"),

@@ -99,6 +99,6 @@ def test_evaluate_env_overrides_are_checked(capsys, tmp_path):
     rc, _, err = run(capsys, "evaluate", agent, "--episodes", "1", "--set", "plant_seeds=train")
     assert rc == 2 and "env keyword(s) ['plant_seeds'] cannot be set for an evaluation" in err
     rc, _, err = run(capsys, "evaluate", agent, "--set", "floor")
-    assert rc == 2 and "--set takes KEY=VALUE; got 'floor'" in err
+    assert rc == 2 and "--set expects KEY=VALUE; got 'floor'" in err
     rc, _, err = run(capsys, "evaluate", agent, "--set", "w_slack=1", "--write-report")
     assert rc == 2 and "--write-report records the agent's own env" in err

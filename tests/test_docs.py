@@ -6,7 +6,8 @@ import re
 
 from cspr_gym.envs.tracking import CsprTrackingEnv
 
-README = (pathlib.Path(__file__).resolve().parents[1] / "README.md").read_text()
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
 
 
 def _cell_value(text: str):
@@ -49,3 +50,19 @@ def test_readme_onnx_example_runs(tmp_path, monkeypatch):
     code = README.split("A controller needs numpy and\nonnxruntime alone:\n\n```python\n", 1)[1].split("```", 1)[0]
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README example", "exec"), {})
+
+
+def test_every_public_function_and_class_has_a_docstring():
+    import ast
+
+    missing = []
+    for path in sorted((ROOT / "cspr_gym").rglob("*.py")):
+        def walk(nodes, prefix="", path=path):
+            for node in nodes:
+                if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and not node.name.startswith("_"):
+                    if not ast.get_docstring(node):
+                        missing.append(f"{path.relative_to(ROOT)}:{node.lineno} {prefix}{node.name}")
+                    if isinstance(node, ast.ClassDef):
+                        walk(node.body, f"{node.name}.")
+        walk(ast.parse(path.read_text()).body)
+    assert not missing, missing

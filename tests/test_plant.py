@@ -297,16 +297,16 @@ def test_residual_tension_floor_cuts_only_the_residual():
     free = run(dl, dr, None)
     u_res = -kp * dl[0] - kd * dr[0]
     np.testing.assert_allclose(free.command[0], base.command[0] + u_res, atol=1e-12)
-    assert not free.residual_limited.any()
+    assert not free.offset_limited.any()
     floor = 0.5 * T.min()
     cut = run(dl, dr, floor)
     bound = np.minimum(floor, base.command[0])
     expect = np.where(u_res < 0, np.maximum(base.command[0] + u_res, bound), base.command[0] + u_res)
     np.testing.assert_allclose(cut.command[0], expect, atol=1e-12)
-    assert (expect != base.command[0] + u_res).any() and cut.residual_limited[0]
+    assert (expect != base.command[0] + u_res).any() and cut.offset_limited[0]
     assert (cut.tension[0] >= bound - 1e-9).all()
     np.testing.assert_array_equal(run(np.zeros((1, 6)), np.zeros((1, 6)), floor).command, base.command)
-    with pytest.raises(ValueError, match="residual_floor_N must be a finite number of newtons >= 0 or None; got nan"):
+    with pytest.raises(ValueError, match="command_floor_N must be a finite number of newtons >= 0 or None; got nan"):
         plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl, dr, float("nan"))
-    with pytest.raises(ValueError, match=r"length_residual must have shape \(1, 6\)"):
+    with pytest.raises(ValueError, match=r"length_offset must have shape \(1, 6\)"):
         plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl[:, :3], dr, None)

@@ -157,8 +157,7 @@ def test_agent_for_another_observation_space_is_refused(tmp_path, tiny_run):
 TORQUE_LIMIT_N = 0.04 / 0.015  # what the weakest drum can pull: torque limit 0.04 N m / radius 0.015 m
 
 
-@pytest.mark.parametrize("name", ["ellipse", "combined", "ellipse_base", "combined_base", "ellipse_pi",
-                                  "combined_pi"])
+@pytest.mark.parametrize("name", ["ellipse", "combined"])
 def test_shipped_agents_load_and_beat_the_baseline(name):
     """On one held-out test plant the policy's RMS error is below the baseline's, and its cable
     tensions stay within what the weakest drum can pull."""
@@ -169,19 +168,21 @@ def test_shipped_agents_load_and_beat_the_baseline(name):
 
 @pytest.mark.parametrize("name", ["ellipse", "combined"])
 def test_shipped_agents_meet_the_target_and_their_report(name):
-    """The issue-5 target on the first 10 of the README's 50 held-out test plants: RMS position
-    error at most 0.5x the feedforward baseline's, no more slack time, tensions within the drums'
-    limit; and the agent's report.json (the README's 50-plant table, every controller) holds the
-    same per-plant figures for those 10. Within 1%: the figures are deterministic here, but
-    another CPU may round the network differently."""
-    rep = evaluate(str(ROOT / "agents" / name), episodes=10, seed=0, controllers=["feedforward", "policy"])
+    """On the first 10 of the README's 50 held-out test plants: RMS position error at most 0.5x
+    the feedforward baseline's and below the repetitive controller's, no more slack time than
+    the baseline, tensions within the drums' limit; and the agent's report.json (the README's
+    50-plant table, every controller) holds the same per-plant figures for those 10. Within 1%:
+    the figures are deterministic here, but another CPU may round the network differently."""
+    rep = evaluate(str(ROOT / "agents" / name), episodes=10, seed=0,
+                   controllers=["feedforward", "repetitive", "policy"])
     assert rep["ratio_rms_position"] <= 0.5
+    assert rep["policy"]["rms_position_mm"] < rep["controllers"]["repetitive"]["rms_position_mm"]
     assert rep["policy"]["slack_time_s"] <= rep["baseline"]["slack_time_s"]
     assert rep["policy"]["tension_max_N"] < TORQUE_LIMIT_N
     saved = json.loads((ROOT / "agents" / name / "report.json").read_text())
     assert saved["episodes"] == 50 and saved["plant_seeds"][:10] == rep["plant_seeds"]
     assert set(saved["controllers"]) == {"feedforward", "task_pi", "repetitive", "policy"}
-    for side in ("feedforward", "policy"):
+    for side in ("feedforward", "repetitive", "policy"):
         for key in ("per_episode_rms_position_mm", "per_episode_slack_time_s"):
             np.testing.assert_allclose(rep["controllers"][side][key], saved["controllers"][side][key][:10],
                                        rtol=0.01, atol=1e-9, err_msg=f"{side} {key}")
@@ -230,19 +231,17 @@ def test_init_from_starts_from_the_agents_weights_and_statistics(tiny_run, tmp_p
         train(str(wide), timesteps=256, out=str(tmp_path / "ft3"), progress_bar=False)
 
 
-@pytest.mark.parametrize("agent, config", [("ellipse_base", "ellipse"), ("combined_base", "combined"),
-                                           ("ellipse", "ellipse_finetune"), ("combined", "combined_finetune"),
-                                           ("ellipse_pi", "ellipse_pi"), ("combined_pi", "combined_pi")])
+@pytest.mark.parametrize("agent, config", [("ellipse", "ellipse"), ("combined", "combined")])
 def test_shipped_agents_were_trained_with_the_committed_configs(agent, config):
-    """The config an agent was trained with is the committed one (comments aside), but for
-    n_timesteps where its run was started shorter and resumed with --timesteps to (at most)
-    the committed total (README, "How they were trained")."""
+    """The config an agent was trained with is the committed one (comments aside; the seed is
+    the one its sweep trial wrote in)."""
     import yaml
 
     used = yaml.safe_load((ROOT / "agents" / agent / "config.yaml").read_text())
     committed = yaml.safe_load((ROOT / "configs" / f"{config}.yaml").read_text())
-    (env_id, block), = ((k, v) for k, v in used.items() if k != "cspr")
-    assert block.pop("n_timesteps") <= committed[env_id].pop("n_timesteps")
+    seed = json.loads((ROOT / "agents" / agent / "agent.json").read_text())["seed"]
+    assert used["cspr"].pop("seed", 0) == seed
+    committed["cspr"].pop("seed")
     assert used == committed
 
 
@@ -269,3 +268,16 @@ def test_ship_refuses_a_damaged_run_and_writes_nothing(tiny_run, tmp_path):
     with pytest.raises(ValueError, match="validation record .*evaluations.npz' is damaged"):
         ship_agent(run, tmp_path / "agent")
     assert not (tmp_path / "agent").exists() and not list(tmp_path.glob(".tmp-*"))
+
+
+def test_a_resumed_run_keeps_the_seed_it_was_started_with(tmp_path):
+    """A --seed override is not in config.yaml: run.json keeps it, so a resume makes the same
+    training and validation plants; a different --seed on resume is refused."""
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    run = train(str(cfg), timesteps=512, seed=3, out=str(tmp_path / "run"), progress_bar=False)
+    train(str(cfg), timesteps=1024, resume=str(run), progress_bar=False)
+    assert json.loads((run / "agent.json").read_text())["seed"] == 3
+    assert json.loads((run / "run.json").read_text())["seed"] == 3
+    with pytest.raises(ValueError, match="--seed 4: the run .* was started with seed 3"):
+        train(str(cfg), timesteps=1536, seed=4, resume=str(run), progress_bar=False)

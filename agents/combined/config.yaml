@@ -1,10 +1,7 @@
-# Stage 2 of agents/combined: fine-tune stage 1 (configs/combined.yaml, shipped as agents/combined_base) with the
-# residual tension floor on and a dense slack penalty. Stage 1 then stage 2 reproduce agents/combined:
-#   cspr train configs/combined.yaml --out runs/combined_base && cspr ship runs/combined_base agents/combined_base
-#   cspr train configs/combined_finetune.yaml --out runs/combined && cspr ship runs/combined agents/combined
-# RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Combined-v0 --gym-packages cspr_gym -conf configs/combined_finetune.yaml -i agents/combined_base/model.zip` (RL Zoo reads cspr: init_from as nothing)
+# Residual PPO on the task-space PI base, extended combined motion, realistic randomised plant.
+# RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Combined-v0 --gym-packages cspr_gym -conf configs/combined_pi.yaml`
 cspr_gym/Combined-v0:
-  n_timesteps: 1500000
+  n_timesteps: 2000000
   policy: MlpPolicy
   n_envs: 4
   normalize: "dict(norm_obs=True, norm_reward=False)"
@@ -14,14 +11,13 @@ cspr_gym/Combined-v0:
   n_epochs: 10
   gamma: 0.98
   gae_lambda: 0.95
-  learning_rate: 1.0e-4         # a third of stage 1's: stay near its solution
+  learning_rate: 3.0e-4
   clip_range: 0.2
   ent_coef: 0.0
   env_kwargs:
     periods: 3
-    w_slack: 10.0                 # slack costs more than a step of perfect tracking earns
-    w_tension_margin: 4.0         # and is penalised as the lowest tension falls below 0.1 N
-    tension_margin_N: 0.15
+    w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
+    base_controller: task_pi      # the residual corrects what the task-space PI leaves
     position_scale_mm: 15.0       # the baseline's error here is 10-15 mm RMS: keep the reward's slope there
     orientation_scale_deg: 3.0
 cspr:
@@ -31,4 +27,3 @@ cspr:
   eval_episodes: 4
   checkpoint_freq: 50000
   torch_threads: 1
-  init_from: agents/combined_base

@@ -46,6 +46,7 @@ class ReferenceTable:
 
 def reference_table(reference: TransitionFromRest, dt: float, n_steps: int,
                     closed_form: bool = False) -> ReferenceTable:
+    """The reference sampled on the control grid: pose, velocities, feedforward tensions and drive set-points."""
     check_range("dt", dt, low=0.0, low_open=True)
     if int(n_steps) != n_steps or n_steps < 1:
         raise ValueError(f"n_steps must be a whole number >= 1; got {n_steps!r}")

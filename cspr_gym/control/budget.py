@@ -25,6 +25,7 @@ def plant_config(condition: str, seed: int | None) -> PlantConfig:
 
 def baseline_run(reference: TransitionFromRest, config: PlantConfig, periods: int,
                  kp: float = DRIVE_KP, kd: float = DRIVE_KD, closed_form: bool = False) -> dict:
+    """One episode of the baseline on one plant: its tracking errors, tensions and slack."""
     plant = CablePlant(reference.robot, config)
     n = int(round((reference.duration + periods * reference.trajectory.period) / plant.control_dt))
     table = reference_table(reference, plant.control_dt, n, closed_form=closed_form)
@@ -52,6 +53,7 @@ def ideal_open_loop_rms_mm(reference: TransitionFromRest) -> float:
 
 def error_budget(reference: TransitionFromRest, periods: int = 3, seed: int | None = 0,
                  conditions=CONDITIONS, closed_form: bool = False) -> dict:
+    """The baseline's errors with each error source alone and all together, per plant condition."""
     if int(periods) != periods or periods < 1:
         raise ValueError(f"periods must be a whole number >= 1; got {periods!r}")
     out = {"trajectory": reference.trajectory.name, "periods": periods, "seed": seed,

@@ -154,6 +154,7 @@ class RepetitiveControl(TaskSpacePI):
         self.memory = np.zeros((self.bins, 6))
 
     def reset(self) -> None:
+        """Forget the integral and the learned period memory (a new episode)."""
         super().reset()
         self.memory[:] = 0.0
 

@@ -13,6 +13,7 @@ from cspr_gym.plant.plant import CablePlant
 
 @dataclass(frozen=True)
 class Rollout:
+    """What one episode left: tracking errors, tensions, slack and commands per control step."""
     t: np.ndarray  # (N,) times at the end of each control step
     position_error_m: np.ndarray  # (N,)
     orientation_error_rad: np.ndarray  # (N,)
@@ -23,6 +24,7 @@ class Rollout:
     diverged: bool
 
     def metrics(self, dt: float) -> dict:
+        """The episode's summary figures (RMS and largest errors, tension range, slack time)."""
         e = self.position_error_m
         return {
             "rms_position_mm": float(1000 * np.sqrt(np.mean(e**2))),
@@ -44,6 +46,7 @@ def orientation_error(R: np.ndarray, Q_ref: np.ndarray) -> np.ndarray:
 
 
 def reset_plant_to_reference(plant: CablePlant, table: ReferenceTable, nominal_EA: float) -> None:
+    """Put the plant at the reference's first state, cables at its feedforward tensions."""
     plant.reset(table.p[0], table.quat[0], table.v[0], table.omega[0], tension=table.tension_at_t[0],
                 nominal_EA=nominal_EA)
 

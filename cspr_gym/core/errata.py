@@ -83,5 +83,6 @@ def sufficiency_of_eq69(n: int = 4001) -> dict:
 
 
 def report() -> dict:
+    """Every erratum's measurement, as a dict."""
     return {"eq76_h1": h1_of_eq76(), "eq77_factor": factor_of_eq77(),
             "eq56_clockwise": clockwise_eq56(), "eq69_sufficiency": sufficiency_of_eq69()}

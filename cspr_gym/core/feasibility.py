@@ -26,6 +26,7 @@ from cspr_gym.core.trajectories import (
 
 @dataclass(frozen=True)
 class Condition:
+    """One of the paper's sufficient conditions: its value, bound and relation."""
     name: str
     value: float
     bound: float
@@ -34,6 +35,7 @@ class Condition:
 
     @property
     def holds(self) -> bool:
+        """Whether the value satisfies the relation to the bound."""
         if self.relation == "<":
             return self.value < self.bound
         if self.relation == ">":
@@ -41,6 +43,7 @@ class Condition:
         return abs(self.value - self.bound) <= 1e-12
 
     def as_dict(self) -> dict:
+        """The condition as plain values (JSON)."""
         return {"value": self.value, "bound": self.bound, "relation": self.relation,
                 "holds": bool(self.holds), "description": self.description}
 

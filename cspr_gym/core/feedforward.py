@@ -104,6 +104,7 @@ def inverse_dynamics(robot: Robot, sample: TrajectorySample) -> Feedforward:
 
 
 def inverse_dynamics_arrays(robot: Robot, p, Q, p_ddot, omega, omega_dot) -> Feedforward:
+    """Exact inverse dynamics (eqs. 4-8) for arrays of poses and their derivatives: the cable tensions."""
     p = np.ascontiguousarray(p, dtype=float).reshape(-1, 3)
     n = p.shape[0]
     Q = np.ascontiguousarray(Q, dtype=float).reshape(n, 3, 3)

@@ -17,6 +17,7 @@ from cspr_gym.core.workspace import static_workspace_report
 
 def trajectory_report(reference: TransitionFromRest, allow_infeasible: bool = False,
                       n_per_period: int = 2000) -> dict:
+    """A trajectory's feasibility conditions, tension range and static workspace, as a dict."""
     traj = reference.trajectory
     conds = assert_feasible(reference, allow_infeasible=allow_infeasible)
     t_per = np.linspace(0, traj.period, n_per_period, endpoint=False)

@@ -131,6 +131,7 @@ class Robot:
         return np.concatenate([top, bottom], axis=-2)
 
     def as_dict(self) -> dict:
+        """The robot's parameters as plain values (JSON)."""
         return {"R": self.R, "r": self.r, "d": self.d, "mass": self.mass,
                 "inertia": self.inertia.tolist(), "g": self.g}
 

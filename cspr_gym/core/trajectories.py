@@ -63,10 +63,12 @@ class Trajectory:
 
     @property
     def omega(self) -> float:
+        """Angular frequency of the periodic motion [rad/s]."""
         raise NotImplementedError
 
     @property
     def period(self) -> float:
+        """Period of the motion [s]."""
         return 2 * math.pi / self.omega
 
     @property
@@ -83,11 +85,13 @@ class Trajectory:
         return z, z, z
 
     def sample(self, t) -> TrajectorySample:
+        """Position, orientation and their derivatives at times t."""
         t = _as_times(t)
         p, v, a = self._position(t)
         return _assemble(t, p, v, a, *self._angles(t))
 
     def parameters(self) -> dict:
+        """The design parameters, as plain values (JSON)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "robot"}
 
 
@@ -144,18 +148,22 @@ class NaturalTranslation(Trajectory):
 
     @property
     def omega(self) -> float:
+        """Natural frequency sqrt(-g / z_s), eq. (20) [rad/s]."""
         return math.sqrt(-self.robot.g / self.z_s)  # eq. (20)
 
     @property
     def center(self):
+        """Centre of the motion [m]."""
         return np.array([0.0, 0.0, self.z_s])
 
     @property
     def c(self):
+        """Amplitudes mu_c of the cosine terms (x, y, z)."""
         return np.array([self.mu_xc, self.mu_yc, self.mu_zc])
 
     @property
     def s(self):
+        """Amplitudes mu_s of the sine terms (x, y, z)."""
         return np.array([self.mu_xs, self.mu_ys, self.mu_zs])
 
     def _position(self, t):
@@ -194,10 +202,12 @@ class NaturalCombined(Trajectory):
 
     @property
     def omega_n(self) -> float:
+        """Natural frequency sqrt(K_s / m), eq. (61) [rad/s]."""
         return math.sqrt(self.K_s / self.robot.mass)  # eq. (61)
 
     @property
     def omega(self) -> float:
+        """Angular frequency of the motion [rad/s]."""
         m, d, K = self.robot.mass, self.robot.d, self.K_s
         cI = self.robot.inertia_coefficient(self.theta0)
         c0, z = math.cos(self.theta0), self.z_s
@@ -223,6 +233,7 @@ class NaturalCombined(Trajectory):
 
     @property
     def center(self):
+        """Centre of the motion [m]."""
         return np.array([0.0, 0.0, self.z_s])
 
     def _position(self, t):
@@ -258,10 +269,12 @@ class Ellipse(Trajectory):
 
     @property
     def omega(self) -> float:
+        """Angular frequency of the motion [rad/s]."""
         return math.sqrt(-self.robot.g / self.z_s)
 
     @property
     def center(self):
+        """Centre of the ellipse [m]."""
         return np.array([0.0, 0.0, self.z_s])
 
     def _position(self, t):
@@ -296,12 +309,14 @@ class Combined(Trajectory):
 
     @property
     def omega(self) -> float:
+        """Angular frequency of the motion [rad/s]."""
         if self.omega_rad_s is None:
             return math.sqrt(-self.robot.g / self.z_s)
         return float(self.omega_rad_s)
 
     @property
     def center(self):
+        """Centre of the motion [m]."""
         return np.array([0.0, 0.0, self.z_s])
 
     def _position(self, t):
@@ -365,13 +380,16 @@ class TransitionFromRest:
 
     @property
     def duration(self) -> float:
+        """Length of the transition from rest to the periodic motion [s]."""
         return self.n_periods * self.trajectory.period
 
     @property
     def robot(self) -> Robot:
+        """The trajectory's robot."""
         return self.trajectory.robot
 
     def sample(self, t) -> TrajectorySample:
+        """The transition, then the periodic motion, at times t (from rest at t = 0)."""
         t = _as_times(t)
         traj = self.trajectory
         p, v, a = traj._position(t)

@@ -91,11 +91,13 @@ def distance_to_static_workspace(robot: Robot, p, Q, r_max: float = 3.0, step: f
 
 @dataclass(frozen=True)
 class StaticWorkspaceReport:
+    """How far and how long a trajectory leaves the static workspace."""
     outside_fraction: float  # of the period spent outside the static workspace
     max_distance_m: float  # largest distance beyond its boundary
     t_max_distance_s: float
 
     def as_dict(self) -> dict:
+        """The report as plain values (JSON)."""
         return {"outside_fraction": self.outside_fraction, "max_distance_m": self.max_distance_m,
                 "t_max_distance_s": self.t_max_distance_s}
 

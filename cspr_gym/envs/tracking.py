@@ -22,7 +22,7 @@ from cspr_gym.core.errors import check_bool, check_choice, check_int, check_rang
 from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.plant.config import PlantConfig, randomize
-from cspr_gym.plant.plant import CablePlant, residual_floor
+from cspr_gym.plant.plant import CablePlant, command_floor
 
 # [low, high) of the plant seeds each set draws from; disjoint, so training never meets a
 # validation plant (model selection) and neither meets a test plant (reported results).
@@ -43,6 +43,13 @@ OBSERVATION_LAYOUT = (
     ("previous_action", 6, "-", 1.0, "the previous action, in [-1, 1]"),
 )
 OBS_DIM = sum(n for _, n, _, _, _ in OBSERVATION_LAYOUT)
+OBS_OFFSET = {name: sum(n for _, n, _, _, _ in OBSERVATION_LAYOUT[:i])
+              for i, (name, _, _, _, _) in enumerate(OBSERVATION_LAYOUT)}
+# the kernel's offsets, from the layout (numba compiles module constants in)
+_P, _O, _V, _W = (OBS_OFFSET[k] for k in ("position_error", "orientation_error", "velocity_error",
+                                          "angular_velocity_error"))
+_PH, _TR, _FF, _L = (OBS_OFFSET[k] for k in ("phase", "transition", "feedforward_tension", "cable_length"))
+_LE, _PA = OBS_OFFSET["cable_length_error"], OBS_OFFSET["previous_action"]
 
 
 def observation_bound(layout) -> np.ndarray:
@@ -72,9 +79,9 @@ def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, ph
     for i in range(3):
         e = pos[i] - ref_p[i]
         e2 += e * e
-        obs[i] = 1000.0 * (e + noise[i])
-        obs[6 + i] = vel[i] - ref_v[i] + noise[6 + i]
-        obs[9 + i] = omega[i] - ref_w[i] + noise[9 + i]
+        obs[_P + i] = 1000.0 * (e + noise[i])
+        obs[_V + i] = vel[i] - ref_v[i] + noise[6 + i]
+        obs[_W + i] = omega[i] - ref_w[i] + noise[9 + i]
     w1, x1, y1, z1 = ref_q[0], ref_q[1], ref_q[2], ref_q[3]
     w2, x2, y2, z2 = quat[0], quat[1], quat[2], quat[3]
     w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2  # conj(q_ref) * q
@@ -85,18 +92,18 @@ def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, ph
         w, x, y, z = -w, -x, -y, -z
     s = math.sqrt(x * x + y * y + z * z)
     scale = 2.0 if s < 1e-12 else 2.0 * math.atan2(s, w) / s
-    obs[3] = math.degrees(x * scale + noise[3])
-    obs[4] = math.degrees(y * scale + noise[4])
-    obs[5] = math.degrees(z * scale + noise[5])
-    obs[12] = phase[0]
-    obs[13] = phase[1]
-    obs[14] = blend
+    obs[_O] = math.degrees(x * scale + noise[3])
+    obs[_O + 1] = math.degrees(y * scale + noise[4])
+    obs[_O + 2] = math.degrees(z * scale + noise[5])
+    obs[_PH] = phase[0]
+    obs[_PH + 1] = phase[1]
+    obs[_TR] = blend
     for j in range(6):
         lm = length[j] + noise[12 + j]
-        obs[15 + j] = ff[j]
-        obs[21 + j] = lm
-        obs[27 + j] = 1000.0 * (lm - length_ref[j])
-        obs[33 + j] = prev_action[j]
+        obs[_FF + j] = ff[j]
+        obs[_L + j] = lm
+        obs[_LE + j] = 1000.0 * (lm - length_ref[j])
+        obs[_PA + j] = prev_action[j]
     return 1000.0 * math.sqrt(e2), math.degrees(s * scale)
 
 
@@ -161,13 +168,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  residual_tension_floor_N: float | None = None, w_tension_margin: float = 0.0,
                  tension_margin_N: float = 0.1, base_controller: str = "feedforward",
                  base_controller_kwargs: dict | None = None):
-        EzPickle.__init__(self, trajectory, trajectory_params, fidelity, elasticity, pulleys, spools, randomize,
-                          plant_seeds, control_rate_hz, drive_rate_hz, transition_periods, periods,
-                          action_scale_mm, kp, kd, w_position, w_orientation, w_action_rate, w_slack,
-                          position_scale_mm, orientation_scale_deg, position_noise_mm, orientation_noise_deg,
-                          velocity_noise, length_noise_mm, divergence_mm, max_slack_s, closed_form,
-                          allow_infeasible, render_mode, width, height, camera, residual_tension_floor_N,
-                          w_tension_margin, tension_margin_N, base_controller, base_controller_kwargs)
+        # every keyword by name (a copy re-made from the pickle gets the same keywords)
+        EzPickle.__init__(self, **{k: v for k, v in locals().items() if k not in ("self", "__class__")})
         if base_controller not in BASE_CONTROLLERS:
             raise ValueError(f"unknown base_controller {base_controller!r}; choose one of {list(BASE_CONTROLLERS)}")
         if base_controller_kwargs is not None and not isinstance(base_controller_kwargs, dict):
@@ -252,7 +254,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._ref_len = np.vstack([self.setpoints.length, self.setpoints.length[-1:]])[k]
         self._ramp = (np.arange(1, self.drive_steps + 1) / self.drive_steps)[:, None]
         self.action_scale = action_scale_mm / 1000.0
-        self.residual_floor = residual_floor("residual_tension_floor_N", residual_tension_floor_N)
+        self.residual_floor = command_floor("residual_tension_floor_N", residual_tension_floor_N)
         self._dl = np.zeros((self.drive_steps, 6))
         self._dr = np.zeros((self.drive_steps, 6))
         self.weights = dict(position=w_position, orientation=w_orientation, action_rate=w_action_rate,
@@ -309,6 +311,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         return int(seeds[int(self.np_random.integers(len(seeds)))])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode on a new plant (or options['plant_seed']) at the reference's first state."""
         super().reset(seed=seed)
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"reset options must be a dict or None; got {options!r}")
@@ -342,6 +345,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         return obs, {"plant_seed": self.plant_seed}
 
     def step(self, action):
+        """Apply the residual action for one control step; observation, reward, termination, truncation, info."""
         if self._episode_over is not None:
             raise RuntimeError(f"step() called {self._episode_over}; call reset()")
         a = self._check_action(action)
@@ -374,7 +378,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                 "slack_time_s": slack_steps * dt,
                 "cable_slack_time_s": res.cable_slack.sum(axis=0) * dt if slack_steps else np.zeros(6),
                 "saturated_time_s": int(res.saturated.sum()) * dt,
-                "residual_limited_time_s": int(res.residual_limited.sum()) * dt,
+                "residual_limited_time_s": int(res.offset_limited.sum()) * dt,
                 "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
                 "mujoco_warnings": new_warnings,
                 "plant_seed": self.plant_seed, "termination_reason": reason, "t": self._k * self.dt}
@@ -486,6 +490,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         mujoco.mj_kinematics(self.model, self.data)
 
     def render(self):
+        """An RGB frame of the plant (render_mode 'rgb_array')."""
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
@@ -506,6 +511,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         return None
 
     def close(self):
+        """Free the renderer, if one was made."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -99,6 +99,7 @@ class PlantConfig:
         return cls(fidelity="realistic", elasticity=e, pulleys=p, spools=s, **overrides)
 
     def replace(self, **changes) -> PlantConfig:
+        """A copy with the given fields changed."""
         return dataclasses.replace(self, **changes)
 
     @property

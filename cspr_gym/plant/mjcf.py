@@ -174,6 +174,7 @@ SCENE_FILES = {"scene.xml": "cspr.xml", "scene_ideal.xml": "cspr_ideal.xml"}
 
 
 def default_model_texts(robot: Robot | None = None) -> dict[str, str]:
+    """The MJCF texts of every model variant and scene, by file name."""
     robot = robot or Robot.prototype()
     texts = {name: robot_xml(robot, variant) for name, variant in MODEL_FILES.items()}
     texts.update({name: scene_xml(inc) for name, inc in SCENE_FILES.items()})
@@ -181,6 +182,7 @@ def default_model_texts(robot: Robot | None = None) -> dict[str, str]:
 
 
 def write_model_files(folder: str | pathlib.Path) -> list[pathlib.Path]:
+    """Write the MJCF files into a folder (atomically); return their paths."""
     from cspr_gym.core.atomic import atomic_write
 
     folder = pathlib.Path(folder)

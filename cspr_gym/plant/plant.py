@@ -7,7 +7,7 @@ ideal plant the drive output is the cable tension itself (a cable cannot push: a
 below zero gives zero tension and counts as slack); on the realistic plant it commands the
 drum motor, torque = drum_radius x command, limited to torque_limit when spools are on.
 Every force on the platform comes from the tendons, computed by MuJoCo at every substep;
-the loop between substeps is compiled (cspr_gym/plant/servo.py).
+the loop between substeps is compiled (cspr_gym/plant/drive_loop.py).
 """
 
 from __future__ import annotations
@@ -21,27 +21,29 @@ import numpy as np
 
 from cspr_gym.core.orientation import quaternion_to_matrix
 from cspr_gym.core.robot import Robot
-from cspr_gym.plant import servo
+from cspr_gym.plant import drive_loop
 from cspr_gym.plant.config import PlantConfig
 from cspr_gym.plant.mjcf import DRUM_RAIL, FREE_LENGTH_OFFSET, pulley_local, robot_xml, scene_xml
 
 
 @dataclass(frozen=True)
 class ServoResult:
+    """Per control step of a servo call: tensions, slack, drum saturation."""
     tension: np.ndarray  # (n, 6) actual tensions after each control step [N]
     slack: np.ndarray  # (n,) any cable slack
     cable_slack: np.ndarray  # (n, 6) each cable slack
     saturated: np.ndarray  # (n,) any drum torque-limited
     command: np.ndarray  # (n, 6) drive outputs u [N]
     pose: np.ndarray  # (n, 7) platform position and quaternion [w, x, y, z] after each step
-    residual_limited: np.ndarray  # (n,) any drive's residual correction cut by the residual tension floor
+    offset_limited: np.ndarray  # (n,) any drive's set-point offset cut by the command floor
 
     def copy(self) -> ServoResult:
+        """A copy with arrays of its own."""
         return ServoResult(*(getattr(self, f.name).copy() for f in fields(self)))
 
 
-def residual_floor(name: str, value) -> float:
-    """A residual tension floor [N] as the servo kernel takes it: None is -inf (no floor)."""
+def command_floor(name: str, value) -> float:
+    """A drive-command floor [N] as the drive loop takes it: None is -inf (no floor)."""
     if value is None:
         return -math.inf
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
@@ -68,28 +70,28 @@ class CablePlant:
         self.n_substeps = int(round(n_sub))
         self.control_dt = float(control_dt)
         m = self.model
-        idx = np.zeros(servo.N_IDX, dtype=np.int64)
-        idx[servo.I_QP] = m.jnt_qposadr[m.joint("platform").id]
-        idx[servo.I_QV] = m.jnt_dofadr[m.joint("platform").id]
-        idx[servo.I_NSUB] = self.n_substeps
-        idx[servo.I_IDEAL] = int(self.ideal)
+        idx = np.zeros(drive_loop.N_IDX, dtype=np.int64)
+        idx[drive_loop.I_QP] = m.jnt_qposadr[m.joint("platform").id]
+        idx[drive_loop.I_QV] = m.jnt_dofadr[m.joint("platform").id]
+        idx[drive_loop.I_NSUB] = self.n_substeps
+        idx[drive_loop.I_IDEAL] = int(self.ideal)
         kind = "tension" if self.ideal else "cable"
-        idx[servo.I_CABLE_ACT:servo.I_CABLE_ACT + 6] = [m.actuator(f"{kind}{j}").id for j in range(1, 7)]
+        idx[drive_loop.I_CABLE_ACT:drive_loop.I_CABLE_ACT + 6] = [m.actuator(f"{kind}{j}").id for j in range(1, 7)]
         if not self.ideal:
-            idx[servo.I_PULLEYS] = int(self.config.pulleys)
-            idx[servo.I_DRUM_ACT:servo.I_DRUM_ACT + 6] = [m.actuator(f"drum{j}").id for j in range(1, 7)]
+            idx[drive_loop.I_PULLEYS] = int(self.config.pulleys)
+            idx[drive_loop.I_DRUM_ACT:drive_loop.I_DRUM_ACT + 6] = [m.actuator(f"drum{j}").id for j in range(1, 7)]
             joints = [m.joint(f"drum{j}").id for j in range(1, 7)]
-            idx[servo.I_DRUM_QP:servo.I_DRUM_QP + 6] = m.jnt_qposadr[joints]
-            idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6] = m.jnt_dofadr[joints]
+            idx[drive_loop.I_DRUM_QP:drive_loop.I_DRUM_QP + 6] = m.jnt_qposadr[joints]
+            idx[drive_loop.I_DRUM_QV:drive_loop.I_DRUM_QV + 6] = m.jnt_dofadr[joints]
             self._drum_body = np.array([m.body(f"drum{j}").id for j in range(1, 7)])
             if self.config.pulleys:
-                idx[servo.I_MOCAP:servo.I_MOCAP + 6] = [m.body_mocapid[m.body(f"pulley{j}").id]
+                idx[drive_loop.I_MOCAP:drive_loop.I_MOCAP + 6] = [m.body_mocapid[m.body(f"pulley{j}").id]
                                                         for j in range(1, 7)]
         self._idx = idx
-        self._qp, self._qv = int(idx[servo.I_QP]), int(idx[servo.I_QV])
-        self._cable_act = idx[servo.I_CABLE_ACT:servo.I_CABLE_ACT + 6].copy()
+        self._qp, self._qv = int(idx[drive_loop.I_QP]), int(idx[drive_loop.I_QV])
+        self._cable_act = idx[drive_loop.I_CABLE_ACT:drive_loop.I_CABLE_ACT + 6].copy()
         self._tendon = np.array([m.tendon(f"cable{j}").id for j in range(1, 7)])
-        self._par = np.zeros((servo.N_PAR, 6))
+        self._par = np.zeros((drive_loop.N_PAR, 6))
         self._scal = np.array([self.config.drum_radius, DRUM_RAIL + FREE_LENGTH_OFFSET, FREE_LENGTH_OFFSET])
         self._b = np.ascontiguousarray(self.robot.b)
         self._a = np.ascontiguousarray(self.robot.a)
@@ -142,10 +144,10 @@ class CablePlant:
         r = c.drum_radius
         if c.spools:
             m.body_mass[self._drum_body] = np.asarray(c.drum_inertia) / r**2
-            m.dof_damping[self._idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6]] = np.asarray(c.drum_friction) / r**2
+            m.dof_damping[self._idx[drive_loop.I_DRUM_QV:drive_loop.I_DRUM_QV + 6]] = np.asarray(c.drum_friction) / r**2
         else:
             m.body_mass[self._drum_body] = c.nominal_drum_mass
-            m.dof_damping[self._idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6]] = 0.0
+            m.dof_damping[self._idx[drive_loop.I_DRUM_QV:drive_loop.I_DRUM_QV + 6]] = 0.0
         if c.pulleys:
             for j in range(6):
                 g = pulley_local(c.pulley_radius[j])
@@ -153,14 +155,14 @@ class CablePlant:
                 m.geom_pos[m.geom(f"pulley{j + 1}").id] = g["center"]
                 m.site_pos[m.site(f"pulley{j + 1}_side").id] = g["side"]
         p = self._par
-        p[servo.P_EA] = c.EA if c.elasticity else c.EA_rigid
-        p[servo.P_DAMP] = c.EA_damping if c.elasticity else c.EA_rigid_damping
-        p[servo.P_WSCALE] = c.winding_scale if c.spools else 0.0
-        p[servo.P_WAMP] = c.winding_amplitude if c.spools else 0.0
-        p[servo.P_WPHASE] = c.winding_phase
-        p[servo.P_TLIM] = c.torque_limit
-        self._idx[servo.I_SPOOLS] = int(c.spools)
-        self._idx[servo.I_ELASTIC] = int(c.elasticity)
+        p[drive_loop.P_EA] = c.EA if c.elasticity else c.EA_rigid
+        p[drive_loop.P_DAMP] = c.EA_damping if c.elasticity else c.EA_rigid_damping
+        p[drive_loop.P_WSCALE] = c.winding_scale if c.spools else 0.0
+        p[drive_loop.P_WAMP] = c.winding_amplitude if c.spools else 0.0
+        p[drive_loop.P_WPHASE] = c.winding_phase
+        p[drive_loop.P_TLIM] = c.torque_limit
+        self._idx[drive_loop.I_SPOOLS] = int(c.spools)
+        self._idx[drive_loop.I_ELASTIC] = int(c.elasticity)
         self._scal[0] = c.drum_radius
         # MuJoCo 4 uses body masses and positions through constants that only mj_setConst refreshes
         mujoco.mj_setConst(m, mujoco.MjData(m))
@@ -169,10 +171,12 @@ class CablePlant:
 
     @property
     def position(self) -> np.ndarray:
+        """Platform position [m]."""
         return self.data.qpos[self._qp:self._qp + 3]
 
     @property
     def quaternion(self) -> np.ndarray:
+        """Platform orientation quaternion (w, x, y, z)."""
         return self.data.qpos[self._qp + 3:self._qp + 7]
 
     @property
@@ -203,14 +207,14 @@ class CablePlant:
 
     def free_length(self) -> np.ndarray:
         """Unstretched cable paid out below B_j [m] (realistic plant)."""
-        return FREE_LENGTH_OFFSET + self.data.qpos[self._idx[servo.I_DRUM_QP:servo.I_DRUM_QP + 6]]
+        return FREE_LENGTH_OFFSET + self.data.qpos[self._idx[drive_loop.I_DRUM_QP:drive_loop.I_DRUM_QP + 6]]
 
     def measured_cable_length(self) -> tuple[np.ndarray, np.ndarray]:
         """What the drives measure, and its rate: the cable length itself on the ideal plant; on
         the realistic one the encoder's paid-out length (zeroed at reset to the nominal model's
         unstretched length, encoder angle x nominal drum radius), blind to the winding error."""
         self._q_scratch[:] = self._q_state  # reading the encoders must not change the drives' state
-        servo.measure(self._idx, self._par, self._scal, self.data.qpos, self.data.qvel, self._b, self._a,
+        drive_loop.measure(self._idx, self._par, self._scal, self.data.qpos, self.data.qvel, self._b, self._a,
                       self._q_scratch, self._length, self._rate, self._r_eff)
         return self._length.copy(), self._rate.copy()
 
@@ -238,49 +242,49 @@ class CablePlant:
                 raise ValueError(f"reset tension must be 6 finite numbers >= 0; got {tension!r}")
             if self.config.pulleys:
                 self._swivel[0::2], self._swivel[1::2] = 1.0, 0.0
-                servo.swivel_pulleys(self._idx, d.qpos, self._b, self._a, self._swivel, d.mocap_quat)
+                drive_loop.swivel_pulleys(self._idx, d.qpos, self._b, self._a, self._swivel, d.mocap_quat)
             mujoco.mj_forward(m, d)
-            dqp = self._idx[servo.I_DRUM_QP:servo.I_DRUM_QP + 6]
+            dqp = self._idx[drive_loop.I_DRUM_QP:drive_loop.I_DRUM_QP + 6]
             L_path = d.ten_length[self._tendon] - DRUM_RAIL  # drum joints at zero
-            EA = self._par[servo.P_EA]
+            EA = self._par[drive_loop.P_EA]
             d.qpos[dqp] = L_path * EA / (EA + T) - FREE_LENGTH_OFFSET
-            d.qvel[self._idx[servo.I_DRUM_QV:servo.I_DRUM_QV + 6]] = d.ten_velocity[self._tendon]
-            self._par[servo.P_SIGMA_HOME] = d.qpos[dqp]
+            d.qvel[self._idx[drive_loop.I_DRUM_QV:drive_loop.I_DRUM_QV + 6]] = d.ten_velocity[self._tendon]
+            self._par[drive_loop.P_SIGMA_HOME] = d.qpos[dqp]
             l_point = self.robot.cable_lengths(np.asarray(p, float), quaternion_to_matrix(np.asarray(quat, float)))
             ea = self.config.nominal_EA if nominal_EA is None else nominal_EA
-            self._par[servo.P_ENC_HOME] = l_point * ea / (ea + T)
-            servo.set_elastics(self._idx, self._par, self._scal, d.qpos, m.actuator_biasprm)
+            self._par[drive_loop.P_ENC_HOME] = l_point * ea / (ea + T)
+            drive_loop.set_elastics(self._idx, self._par, self._scal, d.qpos, m.actuator_biasprm)
         mujoco.mj_forward(m, d)
 
-    def servo(self, ff, length_ref, rate_ref, kp: float, kd: float, length_residual=None, rate_residual=None,
-              residual_floor_N: float | None = None) -> ServoResult:
+    def servo(self, ff, length_ref, rate_ref, kp: float, kd: float, length_offset=None, rate_offset=None,
+              command_floor_N: float | None = None) -> ServoResult:
         """Run len(ff) control steps: the drives track the set-points (n, 6) with PD gains kp
         [N/m] and kd [N s/m] on their measurements, adding the feedforward ff [N].
 
-        length_residual, rate_residual (n, 6): a residual correction added to the set-points
-        (a learned policy's); residual_floor_N: the residual may not lower a drive command below
-        min(residual_floor_N, the command without it) (None: no floor). Where it would, it is cut
-        there, and `residual_limited` says at which steps."""
+        length_offset, rate_offset (n, 6): an offset added to the length and rate set-points
+        (whoever computes it); command_floor_N: the offset may not lower a drive command below
+        min(command_floor_N, the command without it) (None: no floor). Where it would, it is cut
+        there, and `offset_limited` says at which steps."""
         ff = np.ascontiguousarray(ff, dtype=float)
         n = ff.shape[0]
-        residuals = [(name, arr) for name, arr in (("length_residual", length_residual),
-                                                   ("rate_residual", rate_residual)) if arr is not None]
-        for name, arr in [("ff", ff), ("length_ref", length_ref), ("rate_ref", rate_ref)] + residuals:
+        offsets = [(name, arr) for name, arr in (("length_offset", length_offset),
+                                                   ("rate_offset", rate_offset)) if arr is not None]
+        for name, arr in [("ff", ff), ("length_ref", length_ref), ("rate_ref", rate_ref)] + offsets:
             if np.shape(arr) != (n, 6):
                 raise ValueError(f"{name} must have shape ({n}, 6); got {np.shape(arr)}")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} must be finite")
-        floor = residual_floor("residual_floor_N", residual_floor_N)
+        floor = command_floor("command_floor_N", command_floor_N)
         res = self.servo_unchecked(ff, np.ascontiguousarray(length_ref, dtype=float),
                                    np.ascontiguousarray(rate_ref, dtype=float), float(kp), float(kd),
                                    *(None if r is None else np.ascontiguousarray(r, dtype=float)
-                                     for r in (length_residual, rate_residual)), floor)
+                                     for r in (length_offset, rate_offset)), floor)
         return res.copy()
 
-    def servo_unchecked(self, ff, length_ref, rate_ref, kp: float, kd: float, length_residual=None,
-                        rate_residual=None, residual_floor_N: float = -math.inf) -> ServoResult:
+    def servo_unchecked(self, ff, length_ref, rate_ref, kp: float, kd: float, length_offset=None,
+                        rate_offset=None, command_floor_N: float = -math.inf) -> ServoResult:
         """servo() for callers that pass C-contiguous float64 (n, 6) arrays they have checked
-        (None residuals: zero) and a float floor (-inf: none); the result's arrays are buffers
+        (None offsets: zero) and a float floor (-inf: none); the result's arrays are buffers
         reused by the next call of the same length."""
         n = ff.shape[0]
         buf = self._buffers.get(n)
@@ -288,16 +292,16 @@ class CablePlant:
             buf = self._buffers[n] = (np.empty((n, 6)), np.empty((n, 9)), np.empty((n, 6)), np.empty((n, 7)),
                                       np.zeros((n, 6)))
         out_t, out_f, out_u, out_p, zeros = buf
-        dl = zeros if length_residual is None else length_residual
-        dr = zeros if rate_residual is None else rate_residual
+        dl = zeros if length_offset is None else length_offset
+        dr = zeros if rate_offset is None else rate_offset
         m, d = self.model, self.data
-        servo.run_servo(m._address, d._address, self._idx, self._par, self._scal, d.qpos, d.qvel, d.ctrl,
+        drive_loop.run_servo(m._address, d._address, self._idx, self._par, self._scal, d.qpos, d.qvel, d.ctrl,
                         d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a, self._q_state,
-                        self._swivel, ff, length_ref, rate_ref, dl, dr, float(residual_floor_N), kp, kd,
+                        self._swivel, ff, length_ref, rate_ref, dl, dr, float(command_floor_N), kp, kd,
                         out_t, out_f, out_u, out_p)
         return ServoResult(tension=out_t, slack=out_f[:, 0] > 0, cable_slack=out_f[:, 3:] > 0,
                            saturated=out_f[:, 1] > 0, command=out_u,
-                           pose=out_p, residual_limited=out_f[:, 2] > 0)
+                           pose=out_p, offset_limited=out_f[:, 2] > 0)
 
     def step(self, command) -> ServoResult:
         """Hold six drive commands [N] for one control period, with no feedback."""

@@ -14,6 +14,7 @@ class PlantRenderer:
         self.path: np.ndarray | None = None
 
     def set_path(self, points: np.ndarray, max_points: int = 400) -> None:
+        """The reference path to draw, thinned to at most max_points points."""
         pts = np.asarray(points, float)
         step = max(1, len(pts) // max_points)
         self.path = pts[::step]
@@ -44,6 +45,7 @@ class PlantRenderer:
         return r.render()
 
     def close(self) -> None:
+        """Free the renderer's GL context."""
         self.renderer.close()
 
 

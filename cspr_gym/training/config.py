@@ -14,7 +14,7 @@
       eval_freq: 20000              # env steps between validation evaluations
       eval_episodes: 4
       checkpoint_freq: 50000
-      init_from: agents/ellipse_base  # optional: start from this agent's weights and statistics
+      init_from: agents/ellipse       # optional: start from this agent's weights and statistics
 
 `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf FILE` reads
 the env block as it is.
@@ -76,6 +76,7 @@ RULES = {
 
 
 class ConfigError(ValueError):
+    """A training config that is refused: names the file, the key and the value."""
     pass
 
 

@@ -160,6 +160,7 @@ def format_table(report: dict) -> str:
 
 
 def write_report(agent_dir: str, report: dict) -> None:
+    """Save report.json in the agent folder, atomically."""
     from cspr_gym.core.atomic import atomic_write
 
     atomic_write(str(pathlib.Path(agent_dir) / "report.json"), lambda f: json.dump(report, f, indent=2))

@@ -7,11 +7,13 @@ resumable checkpoint; finally write the agent.
 
 Run folder:
     config.yaml             the config, as given
+    run.json                the seed of the run (a --seed override included), kept by every resume
     progress.json           steps and active wall time over every segment (rewritten each rollout)
     checkpoint/             state.json naming the newest complete model/normalisation pair
     eval/evaluations.npz    every validation evaluation of every segment (steps, segment, wall
                             time, rewards, lengths, RMS position error, its ratio to the
-                            feedforward baseline's); a resumed segment may evaluate a step again
+                            feedforward baseline's, pooled and per validation plant); a resumed
+                            segment may evaluate a step again
     best/                   the best validation model of the whole run (an agent folder)
     tb/                     TensorBoard logs
     agent files             the last model (model.zip, vecnormalize.npz, agent.json)
@@ -49,6 +51,7 @@ from cspr_gym.training.agent_files import (
 from cspr_gym.training.config import load_config
 
 PROGRESS = "progress.json"
+RUN = "run.json"  # what the command line gave the first segment (its seed), which config.yaml does not hold
 EVALUATIONS = ("eval", "evaluations.npz")
 VALIDATION_NOISE_SEED = 10_000  # the validation episodes' seed offset: the same plants at every evaluation
 
@@ -127,6 +130,7 @@ def read_evaluations(run: pathlib.Path) -> dict:
     record.setdefault("segment", np.zeros(n, np.int64))
     for key in ("wall_time_s", "rms_position_mm", "ratio_rms_position"):
         record.setdefault(key, np.full(n, np.nan))
+    record.setdefault("ratio_rms_position_episodes", np.full(np.shape(record["results"]), np.nan))
     return record
 
 
@@ -159,7 +163,7 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
         """n_eval validation episodes, the same plants and noise every time: (returns, lengths, rms)."""
         env.seed(int(cs["seed"]) + VALIDATION_NOISE_SEED)
         obs = env.reset()
-        errors, returns, lengths, ret, n = [], [], [], 0.0, 0
+        errors, returns, lengths, per_episode, ret, n = [], [], [], [], 0.0, 0
         while len(returns) < n_eval:
             obs, reward, done, info = env.step(policy_step(obs))
             errors.append(info[0]["position_error_mm"])
@@ -168,8 +172,9 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
             if done[0]:
                 returns.append(ret)
                 lengths.append(n)
+                per_episode.append(math.sqrt(float(np.mean(np.square(errors[-n:])))))
                 ret, n = 0.0, 0
-        return returns, lengths, math.sqrt(float(np.mean(np.square(errors))))
+        return returns, lengths, math.sqrt(float(np.mean(np.square(errors)))), np.asarray(per_episode)
 
     class Validation(BaseCallback):
         """Every eval_freq env steps: the deterministic policy on the validation plants; the whole
@@ -187,7 +192,7 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
             zero = np.zeros((1, 6), np.float32)
             ff_env = make_env(cfg["env_id"], 1, feedforward_env_kwargs(cfg["zoo"].get("env_kwargs") or {}),
                               int(cs["seed"]) + VALIDATION_NOISE_SEED, "dummy", "validation")
-            self.baseline_rms = episodes(lambda obs: zero, ff_env)[2]
+            _, _, self.baseline_rms, self.baseline_episodes = episodes(lambda obs: zero, ff_env)
             ff_env.close()
             self.every = max(1, cs["eval_freq"] // n_envs)
 
@@ -196,9 +201,10 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
                 return True
             sync_envs_normalization(self.training_env, eval_env)
             print(f"validation at step {self.num_timesteps}", flush=True)
-            returns, lengths, rms = episodes(lambda obs: self.model.predict(obs, deterministic=True)[0])
+            returns, lengths, rms, per_episode = episodes(lambda obs: self.model.predict(obs, deterministic=True)[0])
             row = {"timesteps": self.num_timesteps, "segment": self.segment, "wall_time_s": clock(), "results": returns,
-                   "ep_lengths": lengths, "rms_position_mm": rms, "ratio_rms_position": rms / self.baseline_rms}
+                   "ep_lengths": lengths, "rms_position_mm": rms, "ratio_rms_position": rms / self.baseline_rms,
+                   "ratio_rms_position_episodes": per_episode / self.baseline_episodes}
             for k, v in row.items():
                 self.record.setdefault(k, []).append(v)
             arrays = {k: np.asarray(v) for k, v in self.record.items()}
@@ -360,6 +366,12 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         cfg = load_config(config_path, check_env=True)
         state, wall_before = None, 0.0
     zoo, cs = cfg["zoo"], cfg["cspr"]
+    if resume is not None and (out_dir / RUN).is_file():
+        recorded = int(json.loads((out_dir / RUN).read_text())["seed"])  # a --seed of the first segment
+        if seed is not None and seed != recorded:
+            raise ValueError(f"--seed {seed}: the run {str(out_dir)!r} was started with seed {recorded}; a resumed "
+                             "run keeps its seed (leave --seed out)")
+        seed = recorded
     seed = int(cs["seed"] if seed is None else seed)
     total = int(zoo["n_timesteps"] if timesteps is None else timesteps)
     if state is not None and timesteps is None:
@@ -372,6 +384,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
                                   "or another --out")
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write(str(out_dir / "config.yaml"), lambda f: f.write(cfg["text"]))
+        atomic_json({"seed": seed, "total_timesteps": total}, out_dir / RUN)
     else:
         print(f"resuming {out_dir} at step {state['num_timesteps'] if state else 0} of {total} "
               f"({wall_before:.1f} s of wall time before)", flush=True)

@@ -1,0 +1,51 @@
+"""What a fresh process pays before its env runs at speed: import, make, the first reset and
+the first step (numba compiles there), against a later reset and step; three fresh processes
+in a row, so the second and third show what numba's on-disk cache saves (the feedforward and
+observation kernels are cached; the drive loop cannot be, see cspr_gym/plant/drive_loop.py).
+
+    python benchmarks/bench_first_step.py [--env-id ID]
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+
+CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import gymnasium as gym
+import numpy as np
+import cspr_gym
+t1 = time.perf_counter()
+env = gym.make(sys.argv[1])
+t2 = time.perf_counter()
+env.reset(seed=0)
+t3 = time.perf_counter()
+zero = np.zeros(6, np.float32)
+env.step(zero)
+t4 = time.perf_counter()
+env.reset(seed=1)
+t5 = time.perf_counter()
+env.step(zero)
+t6 = time.perf_counter()
+print(json.dumps({"import": t1 - t0, "make": t2 - t1, "first_reset": t3 - t2, "first_step": t4 - t3,
+                  "later_reset": t5 - t4, "later_step": t6 - t5}))
+"""
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--env-id", default="cspr_gym/Ellipse-v0")
+    args = ap.parse_args()
+    print(f"{args.env_id}: three fresh processes in a row, seconds")
+    print(f"{'process':>8} {'import':>8} {'make':>8} {'1st reset':>10} {'1st step':>9} {'reset':>8} {'step':>9}")
+    for i in range(3):
+        out = subprocess.run([sys.executable, "-c", CHILD, args.env_id], capture_output=True, text=True, check=True)
+        t = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"{i + 1:>8} {t['import']:8.2f} {t['make']:8.2f} {t['first_reset']:10.2f} {t['first_step']:9.2f} "
+              f"{t['later_reset']:8.3f} {t['later_step']:9.5f}")
+
+
+if __name__ == "__main__":
+    main()
