@@ -40,15 +40,24 @@ def soak(steps: int, plants: int = 250, seed: int = 0) -> dict:
     torch.set_num_threads(1)
     rng = np.random.default_rng(seed)
     envs = {i: gym.make(i, max_slack_s=1e6).unwrapped for i in IDS}
-    agents = [load_agent(f"agents/{name}")[:2] for name in ("ellipse", "combined")]
+    agents = []  # (model, normalisation, base controller): each policy runs on its own base
+    for name in ("ellipse", "combined"):
+        model, norm, cfg, _ = load_agent(f"agents/{name}")
+        agents.append((model, norm, (cfg["zoo"].get("env_kwargs") or {}).get("base_controller", "feedforward")))
+    policy_envs = {}
     tally = collections.Counter()
     reasons = collections.Counter()
     seeds_used, episode, t0 = set(), 0, time.perf_counter()
     while tally["steps"] < steps:
         env_id, kind = IDS[episode % len(IDS)], KINDS[(episode // len(IDS)) % len(KINDS)]
         plant_seed = episode % plants
-        env = envs[env_id]
-        model, norm = agents[episode % 2]
+        model, norm, base = agents[episode % 2]
+        if kind == "policy_noise":
+            if (env_id, base) not in policy_envs:
+                policy_envs[env_id, base] = gym.make(env_id, max_slack_s=1e6, base_controller=base).unwrapped
+            env = policy_envs[env_id, base]
+        else:
+            env = envs[env_id]
         try:
             obs, _ = env.reset(seed=episode, options={"plant_seed": plant_seed} if env.randomize else None)
             seeds_used.add(plant_seed)
@@ -78,7 +87,7 @@ def soak(steps: int, plants: int = 250, seed: int = 0) -> dict:
             traceback.print_exc()
         episode += 1
     elapsed = time.perf_counter() - t0
-    for env in envs.values():
+    for env in [*envs.values(), *policy_envs.values()]:
         env.close()
     return {"steps": tally["steps"], "episodes": episode, "plant_seeds": len(seeds_used),
             "exceptions": tally["exceptions"], "non_finite": tally["non_finite"],

@@ -10,7 +10,7 @@ import sys
 from cspr_gym import env_id
 from cspr_gym.core.errors import InfeasibleTrajectoryError
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
-from cspr_gym.core.values import parse_sets
+from cspr_gym.values import parse_sets
 
 
 def build_reference(name: str, sets: list[str] | None, transition_periods: int) -> TransitionFromRest:

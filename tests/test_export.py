@@ -73,11 +73,14 @@ def test_closed_loop_with_onnx_alone_matches_cspr_evaluate(exported):
 
 def test_sidecar_says_what_the_numbers_mean(exported):
     side = json.loads(exported.with_suffix(".json").read_text())
-    assert side["input"]["shape"] == ["batch", 39] and side["output"]["range"] == [-1.0, 1.0]
+    # the shipped combined agent is a residual on the task-space PI: 39 entries and the base's correction
+    assert side["input"]["shape"] == ["batch", 45] and side["output"]["range"] == [-1.0, 1.0]
     assert [e["name"] for e in side["observation_layout"]][:2] == ["position_error", "orientation_error"]
-    assert side["observation_layout"][0]["unit"] == "mm" and side["observation_layout"][-1]["indices"] == [33, 38]
+    assert side["observation_layout"][0]["unit"] == "mm" and side["observation_layout"][-2]["indices"] == [33, 38]
+    assert side["observation_layout"][-1]["name"] == "base_correction"
+    assert side["observation_layout"][-1]["indices"] == [39, 44]
     assert side["action_scale_mm"] == 10.0 and side["control_rate_hz"] == 50.0
-    assert side["trajectory"] == "combined" and side["base_controller"] == "feedforward"
+    assert side["trajectory"] == "combined" and side["base_controller"] == "task_pi"
     meta = json.loads(open("agents/combined/agent.json").read())
     assert side["source_model_sha256"] == meta["sha256"]["model.zip"]
 

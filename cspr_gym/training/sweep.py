@@ -40,9 +40,9 @@ import numpy as np
 import yaml
 
 from cspr_gym.core.atomic import atomic_write
-from cspr_gym.core.values import read_value
 from cspr_gym.training.agent_files import MANIFEST, atomic_json
 from cspr_gym.training.config import CSPR_KEYS, PPO_KEYS, ZOO_KEYS, ConfigError, load_config
+from cspr_gym.values import read_value
 
 SPEC = "sweep_spec.json"
 TOKEN = ".sweep"  # written by the driver; a trial that cannot read it is on a node that cannot see the folder
