@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cspr_gym.control.observation import observation_slice
 from cspr_gym.core.errors import check_range
 from cspr_gym.core.robot import Robot
 
@@ -53,9 +54,12 @@ def pose_jacobian(robot: Robot, p: np.ndarray, Q: np.ndarray) -> np.ndarray:
     return np.concatenate([e, rot_body], axis=-1)
 
 
-# observation entries the controllers read (cspr_gym.envs.tracking.OBSERVATION_LAYOUT) and
+# observation entries the controllers read (cspr_gym.control.observation.OBSERVATION_LAYOUT) and
 # their units to SI: position mm, orientation deg, velocity m/s, angular velocity rad/s
 _POSE_SCALE = np.r_[np.full(3, 1e-3), np.full(3, math.pi / 180.0)]
+_POSITION, _ORIENTATION = observation_slice("position_error"), observation_slice("orientation_error")
+_VELOCITY, _ANGULAR = observation_slice("velocity_error"), observation_slice("angular_velocity_error")
+_FEEDFORWARD = observation_slice("feedforward_tension")
 
 
 class TaskSpacePI:
@@ -95,8 +99,9 @@ class TaskSpacePI:
         J = self.jacobian[min(self.k, len(self.jacobian) - 1)]
         o = np.asarray(obs, dtype=float)
         a = self.rate_filter
-        self.filtered_rate = a * self.filtered_rate + (1.0 - a) * (J @ o[6:12])
-        return J @ (o[0:6] * _POSE_SCALE), self.filtered_rate
+        pose_error = np.r_[o[_POSITION], o[_ORIENTATION]] * _POSE_SCALE
+        self.filtered_rate = a * self.filtered_rate + (1.0 - a) * (J @ np.r_[o[_VELOCITY], o[_ANGULAR]])
+        return J @ pose_error, self.filtered_rate
 
     def pi_correction(self, dl: np.ndarray, dl_rate: np.ndarray, upper: np.ndarray,
                       extra: np.ndarray | float = 0.0) -> np.ndarray:
@@ -118,7 +123,7 @@ class TaskSpacePI:
         than (analytic feedforward tension - F) / drive_kp (the plant's true tension may differ)."""
         if self.tension_floor is None:
             return np.full(6, self.bound)
-        ff = np.asarray(obs[15:21], dtype=float)
+        ff = np.asarray(obs[_FEEDFORWARD], dtype=float)
         return np.clip((ff - self.tension_floor) / self.context.drive_kp, 0.0, self.bound)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:

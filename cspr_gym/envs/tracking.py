@@ -18,6 +18,14 @@ from gymnasium.utils import EzPickle
 
 from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
 from cspr_gym.control.classical import CONTROLLERS, ControlContext, default_gains, make_controller
+from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, observation_bound: the env's public names)
+    BASE_CORRECTION_ENTRY,
+    OBS_BOUND,
+    OBS_DIM,
+    OBS_OFFSET,
+    OBSERVATION_LAYOUT,
+    observation_bound,
+)
 from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range
 from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
@@ -28,39 +36,12 @@ from cspr_gym.plant.plant import CablePlant, command_floor
 # validation plant (model selection) and neither meets a test plant (reported results).
 PLANT_SEED_SETS = {"train": (0, 1_000_000), "validation": (1_000_000, 1_001_000), "test": (2_000_000, 2_001_000)}
 
-# (name, size, unit, bound, meaning): the observation space is [-bound, bound] per entry; an
-# episode whose observation would leave it terminates ("diverged"), its last observation clipped.
-OBSERVATION_LAYOUT = (
-    ("position_error", 3, "mm", 1e4, "measured minus reference centre-of-mass position, fixed frame"),
-    ("orientation_error", 3, "deg", 360.0, "rotation vector of Q_ref^T Q_measured, platform frame"),
-    ("velocity_error", 3, "m/s", 1e3, "measured minus reference velocity, fixed frame"),
-    ("angular_velocity_error", 3, "rad/s", 1e4, "measured minus reference angular velocity, platform frame"),
-    ("phase", 2, "-", 1.0, "cos and sin of the periodic motion's phase omega t"),
-    ("transition", 1, "-", 1.0, "progress of the blend from rest: 0 at rest, 1 on the periodic motion"),
-    ("feedforward_tension", 6, "N", 1e3, "analytic feedforward tension of each cable, this step"),
-    ("cable_length", 6, "m", 1e2, "cable lengths as the drives measure them (encoders)"),
-    ("cable_length_error", 6, "mm", 1e5, "measured cable length minus the baseline's set-point"),
-    ("previous_action", 6, "-", 1.0, "the previous action, in [-1, 1]"),
-)
-OBS_DIM = sum(n for _, n, _, _, _ in OBSERVATION_LAYOUT)
-OBS_OFFSET = {name: sum(n for _, n, _, _, _ in OBSERVATION_LAYOUT[:i])
-              for i, (name, _, _, _, _) in enumerate(OBSERVATION_LAYOUT)}
 # the kernel's offsets, from the layout (numba compiles module constants in)
 _P, _O, _V, _W = (OBS_OFFSET[k] for k in ("position_error", "orientation_error", "velocity_error",
                                           "angular_velocity_error"))
 _PH, _TR, _FF, _L = (OBS_OFFSET[k] for k in ("phase", "transition", "feedforward_tension", "cable_length"))
 _LE, _PA = OBS_OFFSET["cable_length_error"], OBS_OFFSET["previous_action"]
 
-
-def observation_bound(layout) -> np.ndarray:
-    """The observation space's bound per entry (float32) for a layout."""
-    return np.concatenate([np.full(n, b) for _, n, _, b, _ in layout]).astype(np.float32)
-
-
-OBS_BOUND = observation_bound(OBSERVATION_LAYOUT)
-# appended to the observation when a classical controller is the base (base_controller != "feedforward")
-BASE_CORRECTION_ENTRY = ("base_correction", 6, "-", 1.0,
-                         "the base controller's correction for this step, in action units (x action_scale_mm)")
 BASE_CONTROLLERS = ("feedforward",) + tuple(CONTROLLERS)
 
 
