@@ -268,8 +268,7 @@ def trial_state(trial_dir: str | pathlib.Path) -> dict:
         state["status"] = "resumable"
     if (d / MANIFEST).is_file():
         m = json.loads((d / MANIFEST).read_text())
-        if not m.get("interrupted") and int(m["num_timesteps"]) >= int(m["total_timesteps"]) \
-                and (d / "best" / MANIFEST).is_file():
+        if not m.get("interrupted") and int(m["num_timesteps"]) >= int(m["total_timesteps"]):
             state.update(status="finished", num_timesteps=int(m["num_timesteps"]),
                          wall_time_s=float(m.get("wall_time_s") or state["wall_time_s"]))
     return state
