@@ -197,12 +197,12 @@ def test_cspr_evaluate_scores_the_policy_against_every_controller(capsys):
 
 def test_error_budget_of_every_controller(capsys):
     """`cspr baseline --controllers`: on the ideal plant every controller tracks within 1 mm; on
-    the winding condition (the encoder's blind spot) feedback removes much of the baseline's error."""
+    the spools condition (the encoder's blind spot) feedback removes much of the baseline's error."""
     import json
 
     assert main(["baseline", "ellipse", "--periods", "1", "--controllers", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)["controllers"]
-    assert set(rep) == {"ideal", "drums", "elasticity", "pulleys", "winding", "all"}
+    assert set(rep) == {"ideal", "sources_off", "elasticity", "pulleys", "spools", "all"}
     for name in ("feedforward", "task_pi", "repetitive"):
         assert rep["ideal"][name]["rms_position_mm"] < 1.0
-    assert rep["winding"]["task_pi"]["rms_position_mm"] < 0.7 * rep["winding"]["feedforward"]["rms_position_mm"]
+    assert rep["spools"]["task_pi"]["rms_position_mm"] < 0.7 * rep["spools"]["feedforward"]["rms_position_mm"]

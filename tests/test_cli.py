@@ -75,7 +75,7 @@ def test_baseline_json_has_the_error_budget(capsys):
     rc, out, _ = run(capsys, "baseline", "ellipse", "--periods", "1", "--json")
     assert rc == 0
     rep = json.loads(out)
-    assert set(rep["conditions"]) == {"ideal", "drums", "elasticity", "pulleys", "winding", "all"}
+    assert set(rep["conditions"]) == {"ideal", "sources_off", "elasticity", "pulleys", "spools", "all"}
     for m in rep["conditions"].values():
         for key in ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N",
                     "tension_max_N", "slack_time_s"):

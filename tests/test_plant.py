@@ -42,7 +42,7 @@ def cable_wrench(plant, tension):
     return f_tot, m_tot
 
 
-@pytest.mark.parametrize("condition", ["ideal", "drums", "elasticity"])
+@pytest.mark.parametrize("condition", ["ideal", "sources_off", "elasticity"])
 def test_static_tendon_forces_equal_commands_and_balance_gravity(condition):
     plant = CablePlant(config=PlantConfig.condition(condition))
     p, quat = POSE
@@ -145,7 +145,7 @@ def test_elastic_stretch_and_damping_act_on_stretch_only():
 
 
 def test_drum_reflected_inertia_and_winding_error():
-    cfg = PlantConfig.condition("winding", drum_inertia=(2e-5,) * 6, drum_friction=(0.0,) * 6,
+    cfg = PlantConfig.condition("spools", drum_inertia=(2e-5,) * 6, drum_friction=(0.0,) * 6,
                                 winding_scale=(0.01,) * 6, winding_amplitude=(0.0,) * 6)
     plant = CablePlant(config=cfg)
     p, quat = POSE
@@ -183,8 +183,8 @@ def test_each_error_source_raises_the_error():
     ref = TransitionFromRest(Ellipse())
     rms = {c: baseline_run(ref, randomize(PlantConfig.condition(c), 0) if c != "ideal"
                            else PlantConfig.condition(c), periods=1)["rms_position_mm"]
-           for c in ("ideal", "elasticity", "pulleys", "winding", "all")}
-    for c in ("elasticity", "pulleys", "winding", "all"):
+           for c in ("ideal", "elasticity", "pulleys", "spools", "all")}
+    for c in ("elasticity", "pulleys", "spools", "all"):
         assert rms[c] > 3 * rms["ideal"], rms
 
 

@@ -16,7 +16,11 @@ from cspr_gym.core.errors import check_range
 
 DRUM_INERTIA_NOMINAL = 1.0e-5  # kg m^2
 
-CONDITIONS = ("ideal", "drums", "elasticity", "pulleys", "winding", "all")
+# the error-budget conditions: None is the ideal plant, else the realistic plant with these
+# error sources on, (elasticity, pulleys, spools): none of them, each alone, all of them
+CONDITION_SOURCES = {"ideal": None, "sources_off": (False, False, False), "elasticity": (True, False, False),
+                     "pulleys": (False, True, False), "spools": (False, False, True), "all": (True, True, True)}
+CONDITIONS = tuple(CONDITION_SOURCES)
 
 
 def _six(name, v, low=None, high=None, low_open=False):
@@ -87,10 +91,9 @@ class PlantConfig:
 
     @classmethod
     def condition(cls, name: str, **overrides) -> PlantConfig:
-        """The error-budget conditions: ideal; each source alone; all of them."""
-        flags = {"ideal": None, "drums": (False, False, False), "elasticity": (True, False, False),
-                 "pulleys": (False, True, False),
-                 "winding": (False, False, True), "all": (True, True, True)}
+        """An error-budget condition's plant (CONDITION_SOURCES): ideal; the realistic plant with no
+        error source, each source alone, all of them."""
+        flags = CONDITION_SOURCES
         if name not in flags:
             raise ValueError(f"unknown plant condition {name!r}; choose one of {list(CONDITIONS)}")
         if flags[name] is None:

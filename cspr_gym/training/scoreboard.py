@@ -18,6 +18,7 @@ import numpy as np
 
 from cspr_gym.control.classical import CONTROLLERS, default_gains, make_controller
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
+from cspr_gym.plant.config import CONDITION_SOURCES, CONDITIONS
 
 FEEDFORWARD = "feedforward"
 CLASSICAL = tuple(CONTROLLERS)
@@ -186,23 +187,21 @@ def format_scoreboard(board: dict) -> str:
     return "\n".join(lines)
 
 
-_CONDITION_KWARGS = {"ideal": {"fidelity": "ideal"},
-                     "drums": {"elasticity": False, "pulleys": False, "spools": False},
-                     "elasticity": {"elasticity": True, "pulleys": False, "spools": False},
-                     "pulleys": {"elasticity": False, "pulleys": True, "spools": False},
-                     "winding": {"elasticity": False, "pulleys": False, "spools": True},
-                     "all": {}}
+def _condition_kwargs(condition: str) -> dict:
+    """The env keywords of an error-budget condition (cspr_gym.plant.config.CONDITION_SOURCES)."""
+    flags = CONDITION_SOURCES[condition]
+    return {"fidelity": "ideal"} if flags is None else dict(zip(("elasticity", "pulleys", "spools"), flags))
 
 
 def controller_budget(trajectory: str, trajectory_params: dict | None, transition_periods: int, periods: int,
-                      seed: int | None, conditions=tuple(_CONDITION_KWARGS)) -> dict:
+                      seed: int | None, conditions=CONDITIONS) -> dict:
     """The error budget of every controller: on the plant of each condition (as `cspr baseline`,
     drawn by `seed`, or the default parameters for None), one episode of each controller through
     the env (observation noise included; errors at the policy rate)."""
     out = {}
     for cond in conditions:
         kwargs = {"trajectory": trajectory, "trajectory_params": trajectory_params,
-                  "transition_periods": transition_periods, "periods": periods, **_CONDITION_KWARGS[cond]}
+                  "transition_periods": transition_periods, "periods": periods, **_condition_kwargs(cond)}
         fixed = seed is None or cond == "ideal"
         if seed is None:
             kwargs["randomize"] = False
