@@ -26,17 +26,15 @@ def _build(config: str, vec_env: str | None, seed: int = 0):
     from stable_baselines3.common.vec_env import VecNormalize
 
     from cspr_gym.training.config import load_config
-    from cspr_gym.training.train import make_env
+    from cspr_gym.training.train import make_env, normalize_kwargs, ppo_kwargs
 
     cfg = load_config(config)
     zoo, cs = cfg["zoo"], cfg["cspr"]
     torch.set_num_threads(int(cs["torch_threads"]))
     venv = make_env(cfg["env_id"], int(zoo.get("n_envs", 1)), dict(zoo.get("env_kwargs") or {}), seed,
                     vec_env or cs["vec_env"], "train")
-    norm = zoo.get("normalize", False)
-    venv = VecNormalize(venv, **(norm if isinstance(norm, dict) else {"norm_obs": bool(norm), "norm_reward": False}))
-    kwargs = {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs"}}
-    model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, **kwargs)
+    venv = VecNormalize(venv, **normalize_kwargs(zoo))
+    model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, **ppo_kwargs(zoo))
     return model, venv
 
 

@@ -57,8 +57,10 @@ def pose_jacobian(robot: Robot, p: np.ndarray, Q: np.ndarray) -> np.ndarray:
 # observation entries the controllers read (cspr_gym.control.observation.OBSERVATION_LAYOUT) and
 # their units to SI: position mm, orientation deg, velocity m/s, angular velocity rad/s
 _POSE_SCALE = np.r_[np.full(3, 1e-3), np.full(3, math.pi / 180.0)]
-_POSITION, _ORIENTATION = observation_slice("position_error"), observation_slice("orientation_error")
-_VELOCITY, _ANGULAR = observation_slice("velocity_error"), observation_slice("angular_velocity_error")
+# pose error and its rate as one slice each: position then orientation, velocity then angular velocity
+_POSE = slice(observation_slice("position_error").start, observation_slice("orientation_error").stop)
+_RATE = slice(observation_slice("velocity_error").start, observation_slice("angular_velocity_error").stop)
+assert _POSE.stop - _POSE.start == 6 and _RATE.stop - _RATE.start == 6, "the layout must keep them adjacent"
 _FEEDFORWARD = observation_slice("feedforward_tension")
 
 
@@ -99,9 +101,8 @@ class TaskSpacePI:
         J = self.jacobian[min(self.k, len(self.jacobian) - 1)]
         o = np.asarray(obs, dtype=float)
         a = self.rate_filter
-        pose_error = np.r_[o[_POSITION], o[_ORIENTATION]] * _POSE_SCALE
-        self.filtered_rate = a * self.filtered_rate + (1.0 - a) * (J @ np.r_[o[_VELOCITY], o[_ANGULAR]])
-        return J @ pose_error, self.filtered_rate
+        self.filtered_rate = a * self.filtered_rate + (1.0 - a) * (J @ o[_RATE])
+        return J @ (o[_POSE] * _POSE_SCALE), self.filtered_rate
 
     def pi_correction(self, dl: np.ndarray, dl_rate: np.ndarray, upper: np.ndarray,
                       extra: np.ndarray | float = 0.0) -> np.ndarray:

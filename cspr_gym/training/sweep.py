@@ -113,8 +113,8 @@ def resolve_key(key: str, env_id: str) -> tuple[str, ...]:
     policy_kwargs. A dotted path (cspr.eval_freq, env_kwargs.w_slack) says it outright."""
     env_kw = _env_keywords()
     parts = tuple(key.split("."))
-    if parts[0] == env_id or (len(parts) > 1 and ".".join(parts[:2]) == env_id):
-        parts = parts[2:] if ".".join(parts[:2]) == env_id else parts[1:]
+    if parts[0] == env_id:  # an env id has no dot: "cspr_gym/Ellipse-v0.gamma" names the env block
+        parts = parts[1:]
     if any(not p for p in parts) or not parts:
         raise SweepError(f"--grid key {key!r} is not a config key")
     head = parts[0]
@@ -454,14 +454,19 @@ def trial_scores(trial: dict) -> dict | None:
                     "wall_time_s": state["wall_time_s"], "status": state["status"]}}
 
 
-def _per_plant(score: dict, metric: str) -> np.ndarray:
-    """One trial's scores on each validation plant for a metric (the pooled ratio where an older
-    record lacks the per-plant one)."""
-    i = -1 if metric.startswith("final") else score["best"]
-    if metric.endswith("reward"):
+def _scores_at(score: dict, key: str, i: int) -> np.ndarray:
+    """One trial's evaluation i on each validation plant: "reward", or "ratio" (the pooled ratio
+    where an older record lacks the per-plant one)."""
+    if key == "reward":
         return score["reward"][i]
     per = score["ratio"][i]
     return per if np.all(np.isfinite(per)) else np.array([score["pooled_ratio"][i]])
+
+
+def _per_plant(score: dict, metric: str) -> np.ndarray:
+    """A trial's scores on each validation plant for a METRICS column."""
+    i = -1 if metric.startswith("final") else score["best"]
+    return _scores_at(score, "reward" if metric.endswith("reward") else "ratio", i)
 
 
 def interval_estimates(matrices: dict[str, np.ndarray], reps: int, seed: int = 0):
@@ -572,10 +577,7 @@ def _plot_curves(folder: pathlib.Path, points: dict, reps: int) -> None:
             for step in common:
                 per = []
                 for s in p["trials"]:
-                    i = int(np.nonzero(s["steps"] == step)[0][-1])
-                    row = s[key][i] if key == "reward" or np.all(np.isfinite(s["ratio"][i])) \
-                        else np.array([s["pooled_ratio"][i]])
-                    per.append(row)
+                    per.append(_scores_at(s, key, int(np.nonzero(s["steps"] == step)[0][-1])))
                 if len({len(x) for x in per}) != 1:
                     break
                 mats.append(np.stack(per))

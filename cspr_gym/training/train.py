@@ -88,6 +88,19 @@ def observation_space_for(zoo: dict):
 # ---------------------------------------------------------------------------- run state
 
 
+def ppo_kwargs(zoo: dict) -> dict:
+    """The env block's PPO constructor arguments (what is not RL Zoo's own key)."""
+    return {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs"}}
+
+
+def normalize_kwargs(zoo: dict) -> dict:
+    """VecNormalize's keywords for the config's `normalize` (RL Zoo: true normalises both)."""
+    norm = zoo.get("normalize", False)
+    if isinstance(norm, dict):
+        return norm
+    return {"norm_obs": bool(norm), "norm_reward": bool(norm)}
+
+
 class Clock:
     """Active wall time of a run: the earlier segments' plus this one's."""
 
@@ -395,8 +408,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     n_envs = int(zoo.get("n_envs", 1))
     env_kwargs = dict(zoo.get("env_kwargs") or {})
     venv = make_env(cfg["env_id"], n_envs, env_kwargs, seed, cs["vec_env"], "train")
-    norm = zoo.get("normalize", False)
-    norm_kwargs = norm if isinstance(norm, dict) else ({"norm_obs": True, "norm_reward": True} if norm else None)
+    norm_kwargs = normalize_kwargs(zoo)
     eval_env = make_env(cfg["env_id"], 1, env_kwargs, seed + VALIDATION_NOISE_SEED, "dummy", "validation")
     obs_space, act_space = observation_space_for(zoo)
     if state is not None:
@@ -406,14 +418,12 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         model.tensorboard_log = str(out_dir / "tb")
     else:
         init = init_from if init_from is not None else cs["init_from"]
-        ppo_kwargs = {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize",
-                                                               "env_kwargs"}}
         if init:
             venv, load_weights, init_record = _initial_agent(init, venv)
         else:
-            venv = VecNormalize(venv, **(norm_kwargs or {"norm_obs": False, "norm_reward": False}))
+            venv = VecNormalize(venv, **norm_kwargs)
         model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
-                    **ppo_kwargs)
+                    **ppo_kwargs(zoo))
         if init:
             load_weights(model)
             atomic_json(init_record, out_dir / "init_from.json")
