@@ -22,7 +22,7 @@ def save_figure(fig, path: str) -> None:
 def plot_trajectory(reference: TransitionFromRest, path: str, periods: int = 1) -> None:
     """Plot a trajectory's position, orientation and tensions against time to a PNG."""
     traj = reference.trajectory
-    T = reference.duration + periods * traj.period
+    T = reference.episode_duration(periods)
     t = np.linspace(0, T, int(T * 400) + 1)
     s = reference.sample(t)
     ff = inverse_dynamics(traj.robot, s)

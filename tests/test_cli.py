@@ -1,9 +1,11 @@
-"""The `cspr trajectory`, `cspr export` and `cspr errata` commands."""
+"""The `cspr trajectory`, `export`, `errata`, `baseline` and `evaluate` commands."""
 
 import json
 import pathlib
+import shutil
 
 import numpy as np
+import pytest
 
 from cspr_gym.cli import main
 from cspr_gym.core.orientation import quaternion_to_matrix
@@ -102,3 +104,55 @@ def test_evaluate_env_overrides_are_checked(capsys, tmp_path):
     assert rc == 2 and "--set expects KEY=VALUE; got 'floor'" in err
     rc, _, err = run(capsys, "evaluate", agent, "--set", "w_slack=1", "--write-report")
     assert rc == 2 and "--write-report records the agent's own env" in err
+
+
+def test_baseline_text_nominal_and_closed_form(capsys):
+    """--nominal takes the default plant (no seeded draw), --closed-form the paper's closed-form
+    feedforward; the header says which, and each condition has a row of the budget's figures
+    (to the 4 digits printed: the default plant's run, and on the combined motion, where the
+    closed form is an approximation, the closed form's run, not the exact one's)."""
+    from cspr_gym.control.budget import baseline_run
+    from cspr_gym.core.trajectories import Combined, Ellipse, TransitionFromRest
+    from cspr_gym.plant.config import PlantConfig
+
+    rows = {}
+    for name, extra in (("ellipse", ()), ("combined", ("--closed-form",))):
+        rc, out, _ = run(capsys, "baseline", name, "--periods", "1", "--nominal", *extra)
+        assert rc == 0
+        lines = out.splitlines()
+        assert lines[0].startswith(f"baseline on {name}: transition ")
+        assert lines[0].endswith("default parameters, feedforward " + ("closed form" if extra else "exact"))
+        assert lines[1].split() == ["condition", "rms_position_mm", "max_position_mm", "rms_orientation_deg",
+                                    "tension_min_N", "tension_max_N", "slack_time_s"]
+        rows[name] = {ln.split()[0]: [float(x) for x in ln.split()[1:]] for ln in lines[2:8]}
+        assert list(rows[name]) == ["ideal", "sources_off", "elasticity", "pulleys", "spools", "all"]
+        assert lines[8].startswith("ideal plant, feedforward only, first period: ")
+    default_all = baseline_run(TransitionFromRest(Ellipse()), PlantConfig.condition("all"), 1)
+    assert rows["ellipse"]["all"][0] == pytest.approx(default_all["rms_position_mm"], rel=1e-3)
+    combined = TransitionFromRest(Combined())
+    cf, exact = (baseline_run(combined, PlantConfig.condition("ideal"), 1, closed_form=c)["rms_position_mm"]
+                 for c in (True, False))
+    assert rows["combined"]["ideal"][0] == pytest.approx(cf, rel=1e-3) and cf != pytest.approx(exact, rel=1e-3)
+
+
+def test_evaluate_with_no_agent_scores_the_shipped_combined_agent_and_plots(capsys, tmp_path):
+    plots = tmp_path / "plots"
+    rc, out, _ = run(capsys, "evaluate", "--episodes", "1", "--controllers", "feedforward,policy", "--plot", str(plots))
+    assert rc == 0
+    assert out.startswith("cspr_gym/Combined-v0: residual PPO policy (agent ")
+    assert "agents/combined, base task_pi" in out
+    assert out.splitlines()[1].split() == ["feedforward", "policy"]
+    assert (plots / "tracking_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"plots written to {plots}" in out
+
+
+def test_evaluate_write_report_rewrites_the_agents_report(capsys, tmp_path):
+    agent = tmp_path / "ellipse"
+    shutil.copytree(pathlib.Path(__file__).resolve().parents[1] / "agents" / "ellipse", agent)
+    before = json.loads((agent / "report.json").read_text())
+    rc, out, _ = run(capsys, "evaluate", str(agent), "--episodes", "2", "--seed", "4", "--write-report", "--json")
+    assert rc == 0
+    printed, saved = json.loads(out), json.loads((agent / "report.json").read_text())
+    assert saved == printed and saved != before
+    assert saved["episodes"] == 2 and saved["plant_seeds"] == [2_000_008, 2_000_009]  # seed 4, 2 plants: 4*2+i
+    assert not [p.name for p in agent.iterdir() if p.name.startswith(".tmp")]

@@ -1,17 +1,18 @@
-"""The README says what the code does: its env keyword table is the env's signature."""
+"""The README says what the code does: its env keyword table is the env's docstring and signature."""
 
 import inspect
 import pathlib
-import re
 
+import pytest
+
+from cspr_gym.envs.keywords import keyword_entries, markdown_table, readme_block
 from cspr_gym.envs.tracking import CsprTrackingEnv
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
 
-def _cell_value(text: str):
-    text = text.strip().strip("`")
+def _value(text: str):
     if text in ("None", "True", "False"):
         return {"None": None, "True": True, "False": False}[text]
     if text.startswith('"'):
@@ -19,24 +20,28 @@ def _cell_value(text: str):
     return float(text)
 
 
-def test_readme_keyword_table_is_the_env_signature():
-    table = README.split("**Keywords**", 1)[1].split("\n\n", 2)[1]
-    documented = {}
-    for row in table.splitlines()[2:]:
-        names_cell, defaults_cell = row.split(" | ")[0:2]
-        names = re.findall(r"`(\w+)`", names_cell)
-        defaults = [d for d in re.split(r",\s*", defaults_cell.strip())]
-        if len(defaults) == 1:
-            defaults *= len(names)
-        assert len(defaults) == len(names), row
-        documented.update(zip(names, defaults))
+def test_the_docstrings_keyword_list_is_the_env_signature():
+    """Every keyword of the signature, and only those, in CsprTrackingEnv's docstring, each with
+    its real default."""
+    documented = {n: d for names, defaults, _ in keyword_entries() for n, d in zip(names, defaults)}
     params = {k: p.default for k, p in inspect.signature(CsprTrackingEnv.__init__).parameters.items() if k != "self"}
-    assert set(documented) == set(params)
-    for name, cell in documented.items():
-        if name == "trajectory":  # "family of the id": each registered id sets its own
-            assert cell.startswith("family of the id")
+    assert sorted(documented) == sorted(params)
+    for name, text in documented.items():
+        if name == "trajectory":  # each registered id sets its own family
+            assert text == "family of the id"
             continue
-        assert _cell_value(cell) == params[name], name
+        assert _value(text) == params[name], name
+
+
+def test_readme_keyword_table_is_made_from_the_docstring():
+    assert readme_block(README) == markdown_table()
+
+
+def test_a_keyword_entry_out_of_form_is_refused():
+    with pytest.raises(ValueError, match="keyword entry not of the form"):
+        keyword_entries("    Keywords:\n      kp 150: the gain\n")
+    with pytest.raises(ValueError, match="has 1 defaults for 2 names|has 3 defaults for 2 names"):
+        keyword_entries("      kp, kd [1, 2, 3]: gains\n")
 
 
 def test_readme_onnx_example_runs(tmp_path, monkeypatch):

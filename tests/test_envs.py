@@ -10,9 +10,11 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import cspr_gym
+from cspr_gym.control.baseline import baseline_setpoints, reference_table
 from cspr_gym.control.rollout import reset_plant_to_reference
+from cspr_gym.core.trajectories import Combined, TransitionFromRest
 from cspr_gym.envs import PLANT_SEED_SETS
-from cspr_gym.plant.config import randomize
+from cspr_gym.plant.config import PlantConfig, randomize
 from cspr_gym.plant.plant import CablePlant
 
 ALL_IDS = list(cspr_gym.ENV_IDS) + [cspr_gym.GENERAL_ENV_ID]
@@ -38,6 +40,8 @@ def test_model_dt_and_spaces():
 
 
 def test_zero_action_reproduces_the_baseline_bit_for_bit():
+    """The env with a zero action is the baseline streamed alone, set-points built here from the
+    reference and the plant's nominal values (not the env's own tables)."""
     env = gym.make("cspr_gym/Combined-v0", periods=1).unwrapped
     env.reset(seed=5)
     seed = env.plant_seed
@@ -46,14 +50,18 @@ def test_zero_action_reproduces_the_baseline_bit_for_bit():
         *_, info = env.step(np.zeros(6, np.float32))
         infos.append(info)
     qpos_env = env.data.qpos.copy()
-    plant = CablePlant(env.reference.robot, env.base_config, control_dt=env.plant.control_dt)
-    plant.set_config(randomize(env.base_config, seed))
-    reset_plant_to_reference(plant, env.table, env.base_config.nominal_EA)
-    sp = env.setpoints
+    reference = TransitionFromRest(Combined(), n_periods=4)
+    cfg = PlantConfig()
+    plant = CablePlant(reference.robot, cfg, control_dt=0.002)
+    plant.set_config(randomize(cfg, seed))
+    n = int(round((reference.duration + Combined().period) / 0.02)) * 10
+    table = reference_table(reference, 0.002, n)
+    sp = baseline_setpoints(table, cfg.nominal_EA, cfg.nominal_drum_mass, kp=150.0, kd=12.0)
+    reset_plant_to_reference(plant, table, cfg.nominal_EA)
     res = plant.servo(sp.ff, sp.length, sp.rate, sp.kp, sp.kd)
     np.testing.assert_array_equal(plant.data.qpos, qpos_env)
-    k = np.arange(1, env.n_steps + 1) * env.drive_steps - 1
-    err = 1000 * np.linalg.norm(res.pose[k, :3] - env.table.p[k + 1], axis=1)
+    k = np.arange(1, env.n_steps + 1) * 10 - 1
+    err = 1000 * np.linalg.norm(res.pose[k, :3] - table.p[k + 1], axis=1)
     np.testing.assert_array_equal(err, [i["position_error_mm"] for i in infos])
 
 
@@ -82,18 +90,43 @@ def test_plant_seed_sets_are_disjoint():
     assert env.reset(options={"plant_seed": 42})[1]["plant_seed"] == 42
 
 
-def test_reward_terms_in_info_and_truncation():
-    env = gym.make("cspr_gym/Ellipse-v0", periods=1, transition_periods=0)
+def test_reward_is_the_documented_formula_and_the_episode_truncates():
+    """The reward recomputed from the README's formula, with the errors read off MuJoCo's state
+    and the analytic reference (not from info): w_p exp(-(e_p/5 mm)^2) + w_o exp(-(e_o/1 deg)^2)
+    - w_a |a - a_prev|^2 - w_s (slack drive steps / drive steps) - w_m mean(max(0, 1 - T_min/m)).
+    The margin term needs each drive step's tension, so it is checked exactly where the whole
+    step stays above the margin (term 0) and bounded elsewhere."""
+    from scipy.spatial.transform import Rotation
+
+    w = dict(w_position=0.7, w_orientation=0.4, w_action_rate=0.2, w_slack=1.5, w_tension_margin=0.3)
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1, transition_periods=0, tension_margin_N=0.2, **w).unwrapped
     env.reset(seed=0)
-    n = env.unwrapped.n_steps
+    n = env.n_steps
+    rng = np.random.default_rng(1)
+    prev = np.zeros(6)
+    exact = bounded = slack = 0
     for i in range(n):
-        obs, r, term, trunc, info = env.step(np.zeros(6, np.float32))
-        terms = [v for k, v in info.items() if k.startswith("reward_")]
-        assert r == pytest.approx(sum(terms)) and len(terms) == 5
+        a = rng.uniform(-0.1, 0.1, 6).astype(np.float32) if i % 3 else np.zeros(6, np.float32)
+        obs, r, term, trunc, info = env.step(a)
+        ref = env.reference.sample(np.array([(i + 1) * env.dt]))
+        qpos = env.data.joint("platform").qpos  # the free joint's [x, y, z, qw, qx, qy, qz]
+        e_p = 1000 * np.linalg.norm(qpos[0:3] - ref.p[0])
+        e_o = np.degrees(np.linalg.norm((Rotation.from_quat(ref.quat[0], scalar_first=True).inv()
+                                         * Rotation.from_quat(qpos[3:7], scalar_first=True)).as_rotvec()))
+        slack_steps = round(info["slack_time_s"] / env.plant.control_dt)
+        slack += slack_steps > 0
+        formula = (0.7 * np.exp(-(e_p / 5.0) ** 2) + 0.4 * np.exp(-(e_o / 1.0) ** 2)
+                   - 0.2 * float(np.sum((a.astype(float) - prev) ** 2)) - 1.5 * slack_steps / env.drive_steps)
+        prev = a.astype(float)
+        if info["tension_min_N"] >= 0.2:
+            assert r == pytest.approx(formula, rel=1e-9, abs=1e-9)
+            exact += 1
+        else:
+            worst = 0.3 * (1 - max(info["tension_min_N"], 0.0) / 0.2)
+            assert formula - worst - 1e-9 <= r < formula
+            bounded += 1
         assert not term and trunc == (i == n - 1)
-    for key in ("position_error_mm", "orientation_error_deg", "tension_min_N", "slack_time_s",
-                "residual_limited_time_s"):
-        assert key in info
+    assert exact > 10 and bounded > 10 and slack > 5  # every branch seen
     with pytest.raises(RuntimeError, match="after the episode ended"):
         env.step(np.zeros(6, np.float32))
 
@@ -271,3 +304,84 @@ def test_observation_entries_by_hand_from_mujoco_state():
     lengths = np.linalg.norm(p[:, None] + R.as_matrix() @ robot.a.T - robot.b.T, axis=0)
     np.testing.assert_allclose(obs[21:27], lengths, atol=1e-6)
     np.testing.assert_allclose(obs[27:33], 1000 * (lengths - robot.cable_lengths(ref.p[0], ref.Q[0])), atol=1e-3)
+
+
+def _zero_action_rms_mm(env, seed=0):
+    env.reset(seed=seed)
+    errors, done = [], False
+    while not done:
+        _, _, term, trunc, info = env.step(np.zeros(6, np.float32))
+        errors.append(info["position_error_mm"])
+        done = term or trunc
+    return float(np.sqrt(np.mean(np.square(errors))))
+
+
+def test_ideal_fidelity_and_sources_switched_off():
+    """fidelity="ideal" is the paper's plant, fixed (no draw, no plant seed), tracked by the
+    baseline within the 1 mm bound; each error source is switched by its keyword, as in the
+    error budget's conditions, and the pulleys are in the model only when switched on."""
+    import mujoco
+
+    ideal = gym.make("cspr_gym/Ellipse-v0", periods=1, fidelity="ideal").unwrapped
+    assert ideal.base_config == PlantConfig.condition("ideal") and not ideal.randomize
+    assert ideal.reset(seed=3)[1]["plant_seed"] is None
+    assert _zero_action_rms_mm(ideal) < 1.0
+    for name, (e, p, s) in (("sources_off", (False, False, False)), ("elasticity", (True, False, False)),
+                            ("pulleys", (False, True, False)), ("spools", (False, False, True))):
+        env = gym.make("cspr_gym/Ellipse-v0", periods=1, elasticity=e, pulleys=p, spools=s).unwrapped
+        assert env.base_config == PlantConfig.condition(name), name
+        n_pulleys = sum(mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, f"pulley{j}") >= 0 for j in range(1, 7))
+        assert n_pulleys == (6 if p else 0), name
+    off = gym.make("cspr_gym/Ellipse-v0", periods=1, elasticity=False, pulleys=False, spools=False).unwrapped
+    on = gym.make("cspr_gym/Ellipse-v0", periods=1).unwrapped
+    assert _zero_action_rms_mm(off) < 1.0 < _zero_action_rms_mm(on)
+
+
+def test_plant_seeds_as_a_list():
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1, plant_seeds=[7, 11]).unwrapped
+    drawn = {env.reset(seed=i)[1]["plant_seed"] for i in range(20)}
+    assert drawn == {7, 11}
+    env.reset(seed=0, options={"plant_seed": 7})
+    assert env.plant.config == randomize(env.base_config, 7)
+
+
+def test_closed_form_feedforward_on_the_periodic_phase():
+    """closed_form=True: the paper's closed form on the periodic phase, the exact solve during the
+    transition. For the ellipse the closed form (68) is exact, so the set-points equal the exact
+    ones to rounding; for the combined motion it is the paper's approximation, within 2%."""
+    for traj, exact_cf in (("ellipse", True), ("combined", False)):
+        kw = dict(trajectory=traj, periods=1, fidelity="ideal")
+        exact = gym.make("cspr_gym/Tracking-v0", **kw).unwrapped
+        cf = gym.make("cspr_gym/Tracking-v0", closed_form=True, **kw).unwrapped
+        t_mid = exact.table.t[:-1] + exact.table.dt / 2
+        periodic = t_mid >= exact.reference.duration
+        np.testing.assert_array_equal(cf.setpoints.ff[~periodic], exact.setpoints.ff[~periodic])
+        rel = np.abs(cf.setpoints.ff[periodic] / exact.setpoints.ff[periodic] - 1).max()
+        assert (rel < 1e-9) if exact_cf else (1e-4 < rel < 0.02), (traj, rel)
+
+
+def test_the_correction_is_ramped_over_the_env_step():
+    """The README's ramp: over the n drive steps of an env step the length correction goes
+    linearly from the previous action's to this one's, dl_i = prev + (i+1)/n (now - prev) (in m,
+    action x action_scale_mm), with the rate (now - prev)/dt; no correction at all is none."""
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1, action_scale_mm=8.0).unwrapped
+    env.reset(seed=0)
+    seen = []
+    servo = env.plant.servo_unchecked
+
+    def spy(ff, length, rate, kp, kd, dl=None, dr=None, floor=-np.inf):
+        seen.append(None if dl is None else (dl.copy(), dr.copy()))
+        return servo(ff, length, rate, kp, kd, dl, dr, floor)
+
+    env.plant.servo_unchecked = spy
+    a1 = np.array([1, -1, 0.5, 0, 0.25, -0.5], np.float32)
+    a2 = np.array([-1, 0, 0.5, 1, 0, 0], np.float32)
+    for a in (np.zeros(6, np.float32), a1, a2):
+        env.step(a)
+    n, scale = env.drive_steps, 0.008
+    frac = (np.arange(1, n + 1) / n)[:, None]
+    assert seen[0] is None
+    for (dl, dr), prev, now in ((seen[1], np.zeros(6), a1), (seen[2], a1, a2)):
+        prev, now = prev.astype(float) * scale, now.astype(float) * scale
+        np.testing.assert_allclose(dl, prev + frac * (now - prev), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(dr, np.broadcast_to((now - prev) / 0.02, (n, 6)), rtol=1e-12)

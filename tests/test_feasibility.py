@@ -35,12 +35,21 @@ def test_defaults_are_feasible(traj):
     assert conds and all(c.holds for c in conds)
 
 
-def test_eq59_value():
+def test_eq59_is_where_the_eq58_stiffness_vanishes():
+    """(59)'s bound checked against eq. (58) itself: K_n(z) = K_s (1 + d^2 K_s cos(theta0) /
+    (d z K_s - c_I w^2)) is 0 at the bound, positive below it and negative just above; at the
+    design's z_s, K_n = m w^2 (w = sqrt(K_n / m))."""
     tr = NaturalCombined()
     c = {c.name: c for c in conditions(tr)}["(59)"]
-    cI = tr.robot.inertia_coefficient(tr.theta0)
-    assert c.bound == pytest.approx(cI * tr.omega**2 / (0.035 * tr.K_s) - 0.035 * math.cos(tr.theta0))
-    assert c.value == -1.5 and c.holds
+    cI, d = tr.robot.inertia_coefficient(tr.theta0), tr.robot.d
+
+    def K_n(z):
+        return tr.K_s * (1 + d**2 * tr.K_s * math.cos(tr.theta0) / (d * z * tr.K_s - cI * tr.omega**2))
+
+    assert abs(K_n(c.bound)) < 1e-12 * tr.K_s
+    assert K_n(c.bound - 1e-3) > 0 > K_n(c.bound + 1e-3)
+    assert K_n(tr.z_s) == pytest.approx(tr.robot.mass * tr.omega**2, rel=1e-12)
+    assert c.value == tr.z_s == -1.5 and c.holds
 
 
 def test_infeasible_amplitude_is_refused_naming_the_condition():

@@ -63,10 +63,18 @@ def test_batched_equals_single_sample():
 
 
 def test_singular_wrench_matrix_gives_nan():
+    """Every cable in the exit plane: M has rank < 6, and so it has 1e-14 m off that plane (a
+    condition number past 1e15); both give NaN, never a huge finite k. A centimetre off, the
+    solve is finite and agrees with numpy's."""
     rob = Robot.prototype()
-    p = np.zeros((1, 3))  # every cable lies in the plane z = d: M loses rank
-    k = inverse_dynamics_arrays(rob, p + [0, 0, -rob.d], np.eye(3)[None], *(np.zeros((1, 3)),) * 3).k
-    assert np.isnan(k).all() or np.abs(k).max() > 1e10
+    zeros = (np.zeros((1, 3)),) * 3
+    for dz in (0.0, 1e-14):
+        p = np.array([[0.0, 0.0, -rob.d - dz]])
+        assert np.isnan(inverse_dynamics_arrays(rob, p, np.eye(3)[None], *zeros).k).all(), dz
+    p = np.array([[0.0, 0.0, -rob.d - 0.01]])
+    k = inverse_dynamics_arrays(rob, p, np.eye(3)[None], *zeros).k
+    gamma = np.array([0.0, 0.0, -rob.mass * rob.g, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(k[0], np.linalg.solve(rob.wrench_matrix(p, np.eye(3)[None])[0], gamma), rtol=1e-9)
 
 
 def test_random_poses_against_numpy_solve():

@@ -120,15 +120,18 @@ def test_pulley_changes_length_by_millimetres_over_the_ellipse():
 
     traj = Ellipse()
     s = traj.sample(np.linspace(0, traj.period, 200))
-    diff = []
+    diff, hand = [], []
     for i in range(len(s)):
         plant.reset(s.p[i], s.quat[i], tension=np.full(6, 0.5))
         plant.data.qpos[plant._idx[19:25]] = 0.0
         mujoco.mj_forward(plant.model, plant.data)
+        A = s.p[i] + ROBOT.a @ s.Q[i].T
+        hand.append([swivel_pulley_length(A[j], ROBOT.b[j], cfg.pulley_radius[j]) for j in range(6)])
         diff.append(plant.tendon_length - DRUM_RAIL - ROBOT.cable_lengths(s.p[i], s.Q[i]))
-    diff = np.array(diff)
-    ptp = diff.max(0) - diff.min(0)
-    assert 0.5e-3 < ptp.min() and ptp.max() < 2e-2
+    # the change over the period, against the pulley geometry by hand
+    hand = np.array(hand) - ROBOT.cable_lengths(s.p, s.Q)
+    np.testing.assert_allclose(np.ptp(np.array(diff), axis=0), np.ptp(hand, axis=0), atol=1e-9)
+    assert np.ptp(hand, axis=0).max() > 1e-3  # millimetres: not a rounding-level effect
 
 
 def test_elastic_stretch_and_damping_act_on_stretch_only():
@@ -159,7 +162,7 @@ def test_drum_reflected_inertia_and_winding_error():
     plant.step(u)
     accel = (plant.data.qvel[plant._idx[25:31]] - v0) / plant.control_dt
     m_d = 2e-5 / 0.015**2
-    np.testing.assert_allclose(accel, -(0.015 * 1.0 / (0.015 * 1.01)) / m_d, rtol=1e-3)
+    np.testing.assert_allclose(accel, -(0.015 * 1.0 / (0.015 * 1.01)) / m_d, rtol=1e-12)  # free drum: exact
     # the encoder is blind to the 1% winding scale: 10 cm paid out reads as 10 cm / 1.01
     plant.reset(p, quat, tension=static_tension(p, quat))
     l0, _ = plant.measured_cable_length()

@@ -1,16 +1,18 @@
 """Training, saving, loading, evaluating and resuming; shipped agents; bad input."""
 
 import json
+import math
 import pathlib
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from conftest import TINY
 
 from cspr_gym.training import train as train_mod
 from cspr_gym.training.config import ConfigError, load_config
-from cspr_gym.training.evaluate import evaluate, held_out_plant_seeds
-from cspr_gym.training.train import load_agent, save_agent, train
+from cspr_gym.training.evaluate import evaluate
+from cspr_gym.training.train import deterministic_policy, load_agent, save_agent, train
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -38,9 +40,24 @@ def test_train_save_load_evaluate(tiny_run):
         for key in ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N",
                     "tension_max_N", "slack_time_s"):
             assert np.isfinite(rep[side][key])
-    ratio = rep["policy"]["rms_position_mm"] / rep["baseline"]["rms_position_mm"]
-    assert rep["ratio_rms_position"] == pytest.approx(ratio)
-    assert rep["plant_seeds"] == held_out_plant_seeds(1, 0)
+    # the same episode run here by hand: the first test plant, noise seed 0, the policy and a zero action
+    assert rep["plant_seeds"] == [2_000_000]
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1, plant_seeds="test").unwrapped
+    policy = deterministic_policy(model, vecnorm)
+
+    def rms(act):
+        obs, _ = env.reset(seed=0, options={"plant_seed": 2_000_000})
+        errors, done = [], False
+        while not done:
+            obs, _, term, trunc, info = env.step(act(obs))
+            errors.append(info["position_error_mm"])
+            done = term or trunc
+        return math.sqrt(np.mean(np.square(errors)))
+
+    base, pol = rms(lambda obs: np.zeros(6, np.float32)), rms(policy)
+    assert rep["baseline"]["rms_position_mm"] == pytest.approx(base, rel=1e-12)
+    assert rep["policy"]["rms_position_mm"] == pytest.approx(pol, rel=1e-12)
+    assert rep["ratio_rms_position"] == pytest.approx(pol / base, rel=1e-12)
 
 
 def test_resume_continues_from_the_checkpoint(tiny_run):
@@ -78,18 +95,20 @@ def test_sigterm_saves_a_resumable_checkpoint(tmp_path):
     import signal
     import subprocess
     import sys
-    import time
 
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY.replace("n_timesteps: 1024", "n_timesteps: 1000000"))
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "cspr_gym.cli", "train", str(cfg), "--out", str(out),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.time() + 120
-    while not (out / "checkpoint" / "state.json").exists() and time.time() < deadline:
-        time.sleep(0.5)
+    lines = []
+    for line in proc.stdout:  # wait (on its output, not a clock) for the first validation, at step 512
+        lines.append(line)
+        if line.startswith("validation at step 512:"):
+            break
     os.kill(proc.pid, signal.SIGTERM)
     text, _ = proc.communicate(timeout=120)
+    text = "".join(lines) + text
     assert proc.returncode == 128 + signal.SIGTERM, text  # 143: `cspr train ... && cspr ship ...` does not ship
     meta = json.loads((out / "agent.json").read_text())
     assert meta["interrupted"] == "SIGTERM" and meta["num_timesteps"] >= 512
@@ -281,3 +300,39 @@ def test_a_resumed_run_keeps_the_seed_it_was_started_with(tmp_path):
     assert json.loads((run / "run.json").read_text())["seed"] == 3
     with pytest.raises(ValueError, match="--seed 4: the run .* was started with seed 3"):
         train(str(cfg), timesteps=1536, seed=4, resume=str(run), progress_bar=False)
+
+
+def test_cspr_ship_takes_the_best_validation_model(tiny_run, tmp_path, capsys):
+    """`cspr ship RUN AGENT`: the model of the best mean validation reward in the run's record
+    (found here from eval/evaluations.npz), its learning curve, and a folder `cspr evaluate`
+    loads; shipping again replaces the folder whole."""
+    from cspr_gym.cli import main
+
+    _, out = tiny_run
+    agent = tmp_path / "agent"
+    for _ in range(2):
+        assert main(["ship", str(out), str(agent)]) == 0
+    record = np.load(out / "eval" / "evaluations.npz")
+    best_step = int(record["timesteps"][int(np.argmax(record["results"].mean(axis=1)))])
+    meta = json.loads((agent / "agent.json").read_text())
+    assert meta["num_timesteps"] == best_step
+    assert meta["run_num_timesteps"] == json.loads((out / "agent.json").read_text())["num_timesteps"]
+    assert (agent / "model.zip").read_bytes() == (out / "best" / "model.zip").read_bytes()
+    rows = (agent / "learning_curve.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(record["timesteps"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["agent"]  # no temporary or old folder left
+    load_agent(agent)
+
+
+def test_saved_statistics_normalise_as_sb3s_vecnormalize(tiny_run):
+    """The agent's statistics (npz, no pickle) normalise an observation as SB3's VecNormalize
+    holding the same statistics does."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    _, out = tiny_run
+    _, stats, _, _ = load_agent(out)
+    venv = stats.wrap(DummyVecEnv([lambda: gym.make("cspr_gym/Ellipse-v0", periods=1)]), training=False)
+    obs = np.random.default_rng(0).normal(0.0, 30.0, (16, stats.obs_mean.shape[0])).astype(np.float32)
+    np.testing.assert_allclose(stats.normalize_obs(obs), venv.normalize_obs(obs), rtol=1e-6, atol=1e-6)
+    assert np.abs(stats.normalize_obs(obs)).max() == pytest.approx(stats.clip_obs)  # some entries clipped
+    venv.close()

@@ -27,7 +27,7 @@ def baseline_run(reference: TransitionFromRest, config: PlantConfig, periods: in
                  kp: float = DRIVE_KP, kd: float = DRIVE_KD, closed_form: bool = False) -> dict:
     """One episode of the baseline on one plant: its tracking errors, tensions and slack."""
     plant = CablePlant(reference.robot, config)
-    n = int(round((reference.duration + periods * reference.trajectory.period) / plant.control_dt))
+    n = reference.episode_steps(periods, plant.control_dt)
     table = reference_table(reference, plant.control_dt, n, closed_form=closed_form)
     sp = baseline_setpoints(table, config.nominal_EA, config.nominal_drum_mass, kp=kp, kd=kd)
     reset_plant_to_reference(plant, table, config.nominal_EA)
@@ -54,8 +54,7 @@ def ideal_open_loop_rms_mm(reference: TransitionFromRest) -> float:
 def error_budget(reference: TransitionFromRest, periods: int = 3, seed: int | None = 0,
                  conditions=CONDITIONS, closed_form: bool = False) -> dict:
     """The baseline's errors with each error source alone and all together, per plant condition."""
-    if int(periods) != periods or periods < 1:
-        raise ValueError(f"periods must be a whole number >= 1; got {periods!r}")
+    reference.episode_duration(periods)  # refuses a bad `periods` before any run
     out = {"trajectory": reference.trajectory.name, "periods": periods, "seed": seed,
            "transition_s": reference.duration, "closed_form": closed_form, "conditions": {}}
     for cond in conditions:

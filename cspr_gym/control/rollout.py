@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cspr_gym.control.baseline import ReferenceTable, Setpoints
-from cspr_gym.core.orientation import quaternion_to_matrix
+from cspr_gym.core.orientation import rotation_angle_between
 from cspr_gym.plant.plant import CablePlant
 
 
@@ -24,25 +24,33 @@ class Rollout:
     diverged: bool
 
     def metrics(self, dt: float) -> dict:
-        """The episode's summary figures (RMS and largest errors, tension range, slack time)."""
-        e = self.position_error_m
-        return {
-            "rms_position_mm": float(1000 * np.sqrt(np.mean(e**2))),
-            "max_position_mm": float(1000 * np.max(e)),
-            "rms_orientation_deg": float(np.degrees(np.sqrt(np.mean(self.orientation_error_rad**2)))),
-            "tension_min_N": float(np.min(self.tension)),
-            "tension_max_N": float(np.max(self.tension)),
-            "slack_time_s": float(np.sum(self.slack) * dt),
-            "saturated_time_s": float(np.sum(self.saturated) * dt),
-            "control_effort_N": float(np.sqrt(np.mean(self.command**2))),
-            "diverged": self.diverged,
-        }
+        """The episode's summary figures (tracking_metrics over its drive steps, and whether it diverged)."""
+        return {**tracking_metrics(position_error_mm=1000 * self.position_error_m,
+                                   orientation_error_deg=np.degrees(self.orientation_error_rad),
+                                   tension_min_N=self.tension.min(axis=1), tension_max_N=self.tension.max(axis=1),
+                                   slack_time_s=self.slack * dt, saturated_time_s=self.saturated * dt,
+                                   control_effort_N=np.sqrt(np.mean(self.command**2, axis=1))),
+                "diverged": self.diverged}
 
 
-def orientation_error(R: np.ndarray, Q_ref: np.ndarray) -> np.ndarray:
-    """Angle [rad] of the rotation between R and Q_ref, (..., 3, 3) -> (...)."""
-    c = (np.einsum("...ij,...ij->...", R, Q_ref) - 1.0) / 2.0
-    return np.arccos(np.clip(c, -1.0, 1.0))
+def tracking_metrics(position_error_mm, orientation_error_deg, tension_min_N, tension_max_N, slack_time_s,
+                     saturated_time_s, control_effort_N) -> dict:
+    """The summary figures of samples (drive or control steps, one episode or several pooled):
+    RMS and largest position error, RMS orientation error, the tension range, slack and
+    saturated time summed, and the RMS drive command."""
+    def rms(x):
+        return float(np.sqrt(np.mean(np.square(x))))
+
+    return {
+        "rms_position_mm": rms(position_error_mm),
+        "max_position_mm": float(np.max(position_error_mm)),
+        "rms_orientation_deg": rms(orientation_error_deg),
+        "tension_min_N": float(np.min(tension_min_N)),
+        "tension_max_N": float(np.max(tension_max_N)),
+        "slack_time_s": float(np.sum(slack_time_s)),
+        "saturated_time_s": float(np.sum(saturated_time_s)),
+        "control_effort_N": rms(control_effort_N),
+    }
 
 
 def reset_plant_to_reference(plant: CablePlant, table: ReferenceTable, nominal_EA: float) -> None:
@@ -56,7 +64,7 @@ def run(plant: CablePlant, table: ReferenceTable, sp: Setpoints, divergence_m: f
     res = plant.servo(sp.ff, sp.length, sp.rate, sp.kp, sp.kd)
     n = len(sp.ff)
     pos_err = np.linalg.norm(res.pose[:, :3] - table.p[1:n + 1], axis=1)
-    ori_err = orientation_error(quaternion_to_matrix(res.pose[:, 3:]), table.Q[1:n + 1])
+    ori_err = rotation_angle_between(table.quat[1:n + 1], res.pose[:, 3:])
     bad = ~np.isfinite(pos_err) | (pos_err > divergence_m)
     m = int(np.argmax(bad)) + 1 if bad.any() else n
     return Rollout(t=table.t[1:m + 1], position_error_m=np.nan_to_num(pos_err[:m], nan=np.inf),

@@ -35,7 +35,7 @@ class Feedforward:
 @numba.njit(cache=True, nogil=True)
 def _inverse_dynamics_kernel(p, Q, p_ddot, omega, omega_dot, a, b, mass, inertia, g, k_out, rho_out):
     """Per sample: build M (eq. 7) and gamma (eq. 5), solve M k = gamma by Gaussian elimination
-    with partial pivoting. A singular M gives NaN."""
+    with partial pivoting. A singular M (a pivot at most 1e-12 of M's largest entry) gives NaN."""
     n = p.shape[0]
     A = np.empty((6, 7))
     Qa = np.empty((6, 3))
@@ -63,6 +63,10 @@ def _inverse_dynamics_kernel(p, Q, p_ddot, omega, omega_dot, a, b, mass, inertia
         t2 = inertia[2] * omega_dot[s, 2] + (w0 * L1 - w1 * L0)
         for i in range(3):
             A[3 + i, 6] = Q[s, i, 0] * t0 + Q[s, i, 1] * t1 + Q[s, i, 2] * t2
+        scale = 0.0  # a pivot below 1e-12 of M's largest entry: singular to working precision
+        for i in range(6):
+            for j in range(6):
+                scale = max(scale, abs(A[i, j]))
         singular = False
         for c in range(6):
             piv = c
@@ -72,7 +76,7 @@ def _inverse_dynamics_kernel(p, Q, p_ddot, omega, omega_dot, a, b, mass, inertia
                 if v > big:
                     big = v
                     piv = i
-            if big < 1e-300:
+            if big <= 1e-12 * scale:
                 singular = True
                 break
             if piv != c:

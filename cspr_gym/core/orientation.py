@@ -94,3 +94,23 @@ def quaternion_to_matrix(q) -> np.ndarray:
         np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
 
+
+
+def relative_rotation_vector(w1, x1, y1, z1, w2, x2, y2, z2):
+    """Rotation vector [rad] of conj(q1) q2, the shortest rotation from q1 to q2 in q1's frame,
+    from the quaternions' components (scalars or equal-shape arrays); its norm is the angle."""
+    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    x = w1 * x2 - x1 * w2 - y1 * z2 + z1 * y2
+    y = w1 * y2 + x1 * z2 - y1 * w2 - z1 * x2
+    z = w1 * z2 - x1 * y2 + y1 * x2 - z1 * w2
+    s = np.sqrt(x * x + y * y + z * z)
+    # 2 atan2(s, |w|) / s, signed so that the angle is at most pi; s -> 0 leaves the vector -> 0
+    scale = np.copysign(2.0, w) * np.arctan2(s, np.abs(w)) / np.maximum(s, 1e-300)
+    return x * scale, y * scale, z * scale
+
+
+def rotation_angle_between(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Angle [rad] of the rotation between unit quaternions [w, x, y, z], (..., 4) -> (...):
+    the norm of relative_rotation_vector."""
+    q1, q2 = np.moveaxis(np.asarray(q1, float), -1, 0), np.moveaxis(np.asarray(q2, float), -1, 0)
+    return np.sqrt(sum(c * c for c in relative_rotation_vector(*q1, *q2)))

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from cspr_gym.core.atomic import atomic_write
-from cspr_gym.core.errors import check_int, check_range
+from cspr_gym.core.errors import check_range
 from cspr_gym.core.feasibility import assert_feasible, combined_eta_over_period, combined_figures
 from cspr_gym.core.feedforward import closed_form_stiffness, inverse_dynamics
 from cspr_gym.core.trajectories import Combined, NaturalCombined, TransitionFromRest
@@ -79,8 +79,7 @@ MAX_SAMPLES = 5_000_000
 def setpoints(reference: TransitionFromRest, rate_hz: float, periods: int):
     """t, pose, cable lengths and exact tensions from rest through the transition and N periods."""
     check_range("rate", rate_hz, low=0.0, low_open=True)
-    check_int("periods", periods, low=1)
-    T = reference.duration + periods * reference.trajectory.period
+    T = reference.episode_duration(periods)
     n = math.floor(T * rate_hz + 1e-9) + 1
     if n > MAX_SAMPLES:  # refuse before allocating: each sample holds ~60 float64s, its solve more
         raise ValueError(f"rate {rate_hz:g} Hz x {T:.4g} s is {n:,} samples, over {n * 480 / 2**30:,.1f} GiB for "

@@ -388,6 +388,16 @@ class TransitionFromRest:
         """The trajectory's robot."""
         return self.trajectory.robot
 
+    def episode_duration(self, periods: int) -> float:
+        """The transition and `periods` whole periods (>= 1) of the periodic motion [s]."""
+        check_int("periods", periods, low=1)
+        return self.duration + periods * self.trajectory.period
+
+    def episode_steps(self, periods: int, dt: float) -> int:
+        """episode_duration(periods) in steps of dt, to the nearest whole step."""
+        check_range("dt", dt, low=0.0, low_open=True)
+        return int(round(self.episode_duration(periods) / dt))
+
     def sample(self, t) -> TrajectorySample:
         """The transition, then the periodic motion, at times t (from rest at t = 0)."""
         t = _as_times(t)

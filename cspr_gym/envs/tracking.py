@@ -26,8 +26,10 @@ from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, o
     OBSERVATION_LAYOUT,
     observation_bound,
 )
+from cspr_gym.control.rollout import reset_plant_to_reference
 from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range
 from cspr_gym.core.feasibility import assert_feasible
+from cspr_gym.core.orientation import relative_rotation_vector
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.plant.config import PlantConfig, randomize
 from cspr_gym.plant.plant import CablePlant, command_floor
@@ -51,6 +53,9 @@ def observation_layout(base_controller: str = "feedforward") -> tuple:
     return OBSERVATION_LAYOUT if base_controller == "feedforward" else OBSERVATION_LAYOUT + (BASE_CORRECTION_ENTRY,)
 
 
+_rotation_vector = numba.njit(relative_rotation_vector, nogil=True, cache=True)  # the core's formula, compiled
+
+
 @numba.njit(nogil=True, cache=True)
 def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, phase, blend, ff, length,
                       length_ref, prev_action, noise):
@@ -63,19 +68,10 @@ def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, ph
         obs[_P + i] = 1000.0 * (e + noise[i])
         obs[_V + i] = vel[i] - ref_v[i] + noise[6 + i]
         obs[_W + i] = omega[i] - ref_w[i] + noise[9 + i]
-    w1, x1, y1, z1 = ref_q[0], ref_q[1], ref_q[2], ref_q[3]
-    w2, x2, y2, z2 = quat[0], quat[1], quat[2], quat[3]
-    w = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2  # conj(q_ref) * q
-    x = w1 * x2 - x1 * w2 - y1 * z2 + z1 * y2
-    y = w1 * y2 + x1 * z2 - y1 * w2 - z1 * x2
-    z = w1 * z2 - x1 * y2 + y1 * x2 - z1 * w2
-    if w < 0:
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    scale = 2.0 if s < 1e-12 else 2.0 * math.atan2(s, w) / s
-    obs[_O] = math.degrees(x * scale + noise[3])
-    obs[_O + 1] = math.degrees(y * scale + noise[4])
-    obs[_O + 2] = math.degrees(z * scale + noise[5])
+    rx, ry, rz = _rotation_vector(ref_q[0], ref_q[1], ref_q[2], ref_q[3], quat[0], quat[1], quat[2], quat[3])
+    obs[_O] = math.degrees(rx + noise[3])
+    obs[_O + 1] = math.degrees(ry + noise[4])
+    obs[_O + 2] = math.degrees(rz + noise[5])
     obs[_PH] = phase[0]
     obs[_PH + 1] = phase[1]
     obs[_TR] = blend
@@ -85,7 +81,7 @@ def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, ph
         obs[_L + j] = lm
         obs[_LE + j] = 1000.0 * (lm - length_ref[j])
         obs[_PA + j] = prev_action[j]
-    return 1000.0 * math.sqrt(e2), math.degrees(s * scale)
+    return 1000.0 * math.sqrt(e2), math.degrees(math.sqrt(rx * rx + ry * ry + rz * rz))
 
 
 def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
@@ -95,41 +91,98 @@ def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
     return np.where(whole, runs + len(cable_slack), np.argmin(cable_slack[::-1], axis=0))
 
 
+def _check_keywords(*, trajectory, trajectory_params, fidelity, elasticity, pulleys, spools, randomize, plant_seeds,
+                    periods, transition_periods, action_scale_mm, kp, kd, w_position, w_orientation, w_action_rate,
+                    w_slack, w_tension_margin, position_noise_mm, orientation_noise_deg, velocity_noise,
+                    length_noise_mm, closed_form, allow_infeasible, render_mode, width, height, camera,
+                    base_controller, base_controller_kwargs, **_checked_where_used):
+    """Refuse a bad env keyword by name, before anything is built (the rates, scales and limits
+    are checked where they are converted)."""
+    if base_controller not in BASE_CONTROLLERS:
+        raise ValueError(f"unknown base_controller {base_controller!r}; choose one of {list(BASE_CONTROLLERS)}")
+    if base_controller_kwargs is not None and not isinstance(base_controller_kwargs, dict):
+        raise ValueError(f"base_controller_kwargs must be a dict of gains or None; got {base_controller_kwargs!r}")
+    if base_controller == "feedforward" and base_controller_kwargs:
+        raise ValueError(f"base_controller 'feedforward' takes no gains; got base_controller_kwargs="
+                         f"{base_controller_kwargs!r}")
+    check_choice("trajectory", trajectory, sorted(FAMILIES))
+    if render_mode not in (None, "human", "rgb_array"):
+        raise ValueError(f"render_mode must be None, 'human' or 'rgb_array'; got {render_mode!r}")
+    check_choice("fidelity", fidelity, ("ideal", "realistic"))
+    for name, flag in (("elasticity", elasticity), ("pulleys", pulleys), ("spools", spools),
+                       ("randomize", randomize), ("closed_form", closed_form),
+                       ("allow_infeasible", allow_infeasible)):
+        check_bool(name, flag)
+    if trajectory_params is not None and not isinstance(trajectory_params, dict):
+        raise ValueError(f"trajectory_params must be a dict of design/robot parameters or None; "
+                         f"got {trajectory_params!r}")
+    for name, w in (("w_position", w_position), ("w_orientation", w_orientation),
+                    ("w_action_rate", w_action_rate), ("w_slack", w_slack),
+                    ("w_tension_margin", w_tension_margin), ("position_noise_mm", position_noise_mm),
+                    ("orientation_noise_deg", orientation_noise_deg), ("velocity_noise", velocity_noise),
+                    ("length_noise_mm", length_noise_mm)):
+        check_range(name, w, low=0.0)
+    check_range("action_scale_mm", action_scale_mm, low=0.0, low_open=True)
+    check_range("kp", kp, low=0.0)
+    check_range("kd", kd, low=0.0)
+    check_int("width", width, low=1)
+    check_int("height", height, low=1)
+    if not isinstance(camera, str):
+        raise ValueError(f"camera must be a camera name; got {camera!r}")
+    check_int("periods", periods, low=1)
+    check_int("transition_periods", transition_periods, low=0)
+    if isinstance(plant_seeds, str):
+        check_choice("plant_seeds", plant_seeds, list(PLANT_SEED_SETS))
+    else:
+        if not isinstance(plant_seeds, (list, tuple)) or not plant_seeds:
+            raise ValueError(f"plant_seeds must be one of {list(PLANT_SEED_SETS)} or a non-empty list of "
+                             f"seeds; got {plant_seeds!r}")
+        for s in plant_seeds:
+            check_int("plant_seeds entry", s, low=0)
+
+
 class CsprTrackingEnv(gym.Env, EzPickle):
     """Track a periodic CSPR trajectory with a residual on the analytic baseline.
 
-    Keywords (defaults in brackets):
-      trajectory ["ellipse"]: natural-translation, natural-combined, ellipse or combined;
-      trajectory_params [None]: dict of design/robot parameters (as `cspr trajectory --set`);
-      fidelity ["realistic"]: "ideal" or "realistic"; elasticity, pulleys, spools [True]:
-        the realistic plant's error sources; randomize [True]: draw every plant parameter per
-        episode from its range (cspr_gym.plant.config.RANDOMIZATION_RANGES);
-      plant_seeds ["train"]: "train" (seeds in [0, 1e6)), "validation" ([1e6, 1e6+1000)),
-        "test" ([2e6, 2e6+1000)) or a list of seeds; reset(options={"plant_seed": s}) picks one;
-      control_rate_hz [50]: policy rate; drive_rate_hz [500]: the drives' PD rate (a whole
-        multiple of the policy rate and a whole fraction of the 2 kHz physics);
-      transition_periods [4], periods [3]: episode = blend from rest + periods;
-      action_scale_mm [10]: cable-length correction per unit action;
-      residual_tension_floor_N [None]: the correction may not take a drive command below
-        min(this, the baseline drive's command) (a slack guard; None: off); info's
-        residual_limited_time_s says how long it cut the correction;
-      kp [150], kd [12]: the drives' PD gains (N/m, N s/m);
-      w_position [1], w_orientation [0.5], w_action_rate [0.05], w_slack [1]: reward weights;
-      position_scale_mm [5], orientation_scale_deg [1]: widths of the tracking terms;
-      w_tension_margin [0], tension_margin_N [0.1]: a dense slack penalty, the mean over the
-        step's drive steps of max(0, 1 - lowest cable tension / tension_margin_N) (1 when slack);
-      position_noise_mm [0.1], orientation_noise_deg [0.05], velocity_noise [0.005 m/s and rad/s],
-        length_noise_mm [0.01]: observation noise (std), drawn from the env's np_random;
-      divergence_mm [250]: terminate past this position error; max_slack_s [0.5]: terminate
-        after a cable stays slack this long; closed_form [False]: the paper's closed-form
-        feedforward on the periodic phase; allow_infeasible [False];
-      render_mode [None]: "rgb_array" or "human"; width [640], height [480], camera ["oblique"];
-      base_controller ["feedforward"]: what the policy's action is added to: "feedforward" (the
-        analytic baseline alone), "task_pi" or "repetitive" (cspr_gym.control.classical, acting
-        on the same observation); the drives get the sum, clipped to [-1, 1] x action_scale_mm,
-        and the observation gains the base's correction (BASE_CORRECTION_ENTRY);
-      base_controller_kwargs [None]: the base's gains (default: cspr_gym.control.classical's
-        tuned defaults for this trajectory).
+    Keywords (all optional), one entry each: names [defaults]: meaning. This list is the one
+    description of the keywords: README.md's table is made from it (python -m
+    cspr_gym.envs.keywords), and tests/test_docs.py checks both against the signature.
+
+      trajectory, trajectory_params [family of the id, None]: trajectory and its design/robot
+        parameters, as `cspr trajectory --set`
+      fidelity ["realistic"]: `"ideal"` (the paper's plant, fixed) or `"realistic"`
+      elasticity, pulleys, spools [True]: the realistic plant's error sources
+      randomize [True]: draw every plant parameter per episode from its range
+        (`cspr_gym.plant.config.RANDOMIZATION_RANGES`)
+      plant_seeds ["train"]: `"train"` [0, 1e6), `"validation"` [1e6, 1e6+1000), `"test"`
+        [2e6, 2e6+1000), or a list; `reset(options={"plant_seed": s})` picks one
+      control_rate_hz [50]: policy rate (env `dt` = 0.02 s)
+      drive_rate_hz [500]: the drives' PD rate (a whole multiple of `control_rate_hz` and a whole
+        fraction of the 2 kHz physics)
+      transition_periods, periods [4, 3]: episode = blend from rest + periods (860 steps)
+      action_scale_mm [10]: cable-length correction per unit action, ramped linearly from the
+        previous one over the env step
+      residual_tension_floor_N [None]: slack guard: the correction may not take a drive command
+        below min(this, the baseline drive's command); info's `residual_limited_time_s` says how
+        long it cut the correction
+      kp, kd [150, 12]: the drives' PD gains [N/m, N s/m]
+      w_position, w_orientation, w_action_rate, w_slack [1, 0.5, 0.05, 1]: reward weights
+      position_scale_mm, orientation_scale_deg [5, 1]: widths of the tracking terms
+      w_tension_margin, tension_margin_N [0, 0.1]: dense slack penalty: its weight, and the
+        tension below which it starts (the step's mean of max(0, 1 - lowest tension / margin))
+      position_noise_mm, orientation_noise_deg, velocity_noise, length_noise_mm [0.1, 0.05, 0.005,
+        0.01]: observation noise (std; `velocity_noise` in m/s and rad/s), from the env's np_random
+      divergence_mm, max_slack_s [250, 0.5]: termination thresholds (position error; time a cable
+        stays slack)
+      closed_form [False]: the paper's closed-form feedforward on the periodic phase
+      allow_infeasible [False]: accept trajectories that fail a feasibility condition
+      render_mode, width, height, camera [None, 640, 480, "oblique"]: `"rgb_array"` (headless with
+        `MUJOCO_GL=egl`) or `"human"`; `camera` one of the model's (`front`, `oblique`, `top`)
+      base_controller, base_controller_kwargs ["feedforward", None]: what the action is added to:
+        the analytic baseline alone, or a classical controller (`"task_pi"`, `"repetitive"`) with
+        its gains (default: the tuned ones); the drives get the sum, clipped to [-1, 1] x
+        `action_scale_mm`, and the observation gains the base's correction; see "Classical
+        controllers"
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -150,38 +203,9 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  tension_margin_N: float = 0.1, base_controller: str = "feedforward",
                  base_controller_kwargs: dict | None = None):
         # every keyword by name (a copy re-made from the pickle gets the same keywords)
-        EzPickle.__init__(self, **{k: v for k, v in locals().items() if k not in ("self", "__class__")})
-        if base_controller not in BASE_CONTROLLERS:
-            raise ValueError(f"unknown base_controller {base_controller!r}; choose one of {list(BASE_CONTROLLERS)}")
-        if base_controller_kwargs is not None and not isinstance(base_controller_kwargs, dict):
-            raise ValueError(f"base_controller_kwargs must be a dict of gains or None; got {base_controller_kwargs!r}")
-        if base_controller == "feedforward" and base_controller_kwargs:
-            raise ValueError(f"base_controller 'feedforward' takes no gains; got base_controller_kwargs="
-                             f"{base_controller_kwargs!r}")
-        check_choice("trajectory", trajectory, sorted(FAMILIES))
-        if render_mode not in (None, "human", "rgb_array"):
-            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array'; got {render_mode!r}")
-        check_choice("fidelity", fidelity, ("ideal", "realistic"))
-        for name, flag in (("elasticity", elasticity), ("pulleys", pulleys), ("spools", spools),
-                           ("randomize", randomize), ("closed_form", closed_form),
-                           ("allow_infeasible", allow_infeasible)):
-            check_bool(name, flag)
-        if trajectory_params is not None and not isinstance(trajectory_params, dict):
-            raise ValueError(f"trajectory_params must be a dict of design/robot parameters or None; "
-                             f"got {trajectory_params!r}")
-        for name, w in (("w_position", w_position), ("w_orientation", w_orientation),
-                        ("w_action_rate", w_action_rate), ("w_slack", w_slack),
-                        ("w_tension_margin", w_tension_margin), ("position_noise_mm", position_noise_mm),
-                        ("orientation_noise_deg", orientation_noise_deg), ("velocity_noise", velocity_noise),
-                        ("length_noise_mm", length_noise_mm)):
-            check_range(name, w, low=0.0)
-        check_range("action_scale_mm", action_scale_mm, low=0.0, low_open=True)
-        check_range("kp", kp, low=0.0)
-        check_range("kd", kd, low=0.0)
-        check_int("width", width, low=1)
-        check_int("height", height, low=1)
-        if not isinstance(camera, str):
-            raise ValueError(f"camera must be a camera name; got {camera!r}")
+        kw = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+        EzPickle.__init__(self, **kw)
+        _check_keywords(**kw)
         self.dt = 1.0 / check_range("control_rate_hz", control_rate_hz, low=0.0, low_open=True)
         drive_dt = 1.0 / check_range("drive_rate_hz", drive_rate_hz, low=0.0, low_open=True)
         ratio = self.dt / drive_dt
@@ -189,16 +213,6 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             raise ValueError(f"drive_rate_hz ({drive_rate_hz:g}) must be a whole multiple of control_rate_hz "
                              f"({control_rate_hz:g})")
         self.drive_steps = int(round(ratio))
-        check_int("periods", periods, low=1)
-        check_int("transition_periods", transition_periods, low=0)
-        if isinstance(plant_seeds, str):
-            check_choice("plant_seeds", plant_seeds, list(PLANT_SEED_SETS))
-        else:
-            if not isinstance(plant_seeds, (list, tuple)) or not plant_seeds:
-                raise ValueError(f"plant_seeds must be one of {list(PLANT_SEED_SETS)} or a non-empty list of "
-                                 f"seeds; got {plant_seeds!r}")
-            for s in plant_seeds:
-                check_int("plant_seeds entry", s, low=0)
         self.reference = TransitionFromRest(make_trajectory(trajectory, **(trajectory_params or {})),
                                             n_periods=transition_periods)
         assert_feasible(self.reference, allow_infeasible=allow_infeasible)
@@ -220,8 +234,34 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         cameras = [self.model.camera(i).name for i in range(self.model.ncam)]
         if camera not in cameras:
             raise ValueError(f"camera must be one of the model's cameras {cameras}; got {camera!r}")
-        traj = self.reference.trajectory
-        self.n_steps = int(round((self.reference.duration + periods * traj.period) / self.dt))
+        self._tabulate_reference(periods, drive_dt, closed_form, kp, kd)
+        self._ramp = (np.arange(1, self.drive_steps + 1) / self.drive_steps)[:, None]
+        self.action_scale = action_scale_mm / 1000.0
+        self.residual_floor = command_floor("residual_tension_floor_N", residual_tension_floor_N)
+        self._dl = np.zeros((self.drive_steps, 6))
+        self._dr = np.zeros((self.drive_steps, 6))
+        self._set_reward_and_termination(w_position, w_orientation, w_action_rate, w_slack, w_tension_margin,
+                                         tension_margin_N, position_scale_mm, orientation_scale_deg, divergence_mm,
+                                         max_slack_s, drive_dt)
+        self._noise_scale = np.repeat([position_noise_mm / 1000.0, math.radians(orientation_noise_deg), velocity_noise,
+                                       velocity_noise, length_noise_mm / 1000.0], [3, 3, 3, 3, 6])
+        self._set_base_and_spaces(base_controller, base_controller_kwargs, trajectory)
+        self.metadata = {**self.metadata, "render_fps": int(round(control_rate_hz))}
+        self.render_mode = render_mode
+        self._render_args = (width, height, camera)
+        self._renderer = None
+        self._viewer = None
+        self._k = 0
+        self._prev_action = np.zeros(6)
+        self._slack_run = np.zeros(6, np.int64)
+        self._episode_over = "before reset()"
+        self._last_tension = None
+        self.plant_seed = None
+
+    def _tabulate_reference(self, periods: int, drive_dt: float, closed_form: bool, kp: float, kd: float) -> None:
+        """The episode's reference and baseline set-points on the drive grid, and the reference
+        entries of the observation at each control step."""
+        self.n_steps = self.reference.episode_steps(periods, self.dt)
         n_drive = self.n_steps * self.drive_steps
         self.table = reference_table(self.reference, drive_dt, n_drive, closed_form=closed_form)
         self.setpoints = baseline_setpoints(self.table, self.base_config.nominal_EA,
@@ -233,21 +273,23 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._ref_blend = np.clip(self.table.t[k] / max(self.reference.duration, 1e-12), 0.0, 1.0)
         self._ref_ff = self.table.tension_at_t[k]
         self._ref_len = np.vstack([self.setpoints.length, self.setpoints.length[-1:]])[k]
-        self._ramp = (np.arange(1, self.drive_steps + 1) / self.drive_steps)[:, None]
-        self.action_scale = action_scale_mm / 1000.0
-        self.residual_floor = command_floor("residual_tension_floor_N", residual_tension_floor_N)
-        self._dl = np.zeros((self.drive_steps, 6))
-        self._dr = np.zeros((self.drive_steps, 6))
+
+    def _set_reward_and_termination(self, w_position, w_orientation, w_action_rate, w_slack, w_tension_margin,
+                                    tension_margin_N, position_scale_mm, orientation_scale_deg, divergence_mm,
+                                    max_slack_s, drive_dt) -> None:
+        """The reward's weights and widths and the termination limits, checked."""
         self.weights = dict(position=w_position, orientation=w_orientation, action_rate=w_action_rate,
                             slack=w_slack, tension_margin=w_tension_margin)
         self.tension_margin = check_range("tension_margin_N", tension_margin_N, low=0.0, low_open=True)
         self.position_scale = check_range("position_scale_mm", position_scale_mm, low=0.0, low_open=True)
         self.orientation_scale = check_range("orientation_scale_deg", orientation_scale_deg, low=0.0, low_open=True)
-        self._noise_scale = np.repeat([position_noise_mm / 1000.0, math.radians(orientation_noise_deg), velocity_noise,
-                                       velocity_noise, length_noise_mm / 1000.0], [3, 3, 3, 3, 6])
         self.divergence_mm = check_range("divergence_mm", divergence_mm, low=0.0, low_open=True)
         self.max_slack_steps = int(math.ceil(check_range("max_slack_s", max_slack_s, low=0.0, low_open=True)
                                              / drive_dt - 1e-9))
+
+    def _set_base_and_spaces(self, base_controller: str, base_controller_kwargs: dict | None, trajectory: str) -> None:
+        """The base controller under the residual (None for the feedforward baseline alone), and
+        the spaces: the observation is the layout of this base."""
         self.base_controller_name = base_controller
         self.base = None
         if base_controller != "feedforward":
@@ -260,17 +302,6 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._prev_applied = np.zeros(6)
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self.observation_space = spaces.Box(-self.obs_bound, self.obs_bound, (self.obs_dim,), np.float32)
-        self.metadata = {**self.metadata, "render_fps": int(round(control_rate_hz))}
-        self.render_mode = render_mode
-        self._render_args = (width, height, camera)
-        self._renderer = None
-        self._viewer = None
-        self._k = 0
-        self._prev_action = np.zeros(6)
-        self._slack_run = np.zeros(6, np.int64)
-        self._episode_over = "before reset()"
-        self._last_tension = None
-        self.plant_seed = None
 
     def control_context(self) -> ControlContext:
         """What a classical controller of this env may know besides the observation."""
@@ -310,9 +341,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             self.plant.set_config(randomize(self.base_config, self.plant_seed))
         else:
             self.plant_seed = None
-        t = self.table
-        self.plant.reset(t.p[0], t.quat[0], t.v[0], t.omega[0], tension=t.tension_at_t[0],
-                         nominal_EA=self.base_config.nominal_EA)
+        reset_plant_to_reference(self.plant, self.table, self.base_config.nominal_EA)
         self._k = 0
         self._prev_action = np.zeros(6)
         self._prev_applied = np.zeros(6)

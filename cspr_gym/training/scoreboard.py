@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from cspr_gym.control.classical import CONTROLLERS, default_gains, make_controller
+from cspr_gym.control.rollout import tracking_metrics
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.plant.config import CONDITION_SOURCES, CONDITIONS
 
@@ -25,7 +26,9 @@ CLASSICAL = tuple(CONTROLLERS)
 METRIC_KEYS = ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N", "tension_max_N",
                "slack_time_s", "slack_time_transition_s", "control_effort_N")
 _RECORD = ("t", "position_error_mm", "orientation_error_deg", "tension_min_N", "tension_max_N", "slack_time_s",
-           "control_effort_N", "tension_N", "residual_limited_time_s")
+           "control_effort_N", "tension_N", "residual_limited_time_s", "saturated_time_s")
+_METRIC_SAMPLES = ("position_error_mm", "orientation_error_deg", "tension_min_N", "tension_max_N", "slack_time_s",
+                   "saturated_time_s", "control_effort_N")  # tracking_metrics' arguments
 
 
 def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> list[int]:
@@ -58,20 +61,12 @@ def run_episode(env, policy, plant_seed: int, noise_seed: int) -> dict:
 
 def summary(episodes: list[dict], transition_s: float = 0.0) -> dict:
     """The metrics of a set of episodes, errors pooled over every sample of every episode."""
-    pe = np.concatenate([e["position_error_mm"] for e in episodes])
-    oe = np.concatenate([e["orientation_error_deg"] for e in episodes])
-    eff = np.concatenate([e["control_effort_N"] for e in episodes])
+    pooled = {k: np.concatenate([e[k] for e in episodes]) for k in _RECORD if k not in ("t", "tension_N")}
     return {
-        "rms_position_mm": float(math.sqrt(np.mean(pe**2))),
-        "max_position_mm": float(pe.max()),
-        "rms_orientation_deg": float(math.sqrt(np.mean(oe**2))),
-        "tension_min_N": float(min(e["tension_min_N"].min() for e in episodes)),
-        "tension_max_N": float(max(e["tension_max_N"].max() for e in episodes)),
-        "slack_time_s": float(sum(e["slack_time_s"].sum() for e in episodes)),
+        **tracking_metrics(**{k: pooled[k] for k in _METRIC_SAMPLES}),
         "slack_time_transition_s": float(sum(e["slack_time_s"][e["t"] <= transition_s + 1e-9].sum()
                                              for e in episodes)),
-        "control_effort_N": float(math.sqrt(np.mean(eff**2))),
-        "residual_limited_time_s": float(sum(e["residual_limited_time_s"].sum() for e in episodes)),
+        "residual_limited_time_s": float(pooled["residual_limited_time_s"].sum()),
         "terminated_episodes": int(sum(e["termination_reason"] is not None for e in episodes)),
         "per_episode_rms_position_mm": [float(math.sqrt(np.mean(e["position_error_mm"] ** 2))) for e in episodes],
         "per_episode_rms_orientation_deg": [float(math.sqrt(np.mean(e["orientation_error_deg"] ** 2)))

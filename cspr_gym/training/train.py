@@ -358,16 +358,10 @@ def _resume_state(run: pathlib.Path, config_path: str | None, timesteps: int | N
     return cfg, state, before
 
 
-def train(config_path: str | None, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
-          resume: str | None = None, progress_bar: bool = True, init_from: str | None = None) -> pathlib.Path:
-    """Train (or resume) a run; returns its folder. agent.json's "interrupted" names the signal
-    (SIGINT, SIGTERM) that stopped it early, else false."""
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    if resume is not None and init_from is not None:
-        raise ValueError("--init-from starts a new run from an agent; --resume continues a run: pass one of them")
+def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None, out: str | None,
+                resume: str | None):
+    """The run's folder, config, checkpoint state, earlier wall time, seed and step total: a new
+    run's folder made (config.yaml, run.json), or a resumed run's read and checked."""
     if seed is not None:
         check_int("--seed", seed, low=0)
     if timesteps is not None:
@@ -403,12 +397,17 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
               f"({wall_before:.1f} s of wall time before)", flush=True)
         for orphan in [*out_dir.rglob(".tmp-*"), *out_dir.rglob(".staged-*")]:  # writes a kill cut short
             orphan.unlink(missing_ok=True)
-    torch.set_num_threads(int(cs["torch_threads"]))
+    return out_dir, cfg, state, wall_before, seed, total
 
-    n_envs = int(zoo.get("n_envs", 1))
+
+def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int, init_from: str | None):
+    """(model, training env, validation env): PPO from the checkpoint, from an agent, or new."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    zoo, cs = cfg["zoo"], cfg["cspr"]
     env_kwargs = dict(zoo.get("env_kwargs") or {})
-    venv = make_env(cfg["env_id"], n_envs, env_kwargs, seed, cs["vec_env"], "train")
-    norm_kwargs = normalize_kwargs(zoo)
+    venv = make_env(cfg["env_id"], int(zoo.get("n_envs", 1)), env_kwargs, seed, cs["vec_env"], "train")
     eval_env = make_env(cfg["env_id"], 1, env_kwargs, seed + VALIDATION_NOISE_SEED, "dummy", "validation")
     obs_space, act_space = observation_space_for(zoo)
     if state is not None:
@@ -421,36 +420,54 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         if init:
             venv, load_weights, init_record = _initial_agent(init, venv)
         else:
-            venv = VecNormalize(venv, **norm_kwargs)
+            venv = VecNormalize(venv, **normalize_kwargs(zoo))
         model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
                     **ppo_kwargs(zoo))
         if init:
             load_weights(model)
             atomic_json(init_record, out_dir / "init_from.json")
     eval_env = VecNormalize(eval_env, training=False, norm_reward=False, norm_obs=bool(venv.norm_obs))
-    clock = Clock(wall_before)
-    callbacks = _callbacks(cfg, out_dir, eval_env, total, clock)
-    remaining = total - int(model.num_timesteps)
-    steps0 = int(model.num_timesteps)
-    t0 = time.time()
-    interrupted = False
+    return model, venv, eval_env
 
+
+def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool):
+    """model.learn up to `total` steps; (the signal that stopped it or False, seconds spent).
+    Ctrl-C and `kill` both end in a resumable save, also where SIGINT came in ignored (a
+    background job of a non-interactive shell)."""
     def _stop(signum, frame):
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
-    # Ctrl-C and `kill` both end in a resumable save, also where SIGINT came in ignored (a
-    # background job of a non-interactive shell)
+    remaining = total - int(model.num_timesteps)
+    interrupted = False
+    t0 = time.time()
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress_bar,
-                        reset_num_timesteps=state is None, tb_log_name="ppo")
+                        reset_num_timesteps=new_run, tb_log_name="ppo")
     except KeyboardInterrupt as e:
         interrupted = str(e) if str(e) in ("SIGINT", "SIGTERM") else "SIGINT"
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    segment = time.time() - t0
+    return interrupted, time.time() - t0
+
+
+def train(config_path: str | None, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
+          resume: str | None = None, progress_bar: bool = True, init_from: str | None = None) -> pathlib.Path:
+    """Train (or resume) a run; returns its folder. agent.json's "interrupted" names the signal
+    (SIGINT, SIGTERM) that stopped it early, else false."""
+    import torch
+
+    if resume is not None and init_from is not None:
+        raise ValueError("--init-from starts a new run from an agent; --resume continues a run: pass one of them")
+    out_dir, cfg, state, wall_before, seed, total = _set_up_run(config_path, timesteps, seed, out, resume)
+    torch.set_num_threads(int(cfg["cspr"]["torch_threads"]))
+    model, venv, eval_env = _build_model(cfg, out_dir, state, seed, init_from)
+    clock = Clock(wall_before)
+    steps0 = int(model.num_timesteps)
+    interrupted, segment = _learn(model, _callbacks(cfg, out_dir, eval_env, total, clock), total, progress_bar,
+                                  new_run=state is None)
     save_checkpoint(model, venv, out_dir / "checkpoint", total, clock())
     atomic_json({"num_timesteps": int(model.num_timesteps), "wall_time_s": clock()}, out_dir / PROGRESS)
     done_steps = int(model.num_timesteps) - steps0
@@ -458,7 +475,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         "env_id": cfg["env_id"], "seed": seed, "num_timesteps": int(model.num_timesteps),
         "total_timesteps": total, "interrupted": interrupted, "wall_time_s": clock(),
         "env_steps_per_s": done_steps / segment if done_steps > 0 and segment > 0 else None,
-        "machine": machine(), "n_envs": n_envs, "vec_env": cs["vec_env"],
+        "machine": machine(), "n_envs": int(cfg["zoo"].get("n_envs", 1)), "vec_env": cfg["cspr"]["vec_env"],
     }
     if (out_dir / "init_from.json").is_file():
         info["init_from"] = json.loads((out_dir / "init_from.json").read_text())
