@@ -24,7 +24,6 @@ from it with the evaluations, the best model and the wall time of every earlier 
 from __future__ import annotations
 
 import json
-import math
 import os
 import pathlib
 import platform
@@ -165,95 +164,11 @@ def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None
 
 def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock):
     """Validation on held-out plants (best model to out/best), checkpoints, the progress clock."""
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import sync_envs_normalization
+    from cspr_gym.training.callbacks import Checkpoint, Progress, Validation
 
-    n_envs = int(cfg["zoo"].get("n_envs", 1))
-    cs = cfg["cspr"]
-    n_eval = cs["eval_episodes"]
-
-    def episodes(policy_step, env=eval_env):
-        """n_eval validation episodes, the same plants and noise every time: (returns, lengths, rms)."""
-        env.seed(int(cs["seed"]) + VALIDATION_NOISE_SEED)
-        obs = env.reset()
-        errors, returns, lengths, per_episode, ret, n = [], [], [], [], 0.0, 0
-        while len(returns) < n_eval:
-            obs, reward, done, info = env.step(policy_step(obs))
-            errors.append(info[0]["position_error_mm"])
-            ret += float(reward[0] if env is not eval_env else eval_env.get_original_reward()[0])
-            n += 1
-            if done[0]:
-                returns.append(ret)
-                lengths.append(n)
-                per_episode.append(math.sqrt(float(np.mean(np.square(errors[-n:])))))
-                ret, n = 0.0, 0
-        return returns, lengths, math.sqrt(float(np.mean(np.square(errors)))), np.asarray(per_episode)
-
-    class Validation(BaseCallback):
-        """Every eval_freq env steps: the deterministic policy on the validation plants; the whole
-        run's record in eval/evaluations.npz; a new best goes to best/."""
-
-        def _init_callback(self):
-            self.record = {k: list(v) for k, v in read_evaluations(out).items()}
-            self.segment = int(max(self.record["segment"])) + 1 if self.record.get("segment") else 0
-            means = [float(np.mean(r)) for r in self.record.get("results", [])]
-            self.best = max(means) if means else -math.inf
-            # the feedforward baseline on the same plants and noise (a classical base's own env with
-            # a zero action would be that base, not the baseline)
-            from cspr_gym.training.scoreboard import feedforward_env_kwargs
-
-            zero = np.zeros((1, 6), np.float32)
-            ff_env = make_env(cfg["env_id"], 1, feedforward_env_kwargs(cfg["zoo"].get("env_kwargs") or {}),
-                              int(cs["seed"]) + VALIDATION_NOISE_SEED, "dummy", "validation")
-            _, _, self.baseline_rms, self.baseline_episodes = episodes(lambda obs: zero, ff_env)
-            ff_env.close()
-            self.every = max(1, cs["eval_freq"] // n_envs)
-
-        def _on_step(self) -> bool:
-            if self.n_calls % self.every:
-                return True
-            sync_envs_normalization(self.training_env, eval_env)
-            print(f"validation at step {self.num_timesteps}", flush=True)
-            returns, lengths, rms, per_episode = episodes(lambda obs: self.model.predict(obs, deterministic=True)[0])
-            row = {"timesteps": self.num_timesteps, "segment": self.segment, "wall_time_s": clock(), "results": returns,
-                   "ep_lengths": lengths, "rms_position_mm": rms, "ratio_rms_position": rms / self.baseline_rms,
-                   "ratio_rms_position_episodes": per_episode / self.baseline_episodes}
-            for k, v in row.items():
-                self.record.setdefault(k, []).append(v)
-            arrays = {k: np.asarray(v) for k, v in self.record.items()}
-            atomic_write(str(out.joinpath(*EVALUATIONS)), lambda f: np.savez(f, **arrays), binary=True)
-            mean = float(np.mean(returns))
-            self.logger.record("eval/mean_reward", mean)
-            self.logger.record("eval/ratio_rms_position", row["ratio_rms_position"])
-            if mean > self.best:
-                self.best = mean
-                save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), out / "best", cfg["text"],
-                           {"num_timesteps": int(self.num_timesteps), "validation_mean_reward": mean,
-                            "validation_ratio_rms_position": row["ratio_rms_position"],
-                            "wall_time_to_this_model_s": row["wall_time_s"]})
-            print(f"validation at step {self.num_timesteps}: reward {mean:.4g}, RMS ratio to the baseline "
-                  f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
-            return True
-
-    class Checkpoint(BaseCallback):
-        """A resumable checkpoint every checkpoint_freq env steps."""
-
-        def _on_step(self) -> bool:
-            if self.n_calls % max(1, cs["checkpoint_freq"] // n_envs) == 0:
-                save_checkpoint(self.model, self.model.get_vec_normalize_env(), out / "checkpoint",
-                                total_timesteps, clock())
-            return True
-
-    class Progress(BaseCallback):
-        """progress.json after every rollout: a kill loses at most one rollout of wall time."""
-
-        def _on_step(self) -> bool:
-            return True
-
-        def _on_rollout_end(self) -> None:
-            atomic_json({"num_timesteps": int(self.num_timesteps), "wall_time_s": clock()}, out / PROGRESS)
-
-    return [Validation(), Checkpoint(), Progress()]
+    every = cfg["cspr"]["checkpoint_freq"] // int(cfg["zoo"].get("n_envs", 1))
+    return [Validation(cfg, out, eval_env, clock), Checkpoint(every, out / "checkpoint", total_timesteps, clock),
+            Progress(out, clock)]
 
 
 # ---------------------------------------------------------------------------- agents

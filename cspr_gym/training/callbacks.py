@@ -1,0 +1,128 @@
+"""The training run's callbacks: validation on held-out plants (the whole record, the best
+model), resumable checkpoints, and the progress clock. train() makes them (train._callbacks)."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import sync_envs_normalization
+
+from cspr_gym.core.atomic import atomic_write
+from cspr_gym.training.agent_files import NormStats, atomic_json, save_agent
+from cspr_gym.training.train import (
+    EVALUATIONS,
+    PROGRESS,
+    VALIDATION_NOISE_SEED,
+    make_env,
+    read_evaluations,
+    save_checkpoint,
+)
+
+
+def validation_episodes(env, n_episodes: int, seed: int, policy_step, normalised_reward: bool):
+    """n_episodes episodes of one env, the same plants and noise every time (env seeded with
+    `seed`): (returns, lengths, pooled RMS position error, RMS per episode). normalised_reward:
+    env is a VecNormalize whose original reward is the one to sum."""
+    env.seed(seed)
+    obs = env.reset()
+    errors, returns, lengths, per_episode, ret, n = [], [], [], [], 0.0, 0
+    while len(returns) < n_episodes:
+        obs, reward, done, info = env.step(policy_step(obs))
+        errors.append(info[0]["position_error_mm"])
+        ret += float(env.get_original_reward()[0] if normalised_reward else reward[0])
+        n += 1
+        if done[0]:
+            returns.append(ret)
+            lengths.append(n)
+            per_episode.append(math.sqrt(float(np.mean(np.square(errors[-n:])))))
+            ret, n = 0.0, 0
+    return returns, lengths, math.sqrt(float(np.mean(np.square(errors)))), np.asarray(per_episode)
+
+
+class Validation(BaseCallback):
+    """Every eval_freq env steps: the deterministic policy on the validation plants; the whole
+    run's record in eval/evaluations.npz; a new best goes to best/."""
+
+    def __init__(self, cfg: dict, out: pathlib.Path, eval_env, clock):
+        super().__init__()
+        self.cfg, self.out, self.eval_env, self.clock = cfg, out, eval_env, clock
+        self.cs = cfg["cspr"]
+        self.noise_seed = int(self.cs["seed"]) + VALIDATION_NOISE_SEED
+
+    def _episodes(self, env, policy_step, normalised_reward: bool):
+        return validation_episodes(env, self.cs["eval_episodes"], self.noise_seed, policy_step, normalised_reward)
+
+    def _init_callback(self):
+        self.record = {k: list(v) for k, v in read_evaluations(self.out).items()}
+        self.segment = int(max(self.record["segment"])) + 1 if self.record.get("segment") else 0
+        means = [float(np.mean(r)) for r in self.record.get("results", [])]
+        self.best = max(means) if means else -math.inf
+        # the feedforward baseline on the same plants and noise (a classical base's own env with
+        # a zero action would be that base, not the baseline)
+        from cspr_gym.training.scoreboard import feedforward_env_kwargs
+
+        zero = np.zeros((1, 6), np.float32)
+        ff_env = make_env(self.cfg["env_id"], 1, feedforward_env_kwargs(self.cfg["zoo"].get("env_kwargs") or {}),
+                          self.noise_seed, "dummy", "validation")
+        _, _, self.baseline_rms, self.baseline_episodes = self._episodes(ff_env, lambda obs: zero, False)
+        ff_env.close()
+        self.every = max(1, self.cs["eval_freq"] // int(self.cfg["zoo"].get("n_envs", 1)))
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.every:
+            return True
+        sync_envs_normalization(self.training_env, self.eval_env)
+        print(f"validation at step {self.num_timesteps}", flush=True)
+        returns, lengths, rms, per_episode = self._episodes(
+            self.eval_env, lambda obs: self.model.predict(obs, deterministic=True)[0], True)
+        row = {"timesteps": self.num_timesteps, "segment": self.segment, "wall_time_s": self.clock(),
+               "results": returns, "ep_lengths": lengths, "rms_position_mm": rms,
+               "ratio_rms_position": rms / self.baseline_rms,
+               "ratio_rms_position_episodes": per_episode / self.baseline_episodes}
+        for k, v in row.items():
+            self.record.setdefault(k, []).append(v)
+        arrays = {k: np.asarray(v) for k, v in self.record.items()}
+        atomic_write(str(self.out.joinpath(*EVALUATIONS)), lambda f: np.savez(f, **arrays), binary=True)
+        mean = float(np.mean(returns))
+        self.logger.record("eval/mean_reward", mean)
+        self.logger.record("eval/ratio_rms_position", row["ratio_rms_position"])
+        if mean > self.best:
+            self.best = mean
+            save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), self.out / "best",
+                       self.cfg["text"], {"num_timesteps": int(self.num_timesteps), "validation_mean_reward": mean,
+                                          "validation_ratio_rms_position": row["ratio_rms_position"],
+                                          "wall_time_to_this_model_s": row["wall_time_s"]})
+        print(f"validation at step {self.num_timesteps}: reward {mean:.4g}, RMS ratio to the baseline "
+              f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
+        return True
+
+
+class Checkpoint(BaseCallback):
+    """A resumable checkpoint every `every` calls (checkpoint_freq env steps over the envs)."""
+
+    def __init__(self, every: int, folder: pathlib.Path, total_timesteps: int, clock):
+        super().__init__()
+        self.every, self.folder, self.total_timesteps, self.clock = max(1, every), folder, total_timesteps, clock
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.every == 0:
+            save_checkpoint(self.model, self.model.get_vec_normalize_env(), self.folder, self.total_timesteps,
+                            self.clock())
+        return True
+
+
+class Progress(BaseCallback):
+    """progress.json after every rollout: a kill loses at most one rollout of wall time."""
+
+    def __init__(self, out: pathlib.Path, clock):
+        super().__init__()
+        self.path, self.clock = out / PROGRESS, clock
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        atomic_json({"num_timesteps": int(self.num_timesteps), "wall_time_s": self.clock()}, self.path)
