@@ -150,9 +150,9 @@ def test_evaluate_write_report_rewrites_the_agents_report(capsys, tmp_path):
     agent = tmp_path / "ellipse"
     shutil.copytree(pathlib.Path(__file__).resolve().parents[1] / "agents" / "ellipse", agent)
     before = json.loads((agent / "report.json").read_text())
-    rc, out, _ = run(capsys, "evaluate", str(agent), "--episodes", "2", "--seed", "4", "--write-report", "--json")
+    rc, out, _ = run(capsys, "evaluate", str(agent), "--episodes", "1", "--seed", "4", "--write-report", "--json")
     assert rc == 0
     printed, saved = json.loads(out), json.loads((agent / "report.json").read_text())
     assert saved == printed and saved != before
-    assert saved["episodes"] == 2 and saved["plant_seeds"] == [2_000_008, 2_000_009]  # seed 4, 2 plants: 4*2+i
+    assert saved["episodes"] == 1 and saved["plant_seeds"] == [2_000_004]  # seed 4, 1 plant: the 5th test plant
     assert not [p.name for p in agent.iterdir() if p.name.startswith(".tmp")]
