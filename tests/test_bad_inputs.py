@@ -235,6 +235,9 @@ def test_agent_folders(tmp_path, damage, name, value):
     (lambda: make_trajectory("ellipse", mu2=True), "mu2", "True"),
     (lambda: TransitionFromRest(make_trajectory("ellipse"), n_periods=True), "transition periods", "True"),
     (lambda: TransitionFromRest(make_trajectory("ellipse"), n_periods=2.0), "transition periods", "2.0"),
+    (lambda: TransitionFromRest(make_trajectory("ellipse")).episode_duration(0), "periods", "0"),
+    (lambda: TransitionFromRest(make_trajectory("ellipse")).episode_steps(1.5, 0.02), "periods", "1.5"),
+    (lambda: TransitionFromRest(make_trajectory("ellipse")).episode_steps(1, 0.0), "dt", "0"),
 ])
 def test_core_api(call, name, value):
     with pytest.raises(ValueError) as e:

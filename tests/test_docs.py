@@ -37,6 +37,22 @@ def test_readme_keyword_table_is_made_from_the_docstring():
     assert readme_block(README) == markdown_table()
 
 
+def test_the_table_is_written_between_the_markers(tmp_path):
+    """--write fills the README's block (also an empty one) and keeps the rest; a file without
+    the markers is refused by name, unchanged."""
+    from cspr_gym.envs.keywords import BEGIN, END, main
+
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\n{BEGIN}\n{END}\n\nafter\n")
+    assert main(["--write", str(readme)]) == 0
+    assert readme.read_text() == f"# title\n\n{BEGIN}\n{markdown_table()}\n{END}\n\nafter\n"
+    bare = tmp_path / "bare.md"
+    bare.write_text("no markers\n")
+    with pytest.raises(ValueError, match="the README has no keyword-table markers"):
+        main(["--write", str(bare)])
+    assert bare.read_text() == "no markers\n"
+
+
 def test_a_keyword_entry_out_of_form_is_refused():
     with pytest.raises(ValueError, match="keyword entry not of the form"):
         keyword_entries("    Keywords:\n      kp 150: the gain\n")

@@ -78,8 +78,10 @@ def main(argv=None) -> int:
 
     path = pathlib.Path(args.write)
     text = path.read_text()
-    old = readme_block(text)
-    atomic_write(str(path), lambda f: f.write(text.replace(old, table, 1)))
+    readme_block(text)  # refuses a file without the markers
+    head, rest = text.split(BEGIN, 1)
+    tail = rest.split(END, 1)[1]
+    atomic_write(str(path), lambda f: f.write(f"{head}{BEGIN}\n{table}\n{END}{tail}"))
     return 0
 
 
