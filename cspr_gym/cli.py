@@ -12,6 +12,8 @@ from cspr_gym.core.errors import InfeasibleTrajectoryError
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.values import parse_sets
 
+MAX_FRAMES = 64  # frames of `cspr render`'s picture
+
 
 def build_reference(name: str, sets: list[str] | None, transition_periods: int) -> TransitionFromRest:
     """The named trajectory with --set parameters, preceded by its transition from rest."""
@@ -181,7 +183,7 @@ def cmd_ship(args) -> int:
     """`cspr ship`: copy a run's best validation model into an agent folder."""
     from cspr_gym.training.train import ship_agent
 
-    print(f"agent written to {ship_agent(args.run, args.agent)}")
+    print(f"agent written to {ship_agent(args.run, args.agent, force=args.force)}")
     return 0
 
 
@@ -270,8 +272,9 @@ def cmd_render(args) -> int:
                          camera=args.camera, seconds=args.seconds, every=args.every)
         print(f"wrote {n} frames ({n * args.every / 50:.2f} s of episode) of {args.env_id} to {args.video}")
         return 0
-    if args.frames < 1:
-        raise ValueError(f"--frames must be a whole number >= 1; got {args.frames}")
+    if not 1 <= args.frames <= MAX_FRAMES:
+        raise ValueError(f"--frames must be a whole number in [1, {MAX_FRAMES}] (the frames sit side by side in one "
+                         f"picture); got {args.frames}")
     env = gym.make(env_id(args.env_id), render_mode="rgb_array", width=args.width, height=args.height,
                    camera=args.camera, periods=1)
     env.reset(seed=args.seed)
@@ -379,7 +382,10 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("ship", help="copy a run's best validation model into an agent folder")
     p.add_argument("run", help="run folder written by cspr train")
-    p.add_argument("agent", help="agent folder to write, e.g. agents/combined")
+    p.add_argument("agent", help="agent folder to write, e.g. agents/combined (new, empty, or with --force an "
+                   "agent folder to replace)")
+    p.add_argument("--force", action="store_true", help="replace the agent folder already there (its report.json "
+                   "and plots too); any other folder with files is refused")
     p.set_defaults(func=cmd_ship)
 
     p = sub.add_parser("evaluate", help="an agent against the baseline and the classical controllers on "

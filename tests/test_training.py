@@ -305,13 +305,17 @@ def test_a_resumed_run_keeps_the_seed_it_was_started_with(tmp_path):
 def test_cspr_ship_takes_the_best_validation_model(tiny_run, tmp_path, capsys):
     """`cspr ship RUN AGENT`: the model of the best mean validation reward in the run's record
     (found here from eval/evaluations.npz), its learning curve, and a folder `cspr evaluate`
-    loads; shipping again replaces the folder whole."""
+    loads; shipping again is refused without --force and replaces the folder whole with it."""
     from cspr_gym.cli import main
 
     _, out = tiny_run
     agent = tmp_path / "agent"
-    for _ in range(2):
-        assert main(["ship", str(out), str(agent)]) == 0
+    assert main(["ship", str(out), str(agent)]) == 0
+    before = {p.name: p.read_bytes() for p in agent.iterdir() if p.is_file()}
+    assert main(["ship", str(out), str(agent)]) == 2
+    assert "already holds an agent; pass --force" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in agent.iterdir() if p.is_file()} == before
+    assert main(["ship", str(out), str(agent), "--force"]) == 0
     record = np.load(out / "eval" / "evaluations.npz")
     best_step = int(record["timesteps"][int(np.argmax(record["results"].mean(axis=1)))])
     meta = json.loads((agent / "agent.json").read_text())

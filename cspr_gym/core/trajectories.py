@@ -361,6 +361,9 @@ def _smoothstep7(u):
     return s, ds, dds
 
 
+MAX_PERIODS = 1000  # periods of a transition or an episode: bounds every table sized by them
+
+
 @dataclass(frozen=True)
 class TransitionFromRest:
     """Start at rest at the trajectory's static equilibrium and blend into the periodic motion.
@@ -376,7 +379,7 @@ class TransitionFromRest:
     n_periods: int = 4
 
     def __post_init__(self):
-        check_int("transition periods", self.n_periods, low=0)
+        check_int("transition periods", self.n_periods, low=0, high=MAX_PERIODS)
 
     @property
     def duration(self) -> float:
@@ -389,8 +392,8 @@ class TransitionFromRest:
         return self.trajectory.robot
 
     def episode_duration(self, periods: int) -> float:
-        """The transition and `periods` whole periods (>= 1) of the periodic motion [s]."""
-        check_int("periods", periods, low=1)
+        """The transition and `periods` whole periods (1 to MAX_PERIODS) of the periodic motion [s]."""
+        check_int("periods", periods, low=1, high=MAX_PERIODS)
         return self.duration + periods * self.trajectory.period
 
     def episode_steps(self, periods: int, dt: float) -> int:

@@ -9,6 +9,8 @@ the action, the reward and every keyword.
 from __future__ import annotations
 
 import math
+import os
+import sys
 
 import gymnasium as gym
 import numba
@@ -30,10 +32,12 @@ from cspr_gym.control.rollout import reset_plant_to_reference
 from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range
 from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.orientation import relative_rotation_vector
-from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
+from cspr_gym.core.trajectories import FAMILIES, MAX_PERIODS, TransitionFromRest, make_trajectory
 from cspr_gym.plant.config import PlantConfig, randomize
 from cspr_gym.plant.plant import CablePlant, command_floor
 
+MAX_TABLE_ROWS = 2_000_000  # drive steps of an episode's reference table
+MAX_RENDER_SIZE = 8192  # pixels of a rendered frame's side
 # [low, high) of the plant seeds each set draws from; disjoint, so training never meets a
 # validation plant (model selection) and neither meets a test plant (reported results).
 PLANT_SEED_SETS = {"train": (0, 1_000_000), "validation": (1_000_000, 1_001_000), "test": (2_000_000, 2_001_000)}
@@ -45,6 +49,25 @@ _PH, _TR, _FF, _L = (OBS_OFFSET[k] for k in ("phase", "transition", "feedforward
 _LE, _PA = OBS_OFFSET["cable_length_error"], OBS_OFFSET["previous_action"]
 
 BASE_CONTROLLERS = ("feedforward",) + tuple(CONTROLLERS)
+
+
+def _check_human_render() -> None:
+    """Refuse render_mode 'human' where no window can open: headless, MuJoCo's viewer would end
+    the whole process in GLFW instead of raising (Gymnasium's check_env makes every mode of
+    metadata, so headless it needs skip_render_check=True)."""
+    if sys.platform == "linux" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise ValueError("render_mode 'human' needs a display, and this process has none (DISPLAY and "
+                         "WAYLAND_DISPLAY are unset); use render_mode='rgb_array' (headless with MUJOCO_GL=egl)")
+    try:
+        import glfw
+
+        ok = bool(glfw.init())
+    except Exception:  # no GLFW library, or it cannot talk to the display
+        ok = False
+    if not ok:
+        raise ValueError(f"render_mode 'human': GLFW cannot open a window on display "
+                         f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}; use "
+                         "render_mode='rgb_array' (headless with MUJOCO_GL=egl)")
 
 
 def observation_layout(base_controller: str = "feedforward") -> tuple:
@@ -108,6 +131,8 @@ def _check_keywords(*, trajectory, trajectory_params, fidelity, elasticity, pull
     check_choice("trajectory", trajectory, sorted(FAMILIES))
     if render_mode not in (None, "human", "rgb_array"):
         raise ValueError(f"render_mode must be None, 'human' or 'rgb_array'; got {render_mode!r}")
+    if render_mode == "human":
+        _check_human_render()
     check_choice("fidelity", fidelity, ("ideal", "realistic"))
     for name, flag in (("elasticity", elasticity), ("pulleys", pulleys), ("spools", spools),
                        ("randomize", randomize), ("closed_form", closed_form),
@@ -125,12 +150,12 @@ def _check_keywords(*, trajectory, trajectory_params, fidelity, elasticity, pull
     check_range("action_scale_mm", action_scale_mm, low=0.0, low_open=True)
     check_range("kp", kp, low=0.0)
     check_range("kd", kd, low=0.0)
-    check_int("width", width, low=1)
-    check_int("height", height, low=1)
+    check_int("width", width, low=1, high=MAX_RENDER_SIZE)
+    check_int("height", height, low=1, high=MAX_RENDER_SIZE)
     if not isinstance(camera, str):
         raise ValueError(f"camera must be a camera name; got {camera!r}")
-    check_int("periods", periods, low=1)
-    check_int("transition_periods", transition_periods, low=0)
+    check_int("periods", periods, low=1, high=MAX_PERIODS)
+    check_int("transition_periods", transition_periods, low=0, high=MAX_PERIODS)
     if isinstance(plant_seeds, str):
         check_choice("plant_seeds", plant_seeds, list(PLANT_SEED_SETS))
     else:
@@ -263,6 +288,9 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         entries of the observation at each control step."""
         self.n_steps = self.reference.episode_steps(periods, self.dt)
         n_drive = self.n_steps * self.drive_steps
+        if n_drive > MAX_TABLE_ROWS:  # refused before allocating: each row holds ~100 float64s
+            raise ValueError(f"periods={periods} and transition_periods={self.reference.n_periods} at drive_rate_hz="
+                             f"{1 / drive_dt:g} make {n_drive:,} drive steps; at most {MAX_TABLE_ROWS:,} are allowed")
         self.table = reference_table(self.reference, drive_dt, n_drive, closed_form=closed_form)
         self.setpoints = baseline_setpoints(self.table, self.base_config.nominal_EA,
                                             self.base_config.nominal_drum_mass, kp=kp, kd=kd)

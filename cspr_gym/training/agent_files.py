@@ -18,12 +18,15 @@ import io
 import json
 import os
 import pathlib
+import shutil
+import tempfile
 import zipfile
 from dataclasses import dataclass
 
 import numpy as np
 
 from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.errors import short_repr
 
 MANIFEST = "agent.json"
 AGENT_FILES = {"model": "model.zip", "vecnormalize": "vecnormalize.npz", "config": "config.yaml"}
@@ -139,10 +142,60 @@ def save_agent(model, stats: NormStats, folder: pathlib.Path, config_text: str, 
     write_manifest(folder, info)
 
 
+def staging_folder(dest: pathlib.Path) -> pathlib.Path:
+    """A new, empty folder beside dest to build its replacement in (a name of its own, so no
+    folder of the user's is ever reused or removed)."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    return pathlib.Path(tempfile.mkdtemp(prefix=f".tmp-{dest.name}-", dir=dest.parent))
+
+
+def replace_folder(staged: pathlib.Path, dest: pathlib.Path) -> None:
+    """Put the complete folder `staged` at dest: dest (if any) is renamed aside to .old-NAME-*,
+    staged renamed into place, the old one removed. A kill between the two renames leaves no
+    dest and both beside it: recover_folder(dest) then keeps the newer if it is complete."""
+    if dest.exists():
+        old = pathlib.Path(tempfile.mkdtemp(prefix=f".old-{dest.name}-", dir=dest.parent))
+        old.rmdir()
+        dest.rename(old)
+        staged.rename(dest)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        staged.rename(dest)
+
+
+def recover_folder(dest: pathlib.Path) -> None:
+    """Finish or undo a replace_folder a kill cut short: with dest missing, the staged folder if
+    its manifest verifies, else the old one, goes back to dest; the other leftovers are removed."""
+    staged = sorted(dest.parent.glob(f".tmp-{dest.name}-*"))
+    old = sorted(dest.parent.glob(f".old-{dest.name}-*"))
+    if not dest.exists():
+        for candidate in staged + old:
+            try:
+                read_manifest(candidate)
+            except (OSError, ValueError):
+                continue
+            candidate.rename(dest)
+            break
+    for leftover in staged + old:
+        if leftover.exists():
+            shutil.rmtree(leftover, ignore_errors=True)
+
+
 def write_manifest(folder: pathlib.Path, info: dict) -> None:
     """agent.json: the agent files, their SHA-256 and the record `info`."""
     hashes = {name: sha256(folder / name) for name in AGENT_FILES.values()}
     atomic_json({**AGENT_FILES, "sha256": hashes, **info}, folder / MANIFEST)
+
+
+def check_file_name(folder: pathlib.Path, key: str, name: str) -> None:
+    """An agent folder names its own files, never a path: no folder part, no '..', no absolute
+    path, no link (a manifest pointing elsewhere would load a file the folder does not hold)."""
+    if name in ("", ".", "..") or pathlib.PurePosixPath(name).name != name or "\\" in name or "\0" in name:
+        raise ValueError(f"{str(folder / MANIFEST)!r}: {key!r} is {short_repr(name)}; an agent folder names its "
+                         "own files (a plain file name such as " + repr(AGENT_FILES[key]) + "), never a path")
+    if (folder / name).is_symlink():
+        raise ValueError(f"{str(folder / MANIFEST)!r}: {key!r} names {name!r}, a link; an agent folder holds its "
+                         "own files, not links to others")
 
 
 def read_manifest(folder: pathlib.Path) -> dict:
@@ -166,6 +219,7 @@ def read_manifest(folder: pathlib.Path) -> dict:
     for key in AGENT_FILES:
         if not isinstance(meta.get(key), str):
             raise ValueError(f"{str(manifest)!r} lacks the file name {key!r}")
+        check_file_name(folder, key, meta[key])
         if not (folder / meta[key]).is_file():
             raise FileNotFoundError(f"agent folder {str(folder)!r} lacks {meta[key]!r} named in {MANIFEST}")
     hashes = meta.get("sha256")

@@ -11,7 +11,14 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from cspr_gym.core.atomic import atomic_write
-from cspr_gym.training.agent_files import NormStats, atomic_json, save_agent
+from cspr_gym.training.agent_files import (
+    NormStats,
+    atomic_json,
+    read_manifest,
+    replace_folder,
+    save_agent,
+    staging_folder,
+)
 from cspr_gym.training.train import (
     EVALUATIONS,
     PROGRESS,
@@ -42,6 +49,17 @@ def validation_episodes(env, n_episodes: int, seed: int, policy_step, normalised
     return returns, lengths, math.sqrt(float(np.mean(np.square(errors)))), np.asarray(per_episode)
 
 
+def best_reward(best: pathlib.Path) -> float:
+    """The validation reward of the model best/ holds, as its manifest records it (-inf with no
+    complete best/): what a new evaluation must beat. Taken from best/ itself, not from the
+    record, so a best/ that a kill left behind the record is rewritten by the next evaluation."""
+    try:
+        reward = read_manifest(best).get("validation_mean_reward")
+    except (OSError, ValueError):
+        return -math.inf
+    return float(reward) if isinstance(reward, (int, float)) and math.isfinite(reward) else -math.inf
+
+
 class Validation(BaseCallback):
     """Every eval_freq env steps: the deterministic policy on the validation plants; the whole
     run's record in eval/evaluations.npz; a new best goes to best/."""
@@ -58,8 +76,7 @@ class Validation(BaseCallback):
     def _init_callback(self):
         self.record = {k: list(v) for k, v in read_evaluations(self.out).items()}
         self.segment = int(max(self.record["segment"])) + 1 if self.record.get("segment") else 0
-        means = [float(np.mean(r)) for r in self.record.get("results", [])]
-        self.best = max(means) if means else -math.inf
+        self.best = best_reward(self.out / "best")
         # the feedforward baseline on the same plants and noise (a classical base's own env with
         # a zero action would be that base, not the baseline)
         from cspr_gym.training.scoreboard import feedforward_env_kwargs
@@ -82,19 +99,21 @@ class Validation(BaseCallback):
                "results": returns, "ep_lengths": lengths, "rms_position_mm": rms,
                "ratio_rms_position": rms / self.baseline_rms,
                "ratio_rms_position_episodes": per_episode / self.baseline_episodes}
+        mean = float(np.mean(returns))
+        self.logger.record("eval/mean_reward", mean)
+        self.logger.record("eval/ratio_rms_position", row["ratio_rms_position"])
+        if mean > self.best:  # best/ first, whole: a kill before the record's row re-scores it on resume
+            self.best = mean
+            best, staged = self.out / "best", staging_folder(self.out / "best")
+            save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), staged,
+                       self.cfg["text"], {"num_timesteps": int(self.num_timesteps), "validation_mean_reward": mean,
+                                          "validation_ratio_rms_position": row["ratio_rms_position"],
+                                          "wall_time_to_this_model_s": row["wall_time_s"]})
+            replace_folder(staged, best)
         for k, v in row.items():
             self.record.setdefault(k, []).append(v)
         arrays = {k: np.asarray(v) for k, v in self.record.items()}
         atomic_write(str(self.out.joinpath(*EVALUATIONS)), lambda f: np.savez(f, **arrays), binary=True)
-        mean = float(np.mean(returns))
-        self.logger.record("eval/mean_reward", mean)
-        self.logger.record("eval/ratio_rms_position", row["ratio_rms_position"])
-        if mean > self.best:
-            self.best = mean
-            save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), self.out / "best",
-                       self.cfg["text"], {"num_timesteps": int(self.num_timesteps), "validation_mean_reward": mean,
-                                          "validation_ratio_rms_position": row["ratio_rms_position"],
-                                          "wall_time_to_this_model_s": row["wall_time_s"]})
         print(f"validation at step {self.num_timesteps}: reward {mean:.4g}, RMS ratio to the baseline "
               f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
         return True

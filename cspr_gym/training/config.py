@@ -22,12 +22,14 @@ the env block as it is.
 
 from __future__ import annotations
 
+import ast
 import copy
 import pathlib
 
 import yaml
 
-from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range
+from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range, short_repr
+from cspr_gym.values import read_yaml
 
 ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "env_kwargs"}
 PPO_KEYS = {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
@@ -80,16 +82,78 @@ class ConfigError(ValueError):
     pass
 
 
-def _eval_zoo_string(key: str, value):
-    """RL Zoo writes policy_kwargs and normalize as Python strings, e.g. "dict(norm_obs=True)"."""
+# what RL Zoo's Python strings may name: torch activations and optimisers (nn.X, th.nn.X,
+# torch.nn.X, th.optim.X), nothing else; read by read_zoo_string, never evaluated
+ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU", "Sigmoid", "Softplus", "Identity", "Mish", "SELU")
+OPTIMIZERS = ("Adam", "AdamW", "RMSprop", "SGD")
+MAX_ZOO_STRING = 2000  # characters of a policy_kwargs or normalize string
+
+
+def zoo_names() -> dict:
+    """The dotted names a config string may use, and the class each stands for."""
+    import torch
+
+    names = {}
+    for a in ACTIVATIONS:
+        for prefix in ("nn", "th.nn", "torch.nn"):
+            names[f"{prefix}.{a}"] = getattr(torch.nn, a)
+    for o in OPTIMIZERS:
+        for prefix in ("th.optim", "torch.optim"):
+            names[f"{prefix}.{o}"] = getattr(torch.optim, o)
+    return names
+
+
+def _dotted(node) -> str | None:
+    if isinstance(node, ast.Name):
+        return node.id
+    if isinstance(node, ast.Attribute):
+        head = _dotted(node.value)
+        return None if head is None else f"{head}.{node.attr}"
+    return None
+
+
+def read_zoo_string(key: str, value):
+    """RL Zoo writes policy_kwargs and normalize as Python strings, e.g. "dict(norm_obs=True)".
+    Read, never evaluated: numbers, strings, True/False/None, lists, tuples, {...} and dict(k=v),
+    and the names of zoo_names(); anything else is refused naming the key and what it met."""
     if not isinstance(value, str):
         return value
-    import torch.nn as nn
-
+    if len(value) > MAX_ZOO_STRING:
+        raise ConfigError(f"config key {key!r}: the string is {len(value)} characters; at most {MAX_ZOO_STRING}")
     try:
-        return eval(value, {"__builtins__": {}}, {"dict": dict, "nn": nn, "True": True, "False": False})  # noqa: S307
-    except Exception as e:
-        raise ConfigError(f"config key {key!r}: cannot read {value!r}: {e}") from None
+        tree = ast.parse(value, mode="eval")
+    except (SyntaxError, ValueError, RecursionError, MemoryError) as e:
+        raise ConfigError(f"config key {key!r}: cannot read {short_repr(value)}: {e}") from None
+    names = None
+
+    def build(node, depth=0):
+        nonlocal names
+        if depth > 20:
+            raise ConfigError(f"config key {key!r}: nested deeper than 20 levels")
+        if isinstance(node, ast.Constant) and (node.value is None or isinstance(node.value, (bool, int, float, str))):
+            return node.value
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)) and \
+                isinstance(node.operand, ast.Constant) and type(node.operand.value) in (int, float):
+            return -node.operand.value if isinstance(node.op, ast.USub) else node.operand.value
+        if isinstance(node, (ast.List, ast.Tuple)):
+            items = [build(e, depth + 1) for e in node.elts]
+            return items if isinstance(node, ast.List) else tuple(items)
+        if isinstance(node, ast.Dict) and None not in node.keys:
+            return {build(k, depth + 1): build(v, depth + 1) for k, v in zip(node.keys, node.values)}
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" \
+                and not node.args and all(kw.arg is not None for kw in node.keywords):
+            return {kw.arg: build(kw.value, depth + 1) for kw in node.keywords}
+        dotted = _dotted(node)
+        if dotted is not None:
+            names = zoo_names() if names is None else names
+            if dotted in names:
+                return names[dotted]
+            raise ConfigError(f"config key {key!r}: {dotted!r} is not a name a config may use; allowed: "
+                              f"True, False, None, dict and {sorted(names)}")
+        raise ConfigError(f"config key {key!r}: {short_repr(ast.unparse(node), 80)} is not allowed in a config string "
+                          "(only numbers, strings, True/False/None, lists, tuples, dicts, dict(key=value) and "
+                          "the names of torch activations and optimisers)")
+    return build(tree.body)
 
 
 def _check_env_kwargs(env_id: str, env_kwargs, where: str, build: bool) -> None:
@@ -98,11 +162,11 @@ def _check_env_kwargs(env_id: str, env_kwargs, where: str, build: bool) -> None:
     from cspr_gym.envs.tracking import CsprTrackingEnv
 
     if not isinstance(env_kwargs, dict):
-        raise ConfigError(f"{where}: env_kwargs must be a mapping of env keywords; got {env_kwargs!r}")
+        raise ConfigError(f"{where}: env_kwargs must be a mapping of env keywords; got {short_repr(env_kwargs)}")
     allowed = set(inspect.signature(CsprTrackingEnv.__init__).parameters) - {"self", "plant_seeds", "render_mode"}
-    unknown = sorted(set(env_kwargs) - allowed)
+    unknown = sorted(map(str, set(env_kwargs) - allowed))
     if unknown:
-        raise ConfigError(f"{where}: unknown env_kwargs key(s) {unknown}; allowed: {sorted(allowed)}")
+        raise ConfigError(f"{where}: unknown env_kwargs key(s) {short_repr(unknown)}; allowed: {sorted(allowed)}")
     if build:  # the values, by the env's own checks, before any worker process is started
         import gymnasium as gym
 
@@ -123,49 +187,50 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     except UnicodeDecodeError as e:
         raise ConfigError(f"config file {str(path)!r} is not UTF-8 text: {e}") from None
     try:
-        data = yaml.safe_load(text)
+        data = read_yaml(text)
     except yaml.YAMLError as e:
         raise ConfigError(f"config file {str(path)!r} is not valid YAML: {e}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"config file {str(path)!r} must map an env id to its hyperparameters")
     env_ids = [k for k in data if k != "cspr"]
     if len(env_ids) != 1:
-        raise ConfigError(f"config file {str(path)!r} must hold exactly one env-id block; found {env_ids}")
+        raise ConfigError(f"config file {str(path)!r} must hold exactly one env-id block; found {short_repr(env_ids)}")
     env_id = env_ids[0]
     import cspr_gym
 
     known_ids = set(cspr_gym.ENV_IDS) | {cspr_gym.GENERAL_ENV_ID}
     if env_id not in known_ids:
-        raise ConfigError(f"config env id {env_id!r} is not a cspr_gym id; choose one of {sorted(known_ids)}")
+        raise ConfigError(f"config env id {short_repr(env_id)} is not a cspr_gym id; choose one of {sorted(known_ids)}")
     zoo = data[env_id]
     if not isinstance(zoo, dict):
         raise ConfigError(f"config block {env_id!r} must be a mapping of hyperparameters")
     unknown = set(zoo) - ZOO_KEYS - PPO_KEYS
     if unknown:
-        raise ConfigError(f"unknown config key(s) {sorted(unknown)} in {env_id!r}; allowed: "
+        raise ConfigError(f"unknown config key(s) {short_repr(sorted(map(str, unknown)))} in {env_id!r}; allowed: "
                           f"{sorted(ZOO_KEYS | PPO_KEYS)}")
     for key in ("n_timesteps", "policy"):
         if key not in zoo:
             raise ConfigError(f"config block {env_id!r} lacks the required key {key!r}")
     if zoo["policy"] != "MlpPolicy":
-        raise ConfigError(f"policy must be 'MlpPolicy' (the observation is a vector); got {zoo['policy']!r}")
+        raise ConfigError(f"policy must be 'MlpPolicy' (the observation is a vector); got {short_repr(zoo['policy'])}")
     cspr = dict(CSPR_DEFAULTS)
     extra = data.get("cspr") or {}
     if not isinstance(extra, dict):
         raise ConfigError("config block 'cspr' must be a mapping")
     unknown = set(extra) - CSPR_KEYS
     if unknown:
-        raise ConfigError(f"unknown config key(s) {sorted(unknown)} in 'cspr'; allowed: {sorted(CSPR_KEYS)}")
+        raise ConfigError(f"unknown config key(s) {short_repr(sorted(map(str, unknown)))} in 'cspr'; allowed: "
+                          f"{sorted(CSPR_KEYS)}")
     cspr.update(extra)
     if cspr["init_from"] is not None and not isinstance(cspr["init_from"], str):
-        raise ConfigError(f"cspr.init_from must be an agent folder path; got {cspr['init_from']!r}")
+        raise ConfigError(f"cspr.init_from must be an agent folder path; got {short_repr(cspr['init_from'])}")
     zoo = copy.deepcopy(zoo)
     for key in ("policy_kwargs", "normalize"):
         if key in zoo:
-            zoo[key] = _eval_zoo_string(key, zoo[key])
+            zoo[key] = read_zoo_string(key, zoo[key])
     n = zoo["n_timesteps"]
     if not (isinstance(n, (int, float)) and not isinstance(n, bool) and float(n).is_integer() and n >= 1):
-        raise ConfigError(f"config file {str(path)!r}: n_timesteps must be a whole number >= 1; got {n!r}")
+        raise ConfigError(f"config file {str(path)!r}: n_timesteps must be a whole number >= 1; got {short_repr(n)}")
     zoo["n_timesteps"] = int(n)
     for block, values in ((env_id, zoo), ("cspr", cspr)):
         for key, value in values.items():
@@ -175,14 +240,16 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
                 except ValueError as e:
                     raise ConfigError(f"config file {str(path)!r}, block {block!r}: {e}") from None
     if "policy_kwargs" in zoo and not isinstance(zoo["policy_kwargs"], dict):
-        raise ConfigError(f"config file {str(path)!r}: policy_kwargs must be a dict; got {zoo['policy_kwargs']!r}")
+        raise ConfigError(f"config file {str(path)!r}: policy_kwargs must be a dict; got "
+                          f"{short_repr(zoo['policy_kwargs'])}")
     norm = zoo.get("normalize", False)
     if isinstance(norm, dict):
-        bad = sorted(set(norm) - NORMALIZE_KEYS)
+        bad = sorted(map(str, set(norm) - NORMALIZE_KEYS))
         if bad:
-            raise ConfigError(f"config file {str(path)!r}: unknown normalize key(s) {bad}; allowed: "
+            raise ConfigError(f"config file {str(path)!r}: unknown normalize key(s) {short_repr(bad)}; allowed: "
                               f"{sorted(NORMALIZE_KEYS)}")
     elif not isinstance(norm, bool):
-        raise ConfigError(f"config file {str(path)!r}: normalize must be true, false or dict(...); got {norm!r}")
+        raise ConfigError(f"config file {str(path)!r}: normalize must be true, false or dict(...); got "
+                          f"{short_repr(norm)}")
     _check_env_kwargs(env_id, zoo.get("env_kwargs") or {}, f"config file {str(path)!r}", check_env)
     return {"env_id": env_id, "zoo": zoo, "cspr": cspr, "text": text}

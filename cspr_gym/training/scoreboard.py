@@ -18,6 +18,7 @@ import numpy as np
 
 from cspr_gym.control.classical import CONTROLLERS, default_gains, make_controller
 from cspr_gym.control.rollout import tracking_metrics
+from cspr_gym.core.errors import check_int
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.plant.config import CONDITION_SOURCES, CONDITIONS
 
@@ -35,8 +36,15 @@ def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> l
     """`episodes` plant seeds of the test or validation set (training never draws either)."""
     if plant_set not in ("test", "validation"):
         raise ValueError(f"plant set must be 'test' or 'validation' (training never draws either); got {plant_set!r}")
+    check_int("--episodes", episodes, low=1)
+    check_int("--seed", seed, low=0)
     lo, hi = PLANT_SEED_SETS[plant_set]
-    return [lo + (seed * episodes + i) % (hi - lo) for i in range(episodes)]
+    if (seed + 1) * episodes > hi - lo:  # --seed k takes the k-th block of `episodes` plants
+        raise ValueError(f"--seed {seed} with --episodes {episodes} asks for the {plant_set} plants "
+                         f"{seed * episodes}..{(seed + 1) * episodes - 1}, but the {plant_set} set holds {hi - lo} "
+                         f"(seeds {lo}..{hi - 1}); past that they would repeat plants already scored: need "
+                         f"(seed + 1) x episodes <= {hi - lo}")
+    return [lo + seed * episodes + i for i in range(episodes)]
 
 
 def run_episode(env, policy, plant_seed: int, noise_seed: int) -> dict:

@@ -27,6 +27,7 @@ import fcntl
 import io
 import itertools
 import json
+import math
 import os
 import pathlib
 import re
@@ -40,8 +41,9 @@ import numpy as np
 import yaml
 
 from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.errors import short_repr
 from cspr_gym.training.agent_files import MANIFEST, atomic_json
-from cspr_gym.training.config import CSPR_KEYS, PPO_KEYS, ZOO_KEYS, ConfigError, load_config
+from cspr_gym.training.config import CSPR_KEYS, PPO_KEYS, ZOO_KEYS, ConfigError, load_config, zoo_names
 from cspr_gym.values import read_value
 
 SPEC = "sweep_spec.json"
@@ -64,6 +66,10 @@ class SweepError(ValueError):
 # ---------------------------------------------------------------------------- arguments
 
 
+MAX_TRIALS = 1000  # trials of one sweep (seeds x grid points), checked before any is planned
+MAX_SEED = 2**32 - 1  # numpy's and SB3's seeds
+
+
 def parse_seeds(text: str) -> list[int]:
     """'0-4' -> [0, 1, 2, 3, 4]; '0,3,7' and '0-2,5' too. Seeds are whole numbers >= 0, each once."""
     if not isinstance(text, str) or not text.strip():
@@ -73,9 +79,16 @@ def parse_seeds(text: str) -> list[int]:
         m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
         if not m:
             raise SweepError(f"--seeds {text!r}: {part!r} is not a seed (a whole number >= 0) or a range a-b")
+        if len(m.group(1)) > 10 or len(m.group(2) or "") > 10:
+            raise SweepError(f"--seeds {short_repr(text)}: {part.strip()[:40]!r} is past the largest seed {MAX_SEED}")
         lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
         if hi < lo:
             raise SweepError(f"--seeds {text!r}: the range {part.strip()!r} is empty (its end is below its start)")
+        if hi > MAX_SEED:
+            raise SweepError(f"--seeds {short_repr(text)}: {hi} is past the largest seed {MAX_SEED}")
+        if len(seeds) + hi - lo + 1 > MAX_TRIALS:  # counted before the range is made
+            raise SweepError(f"--seeds {short_repr(text)} names {len(seeds) + hi - lo + 1:,} seeds or more; a sweep "
+                             f"takes at most {MAX_TRIALS} trials")
         seeds.extend(range(lo, hi + 1))
     if len(set(seeds)) != len(seeds):
         raise SweepError(f"--seeds {text!r} names a seed more than once")
@@ -173,7 +186,10 @@ def _zoo_string(value) -> str:
         return "[" + ", ".join(_zoo_string(v) for v in value) + "]"
     if isinstance(value, (bool, int, float, str)) or value is None:
         return repr(value)
-    raise SweepError(f"cannot write {value!r} into a config string")
+    for name, cls in zoo_names().items():  # a torch class read from the config goes back by its name
+        if value is cls:
+            return name
+    raise SweepError(f"cannot write {short_repr(value)} into a config string")
 
 
 def _apply(data: dict, path: tuple[str, ...], value, cfg: dict) -> None:
@@ -352,8 +368,12 @@ def sweep(config: str, seeds: list[int], grid_items: list[str] | None = None, ad
     cfg = load_config(config)
     grid = parse_grid(grid_items, cfg["env_id"])
     folder = pathlib.Path(out) if out else pathlib.Path("sweeps") / pathlib.Path(config).stem
-    trials = plan(config, seeds, grid, timesteps, folder)
     check_address(address)
+    n_points = math.prod(len(g[2]) for g in grid)
+    if n_points * len(seeds) > MAX_TRIALS:
+        raise SweepError(f"--grid and --seeds make {n_points:,} grid points x {len(seeds)} seeds = "
+                         f"{n_points * len(seeds):,} trials; a sweep takes at most {MAX_TRIALS}")
+    trials = plan(config, seeds, grid, timesteps, folder)
     _write_spec(folder, config, seeds, grid, timesteps)
     for t in trials:
         atomic_write(t["config"], lambda f, t=t: f.write(t["text"]))

@@ -43,8 +43,11 @@ from cspr_gym.training.agent_files import (
     atomic_json,
     load_model,
     read_manifest,
+    recover_folder,
+    replace_folder,
     save_agent,
     save_model,
+    staging_folder,
     write_manifest,
 )
 from cspr_gym.training.config import load_config
@@ -258,7 +261,10 @@ def _resume_state(run: pathlib.Path, config_path: str | None, timesteps: int | N
         raise FileNotFoundError(f"--resume {str(run)!r}: no run there (no config.yaml, no checkpoint/state.json "
                                 "to resume from)")
     cfg = load_config(run / "config.yaml", check_env=True)
-    if config_path is not None and pathlib.Path(config_path).is_file():
+    if config_path is not None:
+        if not pathlib.Path(config_path).is_file():
+            raise FileNotFoundError(f"--resume {str(run)!r} with the config {config_path!r}, which does not exist; "
+                                    f"pass the run's own ({str(run / 'config.yaml')!r}) or the same settings")
         given = load_config(config_path)
         if (given["env_id"], given["zoo"], given["cspr"]) != (cfg["env_id"], cfg["zoo"], cfg["cspr"]):
             raise ValueError(f"--resume {str(run)!r} continues with the run's own config.yaml, and {config_path!r} "
@@ -301,17 +307,21 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
     if resume is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out_dir = pathlib.Path(out) if out else pathlib.Path("runs") / f"{cfg['env_id'].split('/')[-1]}_s{seed}_{stamp}"
-        if (out_dir / "checkpoint" / "state.json").exists():
-            raise FileExistsError(f"--out {str(out_dir)!r} already holds a run; use --resume {str(out_dir)!r} "
-                                  "or another --out")
+        if out_dir.exists() and not out_dir.is_dir():
+            raise FileExistsError(f"--out {str(out_dir)!r} is a file; give a folder for the run")
+        if (out_dir / "config.yaml").exists() or is_run_folder(out_dir) or (out_dir / MANIFEST).exists():
+            raise FileExistsError(f"--out {str(out_dir)!r} already holds a run (or an agent); continue a run with "
+                                  f"--resume {str(out_dir)!r}, or give another --out")
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write(str(out_dir / "config.yaml"), lambda f: f.write(cfg["text"]))
         atomic_json({"seed": seed, "total_timesteps": total}, out_dir / RUN)
     else:
         print(f"resuming {out_dir} at step {state['num_timesteps'] if state else 0} of {total} "
               f"({wall_before:.1f} s of wall time before)", flush=True)
+        recover_folder(out_dir / "best")  # a best/ whose replacement a kill cut short
         for orphan in [*out_dir.rglob(".tmp-*"), *out_dir.rglob(".staged-*")]:  # writes a kill cut short
-            orphan.unlink(missing_ok=True)
+            if orphan.is_file():
+                orphan.unlink(missing_ok=True)
     return out_dir, cfg, state, wall_before, seed, total
 
 
@@ -407,21 +417,66 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
 # ---------------------------------------------------------------------------- shipping
 
 
-def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path) -> pathlib.Path:
+RUN_MARKERS = ("run.json", "checkpoint", "eval", "tb", PROGRESS)  # what only a training run's folder holds
+AGENT_ENTRIES = {*AGENT_FILES.values(), MANIFEST, "learning_curve.csv", "report.json", "plots"}  # an agent folder
+
+
+def is_run_folder(folder: pathlib.Path) -> bool:
+    """Whether folder is a training run's (cspr train wrote it)."""
+    return any((folder / m).exists() for m in RUN_MARKERS)
+
+
+def _check_ship_target(run: pathlib.Path, out: pathlib.Path, force: bool) -> None:
+    """Refuse an agent folder whose writing would destroy what ship did not make: the run itself,
+    a folder inside it or holding it, another run, a folder of other files; an agent folder
+    only with force."""
+    r, o = run.resolve(), out.resolve()
+    if o == r or r in o.parents:
+        raise ValueError(f"the agent folder {str(out)!r} is {'the run' if o == r else 'inside the run'} "
+                         f"{str(run)!r}; writing it would replace the run's files: give a folder outside the run")
+    if o in r.parents:
+        raise ValueError(f"the agent folder {str(out)!r} holds the run {str(run)!r}; writing it would "
+                         "delete the run: give another folder")
+    if not o.exists():
+        return
+    if not o.is_dir():
+        raise FileExistsError(f"{str(out)!r} is a file, not a folder; give a new folder for the agent")
+    entries = sorted(p.name for p in o.iterdir())
+    if not entries:
+        return
+    if is_run_folder(o):
+        raise ValueError(f"{str(out)!r} is a training run's folder; shipping into it would delete its "
+                         "checkpoints and records: give a new folder")
+    if not (o / MANIFEST).is_file():
+        raise FileExistsError(f"{str(out)!r} is a folder of other files ({', '.join(entries[:5])}"
+                              f"{', ...' if len(entries) > 5 else ''}), not an agent folder; give a new folder")
+    foreign = [e for e in entries if e not in AGENT_ENTRIES]
+    if foreign:
+        raise FileExistsError(f"the agent folder {str(out)!r} also holds {', '.join(foreign[:5])}, which "
+                              "ship did not write and would delete; move them, or give a new folder")
+    if not force:
+        raise FileExistsError(f"{str(out)!r} already holds an agent; pass --force to replace it (its "
+                              "report.json and plots go with it)")
+
+
+def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path, force: bool = False) -> pathlib.Path:
     """Copy a run's best validation model into an agent folder, with the run's training record
     (steps, active wall time to this model and in all, throughput, machine) and the learning
-    curve; built in a temporary folder and renamed into place, so it is never half-written."""
+    curve; built in a folder of its own beside it and renamed into place, so it is never
+    half-written. An agent folder already there is replaced only with force; any other folder
+    with files in it, the run itself and what holds it or lies in it are refused."""
     run, out = pathlib.Path(run_dir), pathlib.Path(agent_dir)
     best = run / "best"
-    for folder in (run, best):
-        if not (folder / MANIFEST).is_file():
-            raise FileNotFoundError(f"{str(folder)!r} has no {MANIFEST}: not a finished run with a best model")
+    if not (run / MANIFEST).is_file():
+        raise FileNotFoundError(f"{str(run)!r} has no {MANIFEST}: not a finished run with a best model")
+    _check_ship_target(run, out, force)
+    recover_folder(best)
+    if not (best / MANIFEST).is_file():
+        raise FileNotFoundError(f"{str(best)!r} has no {MANIFEST}: not a finished run with a best model")
     final = read_manifest(run)
     chosen = read_manifest(best)
     read_evaluations(run)  # a damaged record is refused before anything is written
-    tmp = out.with_name(f".tmp-{out.name}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
+    tmp = staging_folder(out)
     try:
         for name in AGENT_FILES.values():
             shutil.copyfile(best / name, tmp / name)
@@ -459,15 +514,7 @@ def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path) -> pa
             plot_learning_curve(str(tmp / "learning_curve.csv"), str(tmp / "plots" / "learning_curve.png"),
                                 f"{final['env_id']}: validation during training (chosen at step {steps_best})")
         write_manifest(tmp, info)
-        if out.exists():
-            old = out.with_name(f".old-{out.name}")
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp.rename(out)
+        replace_folder(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -28,11 +28,14 @@ GRIDS = {
 }
 
 
+MAX_TUNING_PLANTS = 1000  # each candidate runs every plant: more would take days, not a better choice
+
+
 def training_plants(n: int) -> list[int]:
     """The first n seeds of the training set: never a validation or test plant."""
-    lo, hi = PLANT_SEED_SETS["train"]
-    if int(n) != n or not 1 <= n <= hi - lo:
-        raise ValueError(f"--plants must be a whole number in [1, {hi - lo}]; got {n!r}")
+    lo, _ = PLANT_SEED_SETS["train"]
+    if isinstance(n, bool) or int(n) != n or not 1 <= n <= MAX_TUNING_PLANTS:
+        raise ValueError(f"--plants must be a whole number in [1, {MAX_TUNING_PLANTS}]; got {n!r}")
     return list(range(lo, lo + int(n)))
 
 
