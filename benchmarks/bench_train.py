@@ -7,9 +7,13 @@
 2. Env steps/s of a whole training run, side by side, each for the same number of steps:
    - dummy:       the config as committed (vec_env: dummy): n_envs in the learner's process;
    - subproc:     vec_env subproc: each env in its own process, the learner in the main one;
-   - 2 x dummy:   two runs at once (what `cspr sweep` does with two cores), summed.
+   - 2 x dummy:   two runs at once (what `cspr sweep` does with two cores), summed;
+   - batched:     vec_env batched: the envs stepped by threads over the cores, the learner in the
+                  main thread (cspr_gym.envs.vector.ThreadedVecEnv).
+3. The learner's share on the batched env at n_envs 4, 8, 16, 32 (n_steps scaled so a rollout
+   keeps the config's n_envs x n_steps samples): env, update and the rest per env step.
 
-    python benchmarks/bench_train.py [--config configs/ellipse.yaml] [--rollouts 3]
+    python benchmarks/bench_train.py [--config configs/ellipse.yaml] [--rollouts 3] [--n-envs 4,8,16,32]
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import os
 import time
 
 
-def _build(config: str, vec_env: str | None, seed: int = 0):
+def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None = None):
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
@@ -30,6 +34,8 @@ def _build(config: str, vec_env: str | None, seed: int = 0):
 
     cfg = load_config(config)
     zoo, cs = cfg["zoo"], cfg["cspr"]
+    if n_envs is not None:  # the same samples per rollout over n_envs envs
+        zoo = {**zoo, "n_steps": int(zoo["n_steps"]) * int(zoo.get("n_envs", 1)) // n_envs, "n_envs": n_envs}
     torch.set_num_threads(int(cs["torch_threads"]))
     venv = make_env(cfg["env_id"], int(zoo.get("n_envs", 1)), dict(zoo.get("env_kwargs") or {}), seed,
                     vec_env or cs["vec_env"], "train")
@@ -38,10 +44,10 @@ def _build(config: str, vec_env: str | None, seed: int = 0):
     return model, venv
 
 
-def split(config: str, rollouts: int) -> dict:
+def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None = None) -> dict:
     """Seconds in env stepping, in PPO updates and in the rest, over `rollouts` rollouts after one
     untimed warm-up rollout."""
-    model, venv = _build(config, "dummy")
+    model, venv = _build(config, vec_env, n_envs=n_envs)
     inner = venv.venv
     timers = {"env": 0.0, "update": 0.0}
     step_wait = inner.step_wait
@@ -90,6 +96,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", default="configs/ellipse.yaml")
     ap.add_argument("--rollouts", type=int, default=3)
+    ap.add_argument("--n-envs", default="4,8,16,32", help="n_envs of the learner's-share table")
     args = ap.parse_args()
     print(f"{args.config}; {os.cpu_count()} cores")
     s = split(args.config, args.rollouts)
@@ -116,6 +123,20 @@ def main():
     n = s["steps"]
     print(f"   per env step: {1e6 * s['env_s'] / n:.0f} us in the env, {1e6 * s['update_s'] / n:.0f} us in the "
           f"update, {1e6 * s['rest_s'] / n:.0f} us in the rest")
+    batched = _rate(args.config, "batched", steps, 0)
+    dummy2 = _rate(args.config, "dummy", steps, 0)
+    print(f"   batched {batched:.0f} env steps/s ({batched / dummy:.2f}x the dummy run above; a dummy run again "
+          f"just after: {dummy2:.0f}, so {batched / dummy2:.2f}x)")
+    print("3. the learner's share on the batched env, per env step (us):")
+    print(f"   {'n_envs':>6} {'n_steps':>7} {'steps/s':>8} {'env':>6} {'update':>7} {'rest':>6}")
+    for n_envs in (int(x) for x in args.n_envs.split(",")):
+        t = split(args.config, args.rollouts, "batched", n_envs)
+        k = t["steps"]
+        model, venv = _build(args.config, "batched", n_envs=n_envs)
+        n_steps = model.n_steps
+        venv.close()
+        print(f"   {n_envs:>6} {n_steps:>7} {k / t['wall_s']:>8.0f} {1e6 * t['env_s'] / k:>6.0f} "
+              f"{1e6 * t['update_s'] / k:>7.0f} {1e6 * t['rest_s'] / k:>6.0f}")
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ ENV_IDS = {
 }
 GENERAL_ENV_ID = "cspr_gym/Tracking-v0"
 ENTRY_POINT = "cspr_gym.envs.tracking:CsprTrackingEnv"
+VECTOR_ENTRY_POINT = "cspr_gym.envs.vector:CsprVectorEnv"
 
 
 def env_id(name: str) -> str:
@@ -40,9 +41,10 @@ def register_envs() -> None:
 
     for env_id, trajectory in ENV_IDS.items():
         if env_id not in registry:
-            register(id=env_id, entry_point=ENTRY_POINT, kwargs={"trajectory": trajectory}, max_episode_steps=None)
+            register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
+                     kwargs={"trajectory": trajectory}, max_episode_steps=None)
     if GENERAL_ENV_ID not in registry:
-        register(id=GENERAL_ENV_ID, entry_point=ENTRY_POINT)
+        register(id=GENERAL_ENV_ID, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT)
 
 
 class _RegisterAfterGymnasium(importlib.abc.MetaPathFinder):

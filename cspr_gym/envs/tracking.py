@@ -34,6 +34,7 @@ from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.orientation import relative_rotation_vector
 from cspr_gym.core.trajectories import FAMILIES, MAX_PERIODS, TransitionFromRest, make_trajectory
 from cspr_gym.plant.config import PlantConfig, randomize
+from cspr_gym.plant.mjcf import TIMESTEP
 from cspr_gym.plant.plant import CablePlant, command_floor
 
 MAX_TABLE_ROWS = 2_000_000  # drive steps of an episode's reference table
@@ -183,7 +184,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         [2e6, 2e6+1000), or a list; `reset(options={"plant_seed": s})` picks one
       control_rate_hz [50]: policy rate (env `dt` = 0.02 s)
       drive_rate_hz [500]: the drives' PD rate (a whole multiple of `control_rate_hz` and a whole
-        fraction of the 2 kHz physics)
+        fraction of the physics rate 1 / `physics_dt`)
+      physics_dt [0.0005]: MuJoCo's timestep [s], at most 0.01 (the study in models/cspr/README.md)
       transition_periods, periods [4, 3]: episode = blend from rest + periods (860 steps)
       action_scale_mm [10]: cable-length correction per unit action, ramped linearly from the
         previous one over the env step
@@ -215,7 +217,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
     def __init__(self, trajectory: str = "ellipse", trajectory_params: dict | None = None,
                  fidelity: str = "realistic", elasticity: bool = True, pulleys: bool = True,
                  spools: bool = True, randomize: bool = True, plant_seeds="train",
-                 control_rate_hz: float = 50.0, drive_rate_hz: float = 500.0,
+                 control_rate_hz: float = 50.0, drive_rate_hz: float = 500.0, physics_dt: float = TIMESTEP,
                  transition_periods: int = 4, periods: int = 3, action_scale_mm: float = 10.0,
                  kp: float = DRIVE_KP, kd: float = DRIVE_KD, w_position: float = 1.0, w_orientation: float = 0.5,
                  w_action_rate: float = 0.05, w_slack: float = 1.0, position_scale_mm: float = 5.0,
@@ -252,7 +254,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                              f"({'fidelity ideal' if fidelity == 'ideal' else 'randomize False'}): leave plant_seeds "
                              "out")
         self.plant_seeds = plant_seeds
-        self.plant = CablePlant(self.reference.robot, self.base_config, control_dt=drive_dt)
+        self.plant = CablePlant(self.reference.robot, self.base_config, control_dt=drive_dt, physics_dt=physics_dt)
         self.model = self.plant.model
         self.data = self.plant.data
         self._warning_counts = self.data.warning.number  # a live view of MuJoCo's counters

@@ -19,6 +19,7 @@ from dataclasses import dataclass, fields
 import mujoco
 import numpy as np
 
+from cspr_gym.core.errors import check_range
 from cspr_gym.core.orientation import quaternion_to_matrix
 from cspr_gym.core.robot import Robot
 from cspr_gym.plant import drive_loop
@@ -55,18 +56,20 @@ class CablePlant:
     """MuJoCo model of the CSPR at one fidelity, stepped at the control rate."""
 
     def __init__(self, robot: Robot | None = None, config: PlantConfig | None = None,
-                 control_dt: float = 0.002, model_path: str | None = None):
+                 control_dt: float = 0.002, model_path: str | None = None, physics_dt: float | None = None):
         self.robot = robot or Robot.prototype()
         self.config = config or PlantConfig()
         if not (isinstance(control_dt, (int, float)) and math.isfinite(control_dt) and control_dt > 0):
             raise ValueError(f"control_dt must be a positive number of seconds; got {control_dt!r}")
         self.ideal = self.config.fidelity == "ideal"
         self.model = self._load(model_path)
+        if physics_dt is not None:  # MuJoCo's timestep in place of the model's (models/cspr/README.md's study)
+            self.model.opt.timestep = check_range("physics_dt", physics_dt, low=0.0, high=0.01, low_open=True)
         self.data = mujoco.MjData(self.model)
         n_sub = control_dt / self.model.opt.timestep
         if abs(n_sub - round(n_sub)) > 1e-6 or round(n_sub) < 1:
-            raise ValueError(f"control_dt must be a whole multiple of the physics timestep "
-                             f"{self.model.opt.timestep:g} s; got {control_dt:g} s")
+            raise ValueError(f"the drive period {control_dt:g} s must be a whole multiple of the physics timestep "
+                             f"(physics_dt) {self.model.opt.timestep:g} s")
         self.n_substeps = int(round(n_sub))
         self.control_dt = float(control_dt)
         m = self.model

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+import shutil
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -105,10 +106,14 @@ class Validation(BaseCallback):
         if mean > self.best:  # best/ first, whole: a kill before the record's row re-scores it on resume
             self.best = mean
             best, staged = self.out / "best", staging_folder(self.out / "best")
-            save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), staged,
-                       self.cfg["text"], {"num_timesteps": int(self.num_timesteps), "validation_mean_reward": mean,
-                                          "validation_ratio_rms_position": row["ratio_rms_position"],
-                                          "wall_time_to_this_model_s": row["wall_time_s"]})
+            try:
+                save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), staged,
+                           self.cfg["text"], {"num_timesteps": int(self.num_timesteps), "validation_mean_reward": mean,
+                                              "validation_ratio_rms_position": row["ratio_rms_position"],
+                                              "wall_time_to_this_model_s": row["wall_time_s"]})
+            except BaseException:
+                shutil.rmtree(staged, ignore_errors=True)
+                raise
             replace_folder(staged, best)
         for k, v in row.items():
             self.record.setdefault(k, []).append(v)

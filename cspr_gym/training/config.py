@@ -9,7 +9,7 @@
       n_steps: 1024                 # ... any other PPO constructor argument
       env_kwargs: {periods: 3}
     cspr:                           # ignored by RL Zoo
-      vec_env: dummy                # or subproc
+      vec_env: dummy                # or subproc, or batched (the envs stepped by threads over the cores)
       seed: 0
       eval_freq: 20000              # env steps between validation evaluations
       eval_episodes: 4
@@ -68,7 +68,7 @@ RULES = {
     "sde_sample_freq": lambda k, v: check_int(k, v, low=-1),
     "target_kl": _optional(_positive()),
     "stats_window_size": lambda k, v: check_int(k, v, low=1),
-    "vec_env": lambda k, v: check_choice(k, v, ("dummy", "subproc")),
+    "vec_env": lambda k, v: check_choice(k, v, ("dummy", "subproc", "batched")),
     "seed": lambda k, v: check_int(k, v, low=0),
     "eval_freq": lambda k, v: check_int(k, v, low=1),
     "eval_episodes": lambda k, v: check_int(k, v, low=1),

@@ -70,8 +70,10 @@ def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from cspr_gym.envs.vector import ThreadedVecEnv
+
     kwargs = {**env_kwargs, "plant_seeds": plant_seeds}
-    cls = SubprocVecEnv if vec_env == "subproc" else DummyVecEnv
+    cls = {"subproc": SubprocVecEnv, "batched": ThreadedVecEnv}.get(vec_env, DummyVecEnv)
     # "cspr_gym:<id>" imports cspr_gym (registering the ids) in every worker process
     return make_vec_env(f"cspr_gym:{env_id}", n_envs=n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=cls)
 

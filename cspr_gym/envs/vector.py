@@ -1,0 +1,178 @@
+"""The batched env: N copies of the tracking env stepped together, spread over the machine's
+cores by threads.
+
+Each copy's step is a short stretch of Python (the drive set-points, the observation, the
+reward) around the compiled drive loop, which runs MuJoCo's mj_step with the GIL released
+(`cspr_gym.plant.drive_loop`, numba `nogil`). So threads overlap one copy's physics with
+another's Python, and on two cores the physics of two copies runs at once. Each thread steps a
+fixed set of copies in order, and every copy is the single env itself, so the batched env
+equals N single envs bit for bit (tests/test_vector.py): same keywords, spaces, reward terms,
+info, termination, seeding (`reset(seed=s)` seeds copy i with s + i) and autoreset
+(Gymnasium's NEXT_STEP: the step after a copy's episode ends resets it, with reward 0).
+
+    gym.make_vec("cspr_gym/Combined-v0", num_envs=8, vectorization_mode="vector_entry_point",
+                 base_controller="task_pi")
+
+`ThreadedVecEnv` is the same stepping for Stable-Baselines3 (`vec_env: batched` in a config):
+SB3's DummyVecEnv with its envs stepped by the same threads.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.vector.utils import concatenate
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from cspr_gym.core.errors import check_int, short_repr
+from cspr_gym.envs.tracking import CsprTrackingEnv
+
+MAX_ENVS = 1024  # copies of one batched env (each holds its own MuJoCo model and tables)
+
+
+def default_threads(num_envs: int) -> int:
+    """One thread per core this process may use, at most one per copy."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(num_envs, cores))
+
+
+class _Stepper:
+    """Runs fn(i) for every copy i, thread k taking copies k, k + T, k + 2T, ... in order: a
+    fixed split, so a copy is always stepped by the same code in the same order."""
+
+    def __init__(self, num_envs: int, n_threads: int):
+        self.groups = [list(range(k, num_envs, n_threads)) for k in range(n_threads)]
+        self.pool = ThreadPoolExecutor(n_threads, thread_name_prefix="cspr-vector") if n_threads > 1 else None
+
+    def run(self, fn) -> None:
+        if self.pool is None:
+            for i in self.groups[0]:
+                fn(i)
+            return
+        futures = [self.pool.submit(lambda g=g: [fn(i) for i in g]) for g in self.groups]
+        for f in futures:
+            f.result()  # re-raises a copy's exception (a bad action, say) here
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True)
+            self.pool = None
+
+
+class CsprVectorEnv(SyncVectorEnv):
+    """N tracking envs stepped by threads over the cores; otherwise Gymnasium's SyncVectorEnv
+    (its reset, autoreset and info merging), so it can replace `vectorization_mode="sync"`.
+
+    num_envs: copies (1 to 1024); n_threads: threads (default: one per core, at most num_envs);
+    autoreset_mode: Gymnasium's (NEXT_STEP by default, as SyncVectorEnv); every other keyword
+    is the single env's, given to each copy. `reset(options={"plant_seed": [s_0, ..., s_N-1]})`
+    gives each copy its plant (an int gives all copies the same one)."""
+
+    def __init__(self, num_envs: int = 1, n_threads: int | None = None,
+                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP, **env_kwargs):
+        check_int("num_envs", num_envs, low=1, high=MAX_ENVS)
+        if n_threads is not None:
+            check_int("n_threads", n_threads, low=1, high=num_envs)
+        super().__init__([lambda: CsprTrackingEnv(**env_kwargs) for _ in range(num_envs)], copy=True,
+                         autoreset_mode=autoreset_mode)
+        self._stepper = _Stepper(num_envs, n_threads or default_threads(num_envs))
+        self._results: list = [None] * num_envs
+
+    def _check_actions(self, actions) -> np.ndarray:
+        arr = np.asarray(actions)
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(f"actions must be real numbers (float or int); got {short_repr(actions)} of dtype "
+                             f"{arr.dtype}")
+        if arr.shape != (self.num_envs, 6):
+            raise ValueError(f"actions must have shape (num_envs, 6) = ({self.num_envs}, 6); got {arr.shape}")
+        return arr
+
+    def reset(self, *, seed=None, options=None):
+        """As SyncVectorEnv.reset; options["plant_seed"] may also be a list, one seed per copy."""
+        seeds = options.get("plant_seed") if isinstance(options, dict) else None
+        if not isinstance(seeds, (list, tuple, np.ndarray)):
+            return super().reset(seed=seed, options=options)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"options['plant_seed'] must be one seed or a list of num_envs = {self.num_envs} "
+                             f"seeds; got {len(seeds)}: {short_repr(seeds)}")
+        if seed is None or isinstance(seed, int):
+            seed = [None if seed is None else seed + i for i in range(self.num_envs)]
+        if len(seed) != self.num_envs:
+            raise ValueError(f"seed must be one seed or a list of num_envs = {self.num_envs}; got {short_repr(seed)}")
+        rest = {k: v for k, v in options.items() if k not in ("plant_seed", "reset_mask")}
+        mask = options.get("reset_mask")
+        mask = np.ones(self.num_envs, np.bool_) if mask is None else np.asarray(mask, np.bool_)
+        infos = {}
+        for i in np.flatnonzero(mask):
+            self._env_obs[i], info = self.envs[i].reset(seed=seed[i], options={**rest, "plant_seed": seeds[i]})
+            infos = self._add_info(infos, info, i)
+        self._terminations[mask] = self._truncations[mask] = self._autoreset_envs[mask] = False
+        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
+        return self._observations.copy(), infos
+
+    def step(self, actions):
+        """Every copy's step at once (NEXT_STEP: a copy whose episode ended is reset instead)."""
+        actions = self._check_actions(actions)
+        next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        results = self._results
+
+        def one(i):
+            if next_step and self._autoreset_envs[i]:
+                obs, info = self.envs[i].reset()
+                results[i] = (obs, 0.0, False, False, info, None)
+                return
+            if self.autoreset_mode == AutoresetMode.DISABLED:
+                assert not self._autoreset_envs[i], f"{self._autoreset_envs=}"
+            obs, reward, terminated, truncated, info = self.envs[i].step(actions[i])
+            final = None
+            if same_step and (terminated or truncated):
+                final = {"final_obs": obs, "final_info": info}
+                obs, info = self.envs[i].reset()
+            results[i] = (obs, reward, terminated, truncated, info, final)
+
+        self._stepper.run(one)
+        infos = {}
+        for i, (obs, reward, terminated, truncated, info, final) in enumerate(results):
+            self._env_obs[i] = obs
+            self._rewards[i], self._terminations[i], self._truncations[i] = reward, terminated, truncated
+            if final is not None:
+                infos = self._add_info(infos, final, i)
+            infos = self._add_info(infos, info, i)
+        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
+        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
+        return (self._observations.copy(), np.copy(self._rewards), np.copy(self._terminations),
+                np.copy(self._truncations), infos)
+
+    def close_extras(self, **kwargs):
+        self._stepper.close()
+        super().close_extras(**kwargs)
+
+
+class ThreadedVecEnv(DummyVecEnv):
+    """SB3's DummyVecEnv with its envs stepped by threads over the cores (`vec_env: batched`):
+    each env's step, and its reset when its episode ends, exactly as DummyVecEnv does them."""
+
+    def __init__(self, env_fns, n_threads: int | None = None):
+        super().__init__(env_fns)
+        self._stepper = _Stepper(self.num_envs, n_threads or default_threads(self.num_envs))
+
+    def step_wait(self):
+        def one(i):
+            obs, self.buf_rews[i], terminated, truncated, self.buf_infos[i] = self.envs[i].step(self.actions[i])
+            self.buf_dones[i] = terminated or truncated
+            self.buf_infos[i]["TimeLimit.truncated"] = truncated and not terminated
+            if self.buf_dones[i]:
+                self.buf_infos[i]["terminal_observation"] = obs
+                obs, self.reset_infos[i] = self.envs[i].reset()
+            self._save_obs(i, obs)
+
+        self._stepper.run(one)
+        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), self.buf_infos.copy()
+
+    def close(self):
+        self._stepper.close()
+        super().close()

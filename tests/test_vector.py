@@ -1,0 +1,174 @@
+"""The batched env equals N single envs bit for bit (Gymnasium's SyncVectorEnv of the same
+keywords), terminations mid-batch and autoreset included; SB3's threaded VecEnv equals its
+DummyVecEnv; bad inputs are refused by name."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cspr_gym  # noqa: F401
+from cspr_gym.envs.vector import CsprVectorEnv, ThreadedVecEnv
+
+SHORT = {"transition_periods": 3, "periods": 1}  # 491 steps: the shortest feasible episode
+
+
+def _assert_infos_equal(a: dict, b: dict, where: str) -> None:
+    assert set(a) == set(b), (where, set(a) ^ set(b))
+    for key in a:
+        x, y = a[key], b[key]
+        if isinstance(x, dict):
+            _assert_infos_equal(x, y, f"{where}.{key}")
+        elif np.asarray(x).dtype == object:
+            assert len(x) == len(y), (where, key)
+            for u, v in zip(x, y):
+                assert (u is None and v is None) or np.array_equal(np.asarray(u), np.asarray(v)), (where, key, u, v)
+        else:
+            assert np.array_equal(np.asarray(x), np.asarray(y)), (where, key, x, y)
+
+
+def _run_pair(env_id: str, kwargs: dict, n: int, steps: int, action_scale: float, seed: int = 3,
+              reset_options=None) -> int:
+    """Both vectorisations side by side, the same actions; returns how many copies ended."""
+    batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", **kwargs)
+    assert isinstance(batched.unwrapped, CsprVectorEnv)
+    assert batched.single_observation_space == sync.single_observation_space
+    assert batched.single_action_space == sync.single_action_space
+    ob, ib = batched.reset(seed=seed, options=reset_options)
+    os_, is_ = sync.reset(seed=seed, options=reset_options)
+    assert np.array_equal(ob, os_)
+    _assert_infos_equal(ib, is_, "reset")
+    rng = np.random.default_rng(seed)
+    ended = 0
+    for k in range(steps):
+        a = rng.uniform(-action_scale, action_scale, (n, 6)).astype(np.float32)
+        rb = batched.step(a)
+        rs = sync.step(a)
+        for name, x, y in zip(("obs", "reward", "terminated", "truncated"), rb[:4], rs[:4]):
+            assert x.dtype == y.dtype and np.array_equal(x, y), (k, name)
+        _assert_infos_equal(rb[4], rs[4], f"step {k}")
+        ended += int(np.sum(rb[2] | rb[3]))
+    batched.close()
+    sync.close()
+    return ended
+
+
+@pytest.mark.parametrize("env_id, kwargs", [
+    ("cspr_gym/Ellipse-v0", {}),
+    ("cspr_gym/Combined-v0", {"base_controller": "task_pi"}),
+    ("cspr_gym/Ellipse-v0", {"base_controller": "repetitive", "fidelity": "ideal", "randomize": False}),
+])
+def test_batched_env_equals_sync_vector_env_bit_for_bit_through_truncation_and_autoreset(env_id, kwargs):
+    steps = gym.make(env_id, **SHORT).unwrapped.n_steps
+    ended = _run_pair(env_id, {**SHORT, **kwargs}, n=3, steps=steps + 20, action_scale=0.3)
+    assert ended >= 3  # every copy ended and was reset
+
+
+def test_terminations_mid_batch_are_equal_and_autoreset_as_gymnasium_does():
+    """A tight divergence limit and large actions end copies at different steps."""
+    kwargs = {**SHORT, "divergence_mm": 4.0}
+    assert _run_pair("cspr_gym/Ellipse-v0", kwargs, n=4, steps=200, action_scale=1.0) >= 4
+
+
+def test_per_copy_plant_seeds_in_reset_options():
+    seeds = [1_000_003, 1_000_001]
+    venv = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=2, vectorization_mode="vector_entry_point", **SHORT)
+    _, info = venv.reset(seed=0, options={"plant_seed": seeds})
+    assert list(info["plant_seed"]) == seeds
+    single = gym.make("cspr_gym/Ellipse-v0", **SHORT).unwrapped
+    for i, s in enumerate(seeds):
+        obs, _ = single.reset(seed=i, options={"plant_seed": s})
+        assert np.array_equal(venv.unwrapped._env_obs[i], obs)
+    venv.close()
+
+
+def test_sb3_threaded_vec_env_equals_dummy_vec_env():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    kwargs = {**SHORT, "divergence_mm": 6.0}
+    envs = [make_vec_env("cspr_gym:cspr_gym/Ellipse-v0", n_envs=3, seed=5, env_kwargs=kwargs, vec_env_cls=cls)
+            for cls in (ThreadedVecEnv, DummyVecEnv)]
+    assert isinstance(envs[0], ThreadedVecEnv)
+    obs = [e.reset() for e in envs]
+    assert np.array_equal(*obs)
+    rng = np.random.default_rng(0)
+    dones = 0
+    for _ in range(300):
+        a = rng.uniform(-1, 1, (3, 6)).astype(np.float32)
+        (o1, r1, d1, i1), (o2, r2, d2, i2) = (e.step(a) for e in envs)
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+        for x, y in zip(i1, i2):
+            assert set(x) == set(y)
+            for key in x:
+                if key == "episode":  # Monitor's record: its wall-clock "t" differs, its return and length not
+                    assert (x[key]["r"], x[key]["l"]) == (y[key]["r"], y[key]["l"])
+                else:
+                    assert np.array_equal(np.asarray(x[key]), np.asarray(y[key])), key
+        dones += int(d1.sum())
+    assert dones >= 3
+    for e in envs:
+        e.close()
+
+
+def test_cspr_train_with_vec_env_batched(tmp_path):
+    import json
+
+    from conftest import TINY
+
+    from cspr_gym.training.train import train
+
+    cfg = tmp_path / "batched.yaml"
+    cfg.write_text(TINY.replace("n_envs: 1", "n_envs: 2").replace("cspr:\n", "cspr:\n  vec_env: batched\n"))
+    run = train(str(cfg), timesteps=512, out=str(tmp_path / "run"), progress_bar=False)
+    meta = json.loads((run / "agent.json").read_text())
+    assert meta["vec_env"] == "batched" and meta["n_envs"] == 2 and meta["num_timesteps"] == 512
+    assert (run / "best" / "agent.json").is_file()
+
+
+@pytest.fixture(scope="module")
+def venv():
+    v = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=2, vectorization_mode="vector_entry_point", **SHORT)
+    v.reset(seed=0)
+    yield v
+    v.close()
+
+
+@pytest.mark.parametrize("actions, name, value", [
+    (np.zeros((2, 5)), "actions", "(2, 5)"),
+    (np.zeros(6), "actions", "(6,)"),
+    (np.zeros((3, 6)), "actions", "(3, 6)"),
+    (np.array([["a"] * 6] * 2), "actions", "dtype <U1"),
+    (np.array([[0, 0, 0, 0, 0, 0], [0, 0, 2.0, 0, 0, 0]]), "action", "[0.0, 0.0, 2.0, 0.0, 0.0, 0.0]"),
+    (np.array([[0, 0, 0, 0, 0, np.nan], [0] * 6]), "action", "finite"),
+])
+def test_bad_actions_are_refused_by_name(venv, actions, name, value):
+    with pytest.raises(ValueError) as e:
+        venv.step(actions)
+    assert name in str(e.value) and value in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("call, name, value", [
+    (lambda v: v.reset(seed=0, options={"plant_seed": [1, 2, 3]}), "plant_seed", "got 3"),
+    (lambda v: v.reset(seed=0, options={"plant_seed": [1, -2]}), "plant_seed", "-2"),
+    (lambda v: v.reset(seed=0, options={"plant_seed": [1, 2.5]}), "plant_seed", "2.5"),
+    (lambda v: v.reset(seed=[1, 2, 3]), "seed", "num_envs"),
+])
+def test_bad_reset_options_are_refused_by_name(venv, call, name, value):
+    with pytest.raises(ValueError) as e:
+        call(venv)
+    assert name in str(e.value) and value in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("kwargs, name, value", [
+    ({"num_envs": 0}, "num_envs", "0"),
+    ({"num_envs": 2.0}, "num_envs", "2.0"),
+    ({"num_envs": 10**6}, "num_envs", "1000000"),
+    ({"num_envs": 2, "n_threads": 3}, "n_threads", "3"),
+    ({"num_envs": 2, "periods": 0}, "periods", "0"),
+    ({"num_envs": 2, "physics_dt": 0.0007}, "physics_dt", "0.0007"),
+])
+def test_bad_batched_env_keywords_are_refused_by_name(kwargs, name, value):
+    with pytest.raises(ValueError) as e:
+        CsprVectorEnv(**kwargs)
+    assert name in str(e.value) and value in str(e.value), str(e.value)
