@@ -295,6 +295,9 @@ CLI = [
     (["trajectory", "ellipse", "--transition-periods", "100000"], "transition periods", "100000"),
     (["ship", "{tmp}", "{tmp}"], "{tmp}", "agent.json"),
     (["sweep", "configs/ellipse.yaml", "--seeds", "0-5000"], "--seeds", "at most 1000"),
+    (["render", "--video", "/proc/nope/x.gif"], "--video", "/proc/nope/x.gif"),
+    (["train", "configs/ellipse.yaml", "--timesteps", "100000000000"], "--timesteps", "100000000000"),
+    (["train", "configs/ellipse.yaml", "--seed", "4294967296"], "--seed", "4294967296"),
     (["tune", "task_pi", "ellipse", "--max-slack-ratio", "-1"], "--max-slack-ratio", "-1"),
     (["baseline", "ellipse", "--periods", "0"], "periods", "0"),
 ]

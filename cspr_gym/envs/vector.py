@@ -45,16 +45,20 @@ class _Stepper:
 
     def __init__(self, num_envs: int, n_threads: int):
         self.groups = [list(range(k, num_envs, n_threads)) for k in range(n_threads)]
-        self.pool = ThreadPoolExecutor(n_threads, thread_name_prefix="cspr-vector") if n_threads > 1 else None
+        self.pool = ThreadPoolExecutor(n_threads - 1, thread_name_prefix="cspr-vector") if n_threads > 1 else None
 
     def run(self, fn) -> None:
         if self.pool is None:
             for i in self.groups[0]:
                 fn(i)
             return
-        futures = [self.pool.submit(lambda g=g: [fn(i) for i in g]) for g in self.groups]
-        for f in futures:
-            f.result()  # re-raises a copy's exception (a bad action, say) here
+        futures = [self.pool.submit(lambda g=g: [fn(i) for i in g]) for g in self.groups[1:]]
+        try:
+            for i in self.groups[0]:  # the calling thread steps the first group: one wake-up fewer
+                fn(i)
+        finally:
+            for f in futures:
+                f.result()  # re-raises a copy's exception (a bad action, say) here
 
     def close(self) -> None:
         if self.pool is not None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import ast
 import copy
+import math
 import pathlib
 
 import yaml
@@ -69,7 +70,7 @@ RULES = {
     "target_kl": _optional(_positive()),
     "stats_window_size": lambda k, v: check_int(k, v, low=1),
     "vec_env": lambda k, v: check_choice(k, v, ("dummy", "subproc", "batched")),
-    "seed": lambda k, v: check_int(k, v, low=0),
+    "seed": lambda k, v: check_int(k, v, low=0, high=2**32 - 1),
     "eval_freq": lambda k, v: check_int(k, v, low=1),
     "eval_episodes": lambda k, v: check_int(k, v, low=1),
     "checkpoint_freq": lambda k, v: check_int(k, v, low=1),
@@ -229,8 +230,10 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
         if key in zoo:
             zoo[key] = read_zoo_string(key, zoo[key])
     n = zoo["n_timesteps"]
-    if not (isinstance(n, (int, float)) and not isinstance(n, bool) and float(n).is_integer() and n >= 1):
-        raise ConfigError(f"config file {str(path)!r}: n_timesteps must be a whole number >= 1; got {short_repr(n)}")
+    if not (isinstance(n, (int, float)) and not isinstance(n, bool) and math.isfinite(n) and float(n).is_integer()
+            and 1 <= n <= 10**10):
+        raise ConfigError(f"config file {str(path)!r}: n_timesteps must be a whole number in [1, 1e10]; got "
+                          f"{short_repr(n)}")
     zoo["n_timesteps"] = int(n)
     for block, values in ((env_id, zoo), ("cspr", cspr)):
         for key, value in values.items():

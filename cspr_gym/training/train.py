@@ -55,6 +55,7 @@ from cspr_gym.training.config import load_config
 PROGRESS = "progress.json"
 RUN = "run.json"  # what the command line gave the first segment (its seed), which config.yaml does not hold
 EVALUATIONS = ("eval", "evaluations.npz")
+MAX_TIMESTEPS = 10**10  # env steps of one run (about two months of this machine)
 VALIDATION_NOISE_SEED = 10_000  # the validation episodes' seed offset: the same plants at every evaluation
 
 
@@ -286,9 +287,9 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
     """The run's folder, config, checkpoint state, earlier wall time, seed and step total: a new
     run's folder made (config.yaml, run.json), or a resumed run's read and checked."""
     if seed is not None:
-        check_int("--seed", seed, low=0)
+        check_int("--seed", seed, low=0, high=2**32 - 1)
     if timesteps is not None:
-        check_int("--timesteps", timesteps, low=1)
+        check_int("--timesteps", timesteps, low=1, high=MAX_TIMESTEPS)
     if resume is not None:
         out_dir = pathlib.Path(resume)
         cfg, state, wall_before = _resume_state(out_dir, config_path, timesteps)

@@ -5,6 +5,7 @@ same noise."""
 
 from __future__ import annotations
 
+import os
 import pathlib
 
 import gymnasium as gym
@@ -29,6 +30,18 @@ def _frames(env_id: str, env_kwargs: dict, policy, plant_seed: int | None, n_fra
     return frames
 
 
+def _check_writable(path: pathlib.Path) -> None:
+    """Refuse a video path that cannot be written, naming it."""
+    if path.is_dir():
+        raise IsADirectoryError(f"--video {str(path)!r} is a folder; give a file name")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PermissionError(f"--video {str(path)!r}: cannot make its folder ({e.strerror or e})") from None
+    if not os.access(path.parent, os.W_OK):
+        raise PermissionError(f"--video {str(path)!r}: its folder is not writable")
+
+
 def render_video(target: str, out: str, plant_seed: int | None = None, width: int = 400, height: int = 360,
                  camera: str = "oblique", seconds: float | None = None, every: int = 1) -> int:
     """Write the video (.mp4, or .gif); returns the frames written. target: an env id or
@@ -41,6 +54,7 @@ def render_video(target: str, out: str, plant_seed: int | None = None, width: in
     if not str(out).endswith((".mp4", ".gif")):
         raise ValueError(f"--video must name an .mp4 or .gif file; got {out!r}")
     check_int("--every", every, low=1)
+    _check_writable(pathlib.Path(out))  # before the minutes of rendering, not after
     if plant_seed is not None:
         check_int("--plant-seed", plant_seed, low=0)
     limit = 10**9 if seconds is None else int(round(check_range("--seconds", seconds, low=0.0, low_open=True) * 50))
