@@ -113,7 +113,7 @@ def test_robot_parameters_through_make_trajectory():
 
 
 def test_bad_transition_and_time():
-    with pytest.raises(ValueError, match="transition periods must be a whole number >= 0; got 1.5"):
+    with pytest.raises(ValueError, match=r"transition periods must be a whole number in \[0, 1000\]; got 1.5"):
         TransitionFromRest(Ellipse(), n_periods=1.5)
     with pytest.raises(ValueError, match="t must be finite"):
         Ellipse().sample([0.0, float("nan")])

@@ -152,6 +152,7 @@ class CsprVectorEnv(SyncVectorEnv):
                 np.copy(self._truncations), infos)
 
     def close_extras(self, **kwargs):
+        """Close the copies and end the threads."""
         self._stepper.close()
         super().close_extras(**kwargs)
 
@@ -165,6 +166,7 @@ class ThreadedVecEnv(DummyVecEnv):
         self._stepper = _Stepper(self.num_envs, n_threads or default_threads(self.num_envs))
 
     def step_wait(self):
+        """Every env's step (and its reset at an episode's end), by the threads."""
         def one(i):
             obs, self.buf_rews[i], terminated, truncated, self.buf_infos[i] = self.envs[i].step(self.actions[i])
             self.buf_dones[i] = terminated or truncated
@@ -178,5 +180,6 @@ class ThreadedVecEnv(DummyVecEnv):
         return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), self.buf_infos.copy()
 
     def close(self):
+        """Close the envs and end the threads."""
         self._stepper.close()
         super().close()

@@ -68,8 +68,8 @@ class CablePlant:
         self.data = mujoco.MjData(self.model)
         n_sub = control_dt / self.model.opt.timestep
         if abs(n_sub - round(n_sub)) > 1e-6 or round(n_sub) < 1:
-            raise ValueError(f"the drive period {control_dt:g} s must be a whole multiple of the physics timestep "
-                             f"(physics_dt) {self.model.opt.timestep:g} s")
+            raise ValueError(f"control_dt must be a whole multiple of the physics timestep "
+                             f"{self.model.opt.timestep:g} s (physics_dt); got {control_dt:g} s")
         self.n_substeps = int(round(n_sub))
         self.control_dt = float(control_dt)
         m = self.model
