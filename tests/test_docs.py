@@ -1,4 +1,5 @@
-"""The README says what the code does: its env keyword table is the env's docstring and signature."""
+"""The docs say what the code does: the env keyword table of docs/environment.md is the env's
+docstring and signature; the README's and the pages' examples run."""
 
 import inspect
 import pathlib
@@ -10,6 +11,8 @@ from cspr_gym.envs.tracking import CsprTrackingEnv
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+ENVIRONMENT = (ROOT / "docs" / "environment.md").read_text()
+DEPLOYMENT = (ROOT / "docs" / "deployment.md").read_text()
 
 
 def _value(text: str):
@@ -34,7 +37,7 @@ def test_the_docstrings_keyword_list_is_the_env_signature():
 
 
 def test_readme_keyword_table_is_made_from_the_docstring():
-    assert readme_block(README) == markdown_table()
+    assert readme_block(ENVIRONMENT) == markdown_table()
 
 
 def test_the_table_is_written_between_the_markers(tmp_path):
@@ -68,7 +71,7 @@ def test_readme_onnx_example_runs(tmp_path, monkeypatch):
     from cspr_gym.cli import main
 
     assert main(["export-policy", "agents/ellipse", "--out", str(tmp_path / "policy.onnx")]) == 0
-    code = README.split("A controller needs numpy and\nonnxruntime alone:\n\n```python\n", 1)[1].split("```", 1)[0]
+    code = DEPLOYMENT.split("A controller needs numpy and\nonnxruntime alone:\n\n```python\n", 1)[1].split("```", 1)[0]
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README example", "exec"), {})
 
@@ -87,3 +90,22 @@ def test_every_public_function_and_class_has_a_docstring():
                         walk(node.body, f"{node.name}.")
         walk(ast.parse(path.read_text()).body)
     assert not missing, missing
+
+
+def test_the_readmes_ten_line_example_runs(capsys):
+    """The README's example, as printed there: an episode of the task-space PI alone."""
+    code = README.split("## In ten lines\n\n```python\n", 1)[1].split("```", 1)[0]
+    assert len(code.strip().splitlines()) <= 12
+    exec(compile(code, "README example", "exec"), {})
+    reason, error = capsys.readouterr().out.split()
+    assert reason == "None" and 0 < float(error) < 50  # truncated at the end, not terminated
+
+
+def test_every_page_the_readme_links_exists():
+    import re
+
+    for link in re.findall(r"\]\(((?:docs|models)/[^)#]+)\)", README):
+        assert (ROOT / link).is_file(), link
+    for page in (ROOT / "docs").glob("*.md"):
+        for link in re.findall(r"\]\(([^)#:]+)\)", page.read_text()):
+            assert (page.parent / link).exists(), f"{page.name}: {link}"

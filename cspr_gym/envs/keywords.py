@@ -1,6 +1,6 @@
 """The env's keywords, read from CsprTrackingEnv's docstring (their one description), and the
-README's keyword table made from them: `python -m cspr_gym.envs.keywords` prints the table,
-`--write README.md` puts it between the README's keyword-table markers."""
+keyword table of docs/environment.md made from them: `python -m cspr_gym.envs.keywords` prints
+the table, `--write docs/environment.md` puts it between that page's keyword-table markers."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 The analytic baseline (exact feedforward tensions and stretch-compensated cable lengths,
 tracked by the drives' 500 Hz PD loop) runs underneath; the policy adds a correction to the
-drives' cable-length set-points. See README.md, "Environments", for the observation table,
+drives' cable-length set-points. See docs/environment.md for the observation table,
 the action, the reward and every keyword.
 """
 
@@ -171,7 +171,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
     """Track a periodic CSPR trajectory with a residual on the analytic baseline.
 
     Keywords (all optional), one entry each: names [defaults]: meaning. This list is the one
-    description of the keywords: README.md's table is made from it (python -m
+    description of the keywords: docs/environment.md's table is made from it (python -m
     cspr_gym.envs.keywords), and tests/test_docs.py checks both against the signature.
 
       trajectory, trajectory_params [family of the id, None]: trajectory and its design/robot
@@ -208,8 +208,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
       base_controller, base_controller_kwargs ["feedforward", None]: what the action is added to:
         the analytic baseline alone, or a classical controller (`"task_pi"`, `"repetitive"`) with
         its gains (default: the tuned ones); the drives get the sum, clipped to [-1, 1] x
-        `action_scale_mm`, and the observation gains the base's correction; see "Classical
-        controllers"
+        `action_scale_mm`, and the observation gains the base's correction; see
+        docs/controllers.md
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -469,7 +469,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
 
     def _get_rew(self, p_err_mm: float, o_err_deg: float, action_rate: float, slack_steps: int,
                  tension: np.ndarray) -> tuple[float, dict]:
-        """The reward (README, "Reward") and its terms."""
+        """The reward (docs/environment.md, "Reward") and its terms."""
         w = self.weights
         terms = {
             "reward_position": w["position"] * math.exp(-(p_err_mm / self.position_scale) ** 2),
@@ -482,7 +482,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         return float(sum(terms.values())), terms
 
     def _termination(self, obs: np.ndarray, reward: float, p_err_mm: float, new_warnings: int):
-        """(obs, reward, reason): the termination rules in order (README, "Termination")."""
+        """(obs, reward, reason): the termination rules in order (docs/environment.md, "Termination")."""
         if new_warnings or not np.isfinite(obs).all() or not np.isfinite(p_err_mm):
             return np.zeros(self.obs_dim, np.float32), -1.0, "nan"  # MuJoCo resets a state gone non-finite
         if p_err_mm > self.divergence_mm or not (np.abs(obs) <= self.obs_bound).all():

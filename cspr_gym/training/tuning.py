@@ -3,8 +3,8 @@
 A grid search: every candidate runs the same training plants with the same noise as the
 feedforward baseline; the chosen gains are those with the lowest RMS position error among the
 candidates whose slack time is at most `max_slack_ratio` (default 4) times the baseline's on
-those plants: every feedback gain that reduces the error also lengthens the slack (README,
-"Classical controllers"), and past about 4x the extra accuracy is bought by letting cables go
+those plants: every feedback gain that reduces the error also lengthens the slack
+(docs/controllers.md), and past about 4x the extra accuracy is bought by letting cables go
 slack for several percent of the episode. Where no candidate meets the limit, the one with the
 least slack is chosen. Every candidate is printed.
 The repetitive controller is tuned on top of the task-space PI's chosen gains.
