@@ -14,8 +14,8 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
+from cspr_gym.training.agents import load_agent
 from cspr_gym.training.export import export_policy
-from cspr_gym.training.train import load_agent
 
 
 def main():

@@ -29,8 +29,8 @@ def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None =
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from cspr_gym.training.config import load_config
-    from cspr_gym.training.train import make_env, normalize_kwargs, ppo_kwargs
+    from cspr_gym.training.config import load_config, normalize_kwargs, ppo_kwargs
+    from cspr_gym.training.runs import make_env
 
     cfg = load_config(config)
     zoo, cs = cfg["zoo"], cfg["cspr"]

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 import cspr_gym
-from cspr_gym.training.train import load_agent
+from cspr_gym.training.agents import load_agent
 
 IDS = [*cspr_gym.ENV_IDS, cspr_gym.GENERAL_ENV_ID]
 KINDS = ("uniform", "bang_bang", "plus_one", "minus_one", "policy_noise")

@@ -8,6 +8,7 @@ import signal
 import sys
 
 from cspr_gym import env_id
+from cspr_gym.control.classical import CONTROLLERS
 from cspr_gym.core.errors import InfeasibleTrajectoryError
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.values import parse_sets
@@ -156,7 +157,7 @@ def cmd_learning_curve(args) -> int:
     import pathlib
 
     from cspr_gym.plotting import plot_learning_curve
-    from cspr_gym.training.train import resolve_agent_dir
+    from cspr_gym.training.agents import resolve_agent_dir
 
     folder = resolve_agent_dir(args.agent)
     csv = folder / "learning_curve.csv"
@@ -170,7 +171,7 @@ def cmd_learning_curve(args) -> int:
 
 def cmd_convert_agent(args) -> int:
     """`cspr convert-agent`: rewrite an older, pickled agent folder as npz with hashes."""
-    from cspr_gym.training.train import convert_pickle_agent
+    from cspr_gym.training.agents import convert_pickle_agent
 
     if not args.trust_pickle:
         raise ValueError("convert-agent loads the folder's pickle, which can run any code: pass --trust-pickle "
@@ -181,7 +182,7 @@ def cmd_convert_agent(args) -> int:
 
 def cmd_ship(args) -> int:
     """`cspr ship`: copy a run's best validation model into an agent folder."""
-    from cspr_gym.training.train import ship_agent
+    from cspr_gym.training.agents import ship_agent
 
     print(f"agent written to {ship_agent(args.run, args.agent, force=args.force)}")
     return 0
@@ -189,7 +190,7 @@ def cmd_ship(args) -> int:
 
 def default_agent() -> str:
     """The shipped combined-motion agent's folder, the default of evaluate and export-policy."""
-    from cspr_gym.training.train import shipped_agent_dir
+    from cspr_gym.training.agents import shipped_agent_dir
 
     return str(shipped_agent_dir("combined"))
 
@@ -394,7 +395,7 @@ def make_parser() -> argparse.ArgumentParser:
     _add_scoreboard_args(p)
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="change an env keyword from the agent's config, e.g. residual_tension_floor_N=0.1")
-    p.add_argument("--controllers", metavar="A,B", help="which to run, of feedforward, task_pi, repetitive, "
+    p.add_argument("--controllers", metavar="A,B", help=f"which to run, of feedforward, {', '.join(CONTROLLERS)}, "
                    "policy (default all)")
     p.add_argument("--write-report", action="store_true", help="save report.json in the agent folder")
     p.set_defaults(func=cmd_evaluate)
@@ -403,12 +404,12 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
     _add_scoreboard_args(p)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword, e.g. periods=2")
-    p.add_argument("--controllers", metavar="A,B", help="which classical controllers, of task_pi, repetitive "
-                   "(default both; the feedforward baseline always runs)")
+    p.add_argument("--controllers", metavar="A,B", help=f"which classical controllers, of {', '.join(CONTROLLERS)} "
+                   "(default all; the feedforward baseline always runs)")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("tune", help="choose a classical controller's gains on training plants (prints every try)")
-    p.add_argument("controller", choices=("task_pi", "repetitive"))
+    p.add_argument("controller", choices=tuple(CONTROLLERS))
     p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
     p.add_argument("--plants", type=int, default=8, help="training plants (default 8)")
     p.add_argument("--max-slack-ratio", type=float, default=4.0,

@@ -13,8 +13,8 @@ import cspr_gym  # noqa: F401
 from cspr_gym.cli import main
 from cspr_gym.core.robot import Robot
 from cspr_gym.core.trajectories import TransitionFromRest, make_trajectory
+from cspr_gym.training.agents import load_agent
 from cspr_gym.training.config import ConfigError, load_config
-from cspr_gym.training.train import load_agent
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from conftest import TINY
 
-from cspr_gym.training.train import load_agent, read_evaluations
+from cspr_gym.training.agents import load_agent
+from cspr_gym.training.runs import read_evaluations
 
 CONFIG = (TINY.replace("n_timesteps: 1024", "n_timesteps: 3072").replace("eval_episodes: 1", "eval_episodes: 2")
           .replace("checkpoint_freq: 512", "checkpoint_freq: 1024"))

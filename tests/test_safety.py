@@ -17,8 +17,9 @@ from conftest import TINY
 
 from cspr_gym.cli import main
 from cspr_gym.training.agent_files import MANIFEST, read_manifest, recover_folder, sha256
+from cspr_gym.training.agents import load_agent, ship_agent
 from cspr_gym.training.config import ConfigError, load_config, read_zoo_string
-from cspr_gym.training.train import load_agent, ship_agent, train
+from cspr_gym.training.train import train
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXPLOIT = "nn.__builtins__['__import__']('os').system('touch {marker}')"

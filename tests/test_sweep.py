@@ -152,7 +152,7 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
     assert r.returncode == 0 and "4 trials (4 finished before), 0 to run" in r.stdout, r.stdout + r.stderr
     assert mtimes == {t: (t / "model.zip").stat().st_mtime for t in out.glob("p*/seed*")}
     # a trial folder is a run folder: cspr ship takes it
-    from cspr_gym.training.train import load_agent, ship_agent
+    from cspr_gym.training.agents import load_agent, ship_agent
 
     load_agent(ship_agent(killed_at, tmp_path / "agent"))
     # another grid into the same folder is refused

@@ -10,9 +10,11 @@ import pytest
 from conftest import TINY
 
 from cspr_gym.training import train as train_mod
+from cspr_gym.training.agent_files import save_agent
+from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.config import ConfigError, load_config
 from cspr_gym.training.evaluate import evaluate
-from cspr_gym.training.train import deterministic_policy, load_agent, save_agent, train
+from cspr_gym.training.train import train
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -208,7 +210,7 @@ def test_shipped_agents_meet_the_target_and_their_report(name):
 
 
 def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
-    from cspr_gym.training.train import ship_agent
+    from cspr_gym.training.agents import ship_agent
 
     _, out = tiny_run
     agent = ship_agent(out, tmp_path / "agent")
@@ -278,7 +280,7 @@ def test_evaluate_on_validation_plants_and_with_env_overrides(tiny_run):
 def test_ship_refuses_a_damaged_run_and_writes_nothing(tiny_run, tmp_path):
     import shutil
 
-    from cspr_gym.training.train import ship_agent
+    from cspr_gym.training.agents import ship_agent
 
     _, out = tiny_run
     run = tmp_path / "run"

@@ -75,6 +75,7 @@ class TaskSpacePI:
     limits each cable's pay-out to what its analytic feedforward tension allows above it."""
 
     name = "task_pi"
+    tuning_grid = {"kp": [0.1, 0.2, 0.3], "ki": [4.0, 5.0, 6.0], "tension_floor_N": [None, 0.05]}  # cspr tune
 
     def __init__(self, context: ControlContext, kp: float = 0.3, ki: float = 4.0, kd: float = 0.0,
                  tension_floor_N: float | None = None, rate_filter: float = 0.0):
@@ -145,6 +146,7 @@ class RepetitiveControl(TaskSpacePI):
     correction. During the blend from rest it neither learns nor acts: the PI alone."""
 
     name = "repetitive"
+    tuning_grid = {"gain": [0.1, 0.2], "lead_steps": [3, 5], "forget": [0.95, 1.0]}  # on the tuned PI's gains
 
     def __init__(self, context: ControlContext, kp: float = 0.3, ki: float = 4.0, kd: float = 0.0,
                  tension_floor_N: float | None = None, rate_filter: float = 0.0, gain: float = 0.5,
@@ -182,7 +184,9 @@ class RepetitiveControl(TaskSpacePI):
         return np.clip(u / self.bound, -1.0, 1.0)
 
 
-CONTROLLERS = {"task_pi": TaskSpacePI, "repetitive": RepetitiveControl}
+# every classical controller by name: the CLI's choices, `cspr tune`'s grids (each class's
+# tuning_grid), the scoreboard's columns and the plots' colours follow from this one table
+CONTROLLERS = {cls.name: cls for cls in (TaskSpacePI, RepetitiveControl)}
 
 # Gains chosen by `cspr tune CONTROLLER TRAJECTORY` on training plants only (never validation or
 # test plants); the command prints every candidate it tried. Trajectories not listed use the

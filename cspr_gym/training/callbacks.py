@@ -20,7 +20,7 @@ from cspr_gym.training.agent_files import (
     save_agent,
     staging_folder,
 )
-from cspr_gym.training.train import (
+from cspr_gym.training.runs import (
     EVALUATIONS,
     PROGRESS,
     VALIDATION_NOISE_SEED,

@@ -256,3 +256,16 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
                           f"{short_repr(norm)}")
     _check_env_kwargs(env_id, zoo.get("env_kwargs") or {}, f"config file {str(path)!r}", check_env)
     return {"env_id": env_id, "zoo": zoo, "cspr": cspr, "text": text}
+
+
+def ppo_kwargs(zoo: dict) -> dict:
+    """The env block's PPO constructor arguments (what is not RL Zoo's own key)."""
+    return {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs"}}
+
+
+def normalize_kwargs(zoo: dict) -> dict:
+    """VecNormalize's keywords for the config's `normalize` (RL Zoo: true normalises both)."""
+    norm = zoo.get("normalize", False)
+    if isinstance(norm, dict):
+        return norm
+    return {"norm_obs": bool(norm), "norm_reward": bool(norm)}

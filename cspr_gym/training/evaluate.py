@@ -11,6 +11,8 @@ import pathlib
 import gymnasium as gym
 import numpy as np
 
+from cspr_gym.control.classical import CONTROLLERS
+from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.scoreboard import (
     CLASSICAL,
     FEEDFORWARD,
@@ -20,7 +22,6 @@ from cspr_gym.training.scoreboard import (
     run_controllers,
     scoreboard,
 )
-from cspr_gym.training.train import deterministic_policy, load_agent
 
 POLICY = "policy"
 ALL_CONTROLLERS = (FEEDFORWARD, *CLASSICAL, POLICY)
@@ -127,7 +128,8 @@ def plot_comparison(runs: dict, folder: pathlib.Path, title: str, plant_seed: in
     from cspr_gym.plotting import save_figure
 
     folder.mkdir(parents=True, exist_ok=True)
-    colors = {"feedforward": "tab:gray", "task_pi": "tab:orange", "repetitive": "tab:green", "policy": "tab:blue"}
+    palette = ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
+    colors = {"feedforward": "tab:gray", "policy": "tab:blue", **dict(zip(CONTROLLERS, palette))}
     fig = Figure(figsize=(10, 4))
     ax = fig.subplots()
     for name, eps in runs.items():

@@ -18,7 +18,7 @@ import numpy as np
 
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.training.agent_files import sha256
-from cspr_gym.training.train import load_agent, resolve_agent_dir
+from cspr_gym.training.agents import load_agent, resolve_agent_dir
 
 OPSET = 17
 

@@ -451,7 +451,7 @@ def _run_on_ray(pending: list[dict], folder: pathlib.Path, address: str | None, 
 def trial_scores(trial: dict) -> dict | None:
     """Per trial: the final and best validation reward and RMS ratio, per validation plant and
     pooled (None before its first evaluation)."""
-    from cspr_gym.training.train import read_evaluations
+    from cspr_gym.training.runs import read_evaluations
 
     d = pathlib.Path(trial["dir"])
     if not (d / "eval" / "evaluations.npz").is_file():

@@ -22,10 +22,7 @@ from cspr_gym.control.classical import CONTROLLERS, default_gains
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.training.scoreboard import classical_policy, run_episode, summary
 
-GRIDS = {
-    "task_pi": {"kp": [0.1, 0.2, 0.3], "ki": [4.0, 5.0, 6.0], "tension_floor_N": [None, 0.05]},
-    "repetitive": {"gain": [0.1, 0.2], "lead_steps": [3, 5], "forget": [0.95, 1.0]},
-}
+GRIDS = {name: cls.tuning_grid for name, cls in CONTROLLERS.items()}
 
 
 MAX_TUNING_PLANTS = 1000  # each candidate runs every plant: more would take days, not a better choice

@@ -49,7 +49,7 @@ def render_video(target: str, out: str, plant_seed: int | None = None, width: in
     import imageio.v2 as imageio
 
     import cspr_gym  # noqa: F401
-    from cspr_gym.training.train import deterministic_policy, load_agent, resolve_agent_dir
+    from cspr_gym.training.agents import deterministic_policy, load_agent, resolve_agent_dir
 
     if not str(out).endswith((".mp4", ".gif")):
         raise ValueError(f"--video must name an .mp4 or .gif file; got {out!r}")

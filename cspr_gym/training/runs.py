@@ -1,0 +1,125 @@
+"""Run folders, as `cspr train` writes them: the vectorised envs a run steps, its checkpoints,
+its validation record and learning curve, and its clock. The trainer (train.py), its callbacks
+(callbacks.py), `cspr ship` (agents.py) and the sweeps read and write runs through this module.
+
+Run folder:
+    config.yaml             the config, as given
+    run.json                the seed of the run (a --seed override included), kept by every resume
+    progress.json           steps and active wall time over every segment (rewritten each rollout)
+    checkpoint/             state.json naming the newest complete model/normalisation pair
+    eval/evaluations.npz    every validation evaluation of every segment
+    best/                   the best validation model of the whole run (an agent folder)
+    tb/                     TensorBoard logs
+    agent files             the last model (model.zip, vecnormalize.npz, agent.json)
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import platform
+import time
+
+import numpy as np
+
+from cspr_gym.core.atomic import atomic_write
+from cspr_gym.training.agent_files import NormStats, atomic_json, save_model
+
+PROGRESS = "progress.json"
+RUN = "run.json"  # what the command line gave the first segment (its seed), which config.yaml does not hold
+
+
+EVALUATIONS = ("eval", "evaluations.npz")
+
+
+VALIDATION_NOISE_SEED = 10_000  # the validation episodes' seed offset: the same plants at every evaluation
+
+
+RUN_MARKERS = ("run.json", "checkpoint", "eval", "tb", PROGRESS)  # what only a training run's folder holds
+
+
+def machine() -> str:
+    """The machine a run was made on, for its record."""
+    return f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, " \
+           f"Python {platform.python_version()}"
+
+
+def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str = "dummy",
+             plant_seeds: str = "train"):
+    """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from cspr_gym.envs.vector import ThreadedVecEnv
+
+    kwargs = {**env_kwargs, "plant_seeds": plant_seeds}
+    cls = {"subproc": SubprocVecEnv, "batched": ThreadedVecEnv}.get(vec_env, DummyVecEnv)
+    # "cspr_gym:<id>" imports cspr_gym (registering the ids) in every worker process
+    return make_vec_env(f"cspr_gym:{env_id}", n_envs=n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=cls)
+
+
+class Clock:
+    """Active wall time of a run: the earlier segments' plus this one's."""
+
+    def __init__(self, before_s: float = 0.0):
+        self.before_s = float(before_s)
+        self.t0 = time.time()
+
+    def __call__(self) -> float:
+        return self.before_s + time.time() - self.t0
+
+
+def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, wall_time_s: float) -> None:
+    """Files named by step count, then state.json pointing at them: a kill at any moment leaves
+    state.json naming a complete pair."""
+    folder.mkdir(parents=True, exist_ok=True)
+    steps = int(model.num_timesteps)
+    save_model(model, folder / f"model_{steps}.zip")
+    NormStats.of(vecnorm).save(folder / f"vecnormalize_{steps}.npz")
+    atomic_json({"num_timesteps": steps, "total_timesteps": int(total_timesteps), "wall_time_s": wall_time_s,
+                 "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.npz"}, folder / "state.json")
+    for old in list(folder.glob("model_*.zip")) + list(folder.glob("vecnormalize_*.npz")):
+        if not old.name.endswith(f"_{steps}{old.suffix}"):
+            old.unlink(missing_ok=True)
+
+
+def read_evaluations(run: pathlib.Path) -> dict:
+    """Every validation evaluation of a run so far, as arrays ({} before the first)."""
+    path = run.joinpath(*EVALUATIONS)
+    if not path.is_file():
+        return {}
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            record = {k: d[k] for k in d.files}
+    except (OSError, ValueError) as e:
+        raise ValueError(f"validation record {str(path)!r} is damaged: {e}") from None
+    if "timesteps" not in record or "results" not in record:
+        raise ValueError(f"validation record {str(path)!r} lacks timesteps or results")
+    n = len(record["timesteps"])
+    # a record of an older cspr_gym (or SB3's EvalCallback) lacks these: one segment, unknown values
+    record.setdefault("segment", np.zeros(n, np.int64))
+    for key in ("wall_time_s", "rms_position_mm", "ratio_rms_position"):
+        record.setdefault(key, np.full(n, np.nan))
+    record.setdefault("ratio_rms_position_episodes", np.full(np.shape(record["results"]), np.nan))
+    return record
+
+
+def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None:
+    """The validation curve as learning_curve.csv: against steps and active wall time."""
+    d = read_evaluations(pathlib.Path(run_dir))
+    if not d:
+        return
+    rows = ["timesteps,segment,wall_time_s,validation_mean_reward,validation_std_reward,validation_rms_position_mm,"
+            "validation_ratio_rms_position"]
+    for i in range(len(d["timesteps"])):
+        r = d["results"][i]
+        rows.append(f"{int(d['timesteps'][i])},{int(d['segment'][i])},{float(d['wall_time_s'][i]):.1f},"
+                    f"{float(np.mean(r)):.6g},"
+                    f"{float(np.std(r)):.6g},{float(d['rms_position_mm'][i]):.6g},"
+                    f"{float(d['ratio_rms_position'][i]):.6g}")
+    atomic_write(str(pathlib.Path(agent_dir) / "learning_curve.csv"), lambda f: f.write("\n".join(rows) + "\n"))
+
+
+def is_run_folder(folder: pathlib.Path) -> bool:
+    """Whether folder is a training run's (cspr train wrote it)."""
+    return any((folder / m).exists() for m in RUN_MARKERS)
