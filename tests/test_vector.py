@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import cspr_gym  # noqa: F401
-from cspr_gym.envs.vector import CsprVectorEnv, ThreadedVecEnv
+from cspr_gym.envs.vector import CsprVectorEnv
+from cspr_gym.training.runs import ThreadedVecEnv
 
 SHORT = {"transition_periods": 3, "periods": 1}  # 491 steps: the shortest feasible episode
 

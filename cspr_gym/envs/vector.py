@@ -13,8 +13,8 @@ info, termination, seeding (`reset(seed=s)` seeds copy i with s + i) and autores
     gym.make_vec("cspr_gym/Combined-v0", num_envs=8, vectorization_mode="vector_entry_point",
                  base_controller="task_pi")
 
-`ThreadedVecEnv` is the same stepping for Stable-Baselines3 (`vec_env: batched` in a config):
-SB3's DummyVecEnv with its envs stepped by the same threads.
+`cspr_gym.training.runs.ThreadedVecEnv` is the same stepping for Stable-Baselines3 (`vec_env:
+batched` in a config); this module imports no learning library.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.envs.tracking import CsprTrackingEnv
@@ -39,7 +38,7 @@ def default_threads(num_envs: int) -> int:
     return max(1, min(num_envs, cores))
 
 
-class _Stepper:
+class Stepper:
     """Runs fn(i) for every copy i, thread k taking copies k, k + T, k + 2T, ... in order: a
     fixed split, so a copy is always stepped by the same code in the same order."""
 
@@ -48,6 +47,7 @@ class _Stepper:
         self.pool = ThreadPoolExecutor(n_threads - 1, thread_name_prefix="cspr-vector") if n_threads > 1 else None
 
     def run(self, fn) -> None:
+        """fn(i) for every copy, the groups at once; a copy's exception is raised here."""
         if self.pool is None:
             for i in self.groups[0]:
                 fn(i)
@@ -61,6 +61,7 @@ class _Stepper:
                 f.result()  # re-raises a copy's exception (a bad action, say) here
 
     def close(self) -> None:
+        """End the threads (again is harmless)."""
         if self.pool is not None:
             self.pool.shutdown(wait=True)
             self.pool = None
@@ -82,7 +83,7 @@ class CsprVectorEnv(SyncVectorEnv):
             check_int("n_threads", n_threads, low=1, high=num_envs)
         super().__init__([lambda: CsprTrackingEnv(**env_kwargs) for _ in range(num_envs)], copy=True,
                          autoreset_mode=autoreset_mode)
-        self._stepper = _Stepper(num_envs, n_threads or default_threads(num_envs))
+        self._stepper = Stepper(num_envs, n_threads or default_threads(num_envs))
         self._results: list = [None] * num_envs
 
     def _check_actions(self, actions) -> np.ndarray:
@@ -155,31 +156,3 @@ class CsprVectorEnv(SyncVectorEnv):
         """Close the copies and end the threads."""
         self._stepper.close()
         super().close_extras(**kwargs)
-
-
-class ThreadedVecEnv(DummyVecEnv):
-    """SB3's DummyVecEnv with its envs stepped by threads over the cores (`vec_env: batched`):
-    each env's step, and its reset when its episode ends, exactly as DummyVecEnv does them."""
-
-    def __init__(self, env_fns, n_threads: int | None = None):
-        super().__init__(env_fns)
-        self._stepper = _Stepper(self.num_envs, n_threads or default_threads(self.num_envs))
-
-    def step_wait(self):
-        """Every env's step (and its reset at an episode's end), by the threads."""
-        def one(i):
-            obs, self.buf_rews[i], terminated, truncated, self.buf_infos[i] = self.envs[i].step(self.actions[i])
-            self.buf_dones[i] = terminated or truncated
-            self.buf_infos[i]["TimeLimit.truncated"] = truncated and not terminated
-            if self.buf_dones[i]:
-                self.buf_infos[i]["terminal_observation"] = obs
-                obs, self.reset_infos[i] = self.envs[i].reset()
-            self._save_obs(i, obs)
-
-        self._stepper.run(one)
-        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), self.buf_infos.copy()
-
-    def close(self):
-        """Close the envs and end the threads."""
-        self._stepper.close()
-        super().close()

@@ -21,8 +21,10 @@ import platform
 import time
 
 import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from cspr_gym.core.atomic import atomic_write
+from cspr_gym.envs.vector import Stepper, default_threads
 from cspr_gym.training.agent_files import NormStats, atomic_json, save_model
 
 PROGRESS = "progress.json"
@@ -48,9 +50,7 @@ def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str
              plant_seeds: str = "train"):
     """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3."""
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    from cspr_gym.envs.vector import ThreadedVecEnv
+    from stable_baselines3.common.vec_env import SubprocVecEnv
 
     kwargs = {**env_kwargs, "plant_seeds": plant_seeds}
     cls = {"subproc": SubprocVecEnv, "batched": ThreadedVecEnv}.get(vec_env, DummyVecEnv)
@@ -123,3 +123,31 @@ def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None
 def is_run_folder(folder: pathlib.Path) -> bool:
     """Whether folder is a training run's (cspr train wrote it)."""
     return any((folder / m).exists() for m in RUN_MARKERS)
+
+
+class ThreadedVecEnv(DummyVecEnv):
+    """SB3's DummyVecEnv with its envs stepped by threads over the cores (`vec_env: batched`):
+    each env's step, and its reset when its episode ends, exactly as DummyVecEnv does them."""
+
+    def __init__(self, env_fns, n_threads: int | None = None):
+        super().__init__(env_fns)
+        self._stepper = Stepper(self.num_envs, n_threads or default_threads(self.num_envs))
+
+    def step_wait(self):
+        """Every env's step (and its reset at an episode's end), by the threads."""
+        def one(i):
+            obs, self.buf_rews[i], terminated, truncated, self.buf_infos[i] = self.envs[i].step(self.actions[i])
+            self.buf_dones[i] = terminated or truncated
+            self.buf_infos[i]["TimeLimit.truncated"] = truncated and not terminated
+            if self.buf_dones[i]:
+                self.buf_infos[i]["terminal_observation"] = obs
+                obs, self.reset_infos[i] = self.envs[i].reset()
+            self._save_obs(i, obs)
+
+        self._stepper.run(one)
+        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), self.buf_infos.copy()
+
+    def close(self):
+        """Close the envs and end the threads."""
+        self._stepper.close()
+        super().close()
