@@ -172,6 +172,8 @@ CONFIGS = [
     (HEAD + "  policy_kwargs: \"dict(net_arch=[64] * 1000)\"\n", "policy_kwargs", "[64] * 1000"),
     (HEAD + "  env_kwargs: {periods: 5000}\n", "periods", "5000"),
     (HEAD + "  x: &a [1, 2]\n  y: *a\n", "alias", "*a"),
+    (HEAD.replace("1024", "100000000000"), "n_timesteps", "100000000000"),
+    (HEAD + "cspr:\n  seed: 4294967296\n", "seed", "4294967296"),
     (HEAD + "  normalize: \"dict(norm_obs=True, scale=2)\"\n", "normalize", "scale"),
     (HEAD + "  env_kwargs: {wind: 3}\n", "env_kwargs", "wind"),
     (HEAD + "  env_kwargs: {periods: 0}\n", "periods", "0"),

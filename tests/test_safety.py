@@ -116,6 +116,17 @@ def test_an_agent_file_that_is_a_link_is_refused(tmp_path):
         read_manifest(folder)
 
 
+def test_convert_agent_refuses_a_pickle_named_by_a_path(tmp_path, capsys):
+    folder = tmp_path / "agent"
+    folder.mkdir()
+    (tmp_path / "evil.pkl").write_bytes(b"not loaded")
+    (folder / MANIFEST).write_text(json.dumps({"vecnormalize": "../evil.pkl"}))
+    before = _tree(tmp_path)
+    assert main(["convert-agent", str(folder), "--trust-pickle"]) == 2
+    assert "'vecnormalize' is '../evil.pkl'" in capsys.readouterr().err
+    assert _tree(tmp_path) == before
+
+
 # ------------------------------------------------------------------ no command destroys what it did not make
 def _fake_run(folder: pathlib.Path) -> pathlib.Path:
     """A folder shaped like a finished run (ship's checks of its target come before any read)."""
