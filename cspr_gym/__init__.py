@@ -1,7 +1,8 @@
 """cspr_gym: a learning environment for 6-DOF cable-suspended parallel robots.
 
 The analytic core (cspr_gym.core) imports numpy and numba only, so `import cspr_gym.core` loads
-no MuJoCo, Gymnasium or torch. The Gymnasium ids below are registered as soon as both cspr_gym
+no MuJoCo, Gymnasium or torch. The Gymnasium ids (one per trajectory family, cspr_gym/<env_name>-v0, and
+cspr_gym/Tracking-v0) are registered as soon as both cspr_gym
 and gymnasium are imported, in either order: at once if gymnasium is loaded already, otherwise
 right after gymnasium's own import (so `import cspr_gym` then `gym.make(...)` works, as do
 `gym.make("cspr_gym:cspr_gym/Ellipse-v0")` and RL Zoo's `--gym-packages cspr_gym`).
@@ -13,33 +14,38 @@ import sys
 
 __version__ = "0.1.0"
 
-ENV_IDS = {
-    "cspr_gym/NaturalTranslation-v0": "natural-translation",
-    "cspr_gym/NaturalCombined-v0": "natural-combined",
-    "cspr_gym/Ellipse-v0": "ellipse",
-    "cspr_gym/Combined-v0": "combined",
-}
 GENERAL_ENV_ID = "cspr_gym/Tracking-v0"
 ENTRY_POINT = "cspr_gym.envs.tracking:CsprTrackingEnv"
 VECTOR_ENTRY_POINT = "cspr_gym.envs.vector:CsprVectorEnv"
 
 
+def __getattr__(name: str):
+    """ENV_IDS, {"cspr_gym/<env_name>-v0": family}: made from the family registry when first read,
+    so `import cspr_gym` stays light."""
+    if name == "ENV_IDS":
+        from cspr_gym.core.trajectories import env_ids
+
+        return env_ids()
+    raise AttributeError(f"module 'cspr_gym' has no attribute {name!r}")
+
+
 def env_id(name: str) -> str:
     """A registered id from a trajectory name (ellipse, combined, ...) or an id itself."""
-    by_family = {traj: i for i, traj in ENV_IDS.items()}
+    ids = __getattr__("ENV_IDS")
+    by_family = {traj: i for i, traj in ids.items()}
     if name in by_family:
         return by_family[name]
-    if name in ENV_IDS or name == GENERAL_ENV_ID:
+    if name in ids or name == GENERAL_ENV_ID:
         return name
     raise ValueError(f"NAME must be a trajectory ({', '.join(by_family)}) or an env id "
-                     f"({', '.join([*ENV_IDS, GENERAL_ENV_ID])}); got {name!r}")
+                     f"({', '.join([*ids, GENERAL_ENV_ID])}); got {name!r}")
 
 
 def register_envs() -> None:
-    """Register the five ids with Gymnasium (again is harmless)."""
+    """Register one id per trajectory family and the general Tracking-v0 with Gymnasium (again is harmless)."""
     from gymnasium.envs.registration import register, registry
 
-    for env_id, trajectory in ENV_IDS.items():
+    for env_id, trajectory in __getattr__("ENV_IDS").items():
         if env_id not in registry:
             register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
                      kwargs={"trajectory": trajectory}, max_episode_steps=None)

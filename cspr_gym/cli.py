@@ -53,12 +53,16 @@ def cmd_trajectory(args) -> int:
     for name, c in rep["conditions"].items():
         print(f"  {name:<16} {c['value']:>11.5g} {c['relation']:>2} {c['bound']:<11.5g} "
               f"{'holds' if c['holds'] else 'VIOLATED'}   {c['description']}")
-    for key in ("NK_max_N", "DK_max_m", "zeta_r_min_m2", "eta_bound_m2", "NKn_min", "mu_m"):
-        if key in rep:
-            print(f"  {key:<16} {rep[key]:.5g}")
+    if not rep["conditions"]:
+        print("  none in closed form for this family: the exact tensions below decide")
+    for key in ref.trajectory.summary_figures:
+        print(f"  {key:<16} {rep[key]:.5g}")
     print(f"exact tensions: {rep['tension_min_N']:.4f} .. {rep['tension_max_N']:.4f} N "
           f"(periodic {rep['periodic_tension_min_N']:.4f} .. {rep['periodic_tension_max_N']:.4f} N)")
-    print(f"closed form vs exact solve: max relative error {rep['closed_form_max_rel_error']:.3g}")
+    if rep["closed_form_max_rel_error"] is None:
+        print("closed form: none for this family (the feedforward is the exact solve)")
+    else:
+        print(f"closed form vs exact solve: max relative error {rep['closed_form_max_rel_error']:.3g}")
     sw = rep["static_workspace"]
     beyond = ("its distance to the boundary is not defined (no static workspace at these orientations)"
               if sw["max_distance_m"] is None else f"up to {sw['max_distance_m']:.4f} m beyond its boundary")

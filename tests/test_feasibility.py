@@ -6,7 +6,8 @@ import pytest
 
 from cspr_gym.core.errata import report as errata_report
 from cspr_gym.core.errors import InfeasibleTrajectoryError
-from cspr_gym.core.feasibility import assert_feasible, combined_figures, conditions
+from cspr_gym.core.families.combined import combined_figures
+from cspr_gym.core.feasibility import assert_feasible, conditions
 from cspr_gym.core.trajectories import (
     Combined,
     Ellipse,

@@ -3,12 +3,8 @@
 import numpy as np
 import pytest
 
-from cspr_gym.core.feedforward import (
-    closed_form_stiffness,
-    ellipse_stiffness_68,
-    inverse_dynamics,
-    inverse_dynamics_arrays,
-)
+from cspr_gym.core.families.ellipse import ellipse_stiffness_68
+from cspr_gym.core.feedforward import closed_form_stiffness, inverse_dynamics, inverse_dynamics_arrays
 from cspr_gym.core.orientation import tilt_torsion_matrix
 from cspr_gym.core.robot import Robot
 from cspr_gym.core.trajectories import (

@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from cspr_gym.core.feasibility import combined_eta_over_period, combined_figures, conditions
+from cspr_gym.core.families.combined import combined_eta_over_period, combined_figures
+from cspr_gym.core.feasibility import conditions
 from cspr_gym.core.feedforward import closed_form_stiffness, inverse_dynamics
 from cspr_gym.core.orientation import tilt_torsion_rates
 from cspr_gym.core.trajectories import Combined, Ellipse, NaturalCombined, TrajectorySample

@@ -12,15 +12,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from cspr_gym.core.family import Trajectory, TrajectorySample
 from cspr_gym.core.robot import Robot
-from cspr_gym.core.trajectories import (
-    Combined,
-    Ellipse,
-    NaturalCombined,
-    NaturalTranslation,
-    Trajectory,
-    TrajectorySample,
-)
 
 
 @dataclass(frozen=True)
@@ -133,87 +126,13 @@ def static_stiffness(robot: Robot, p, Q) -> np.ndarray:
 def closed_form_stiffness(traj: Trajectory, t, printed: bool = False) -> np.ndarray:
     """The paper's closed-form k_j on the periodic trajectory at times t; (N, 6).
 
-    natural-translation: k_sj = -m g / (6 z_s) (Section IV-B-1);
-    natural-combined: eq. (65); ellipse: eq. (66); combined: eq. (76).
-    printed=True uses the printed h_1 of eq. (76), which is wrong (docs/errata.md).
+    Each family holds its own (Trajectory.closed_form_stiffness): natural-translation
+    k_sj = -m g / (6 z_s) (Section IV-B-1); natural-combined eq. (65); ellipse eq. (66);
+    combined eq. (76), printed=True with the printed h_1, which is wrong (docs/errata.md).
+    A family without one (figure-eight) is refused: its feedforward is the exact solve.
     """
-    t = np.atleast_1d(np.asarray(t, float))
-    m, g = traj.robot.mass, traj.robot.g
-    if isinstance(traj, NaturalTranslation):
-        return np.full((len(t), 6), -m * g / (6 * traj.z_s))
-    if isinstance(traj, NaturalCombined):
-        d = traj.robot.d
-        return np.full((len(t), 6), -m * g / (6 * (traj.z_s + d * math.cos(traj.theta0))))
-    if isinstance(traj, Ellipse):
-        s = traj.sample(t)
-        return ellipse_stiffness_66(traj.robot, traj.omega, s.p)
-    if isinstance(traj, Combined):
-        return combined_stiffness_76(traj, t, printed=printed)
-    raise TypeError(f"no closed form for {type(traj).__name__}")
-
-
-def ellipse_stiffness_66(robot: Robot, omega_n: float, p) -> np.ndarray:
-    """Eq. (66): k_j = m w_n^2 k'_j / (6 r (z + d)), k_j = k_{j+3}, for pure translation."""
-    x, y, z = np.moveaxis(np.asarray(p, float), -1, 0)
-    d, r = robot.d, robot.r
-    s3 = math.sqrt(3.0)
-    k1 = 2 * d * y + r * z
-    k2 = d * (s3 * x - y) + r * z
-    k3 = -d * (s3 * x + y) + r * z
-    scale = robot.mass * omega_n**2 / (6 * r * (z + d))
-    kp = np.stack([k1, k2, k3, k1, k2, k3], axis=-1)
-    return scale[..., None] * kp
-
-
-def ellipse_stiffness_68(traj: Ellipse, t) -> np.ndarray:
-    """Eq. (68): eq. (66) with the ellipse (67) substituted, as printed."""
-    t = np.atleast_1d(np.asarray(t, float))
-    rob = traj.robot
-    d, r, w = rob.d, rob.r, traj.omega
-    mu1, mu2, mzc, zs, al = traj.mu1, traj.mu2, traj.mu_zc, traj.z_s, traj.alpha
-    cw, sw = np.cos(w * t), np.sin(w * t)
-    a2, a3 = al - math.pi / 3, al + math.pi / 3
-    k1 = (2 * d * mu1 * math.sin(al) + r * mzc) * cw + 2 * d * mu2 * math.cos(al) * sw + r * zs
-    k2 = (-2 * d * mu1 * math.sin(a2) + r * mzc) * cw - 2 * d * mu2 * math.cos(a2) * sw + r * zs
-    k3 = (-2 * d * mu1 * math.sin(a3) + r * mzc) * cw - 2 * d * mu2 * math.cos(a3) * sw + r * zs
-    scale = rob.mass * w**2 / (6 * r * (zs + d + mzc * cw))
-    return scale[:, None] * np.stack([k1, k2, k3, k1, k2, k3], axis=-1)
-
-
-def combined_terms(traj: Combined, t) -> dict:
-    """K (eq. 83), c_w1 (eq. 71), zeta (eq. 73), eta = c_w1 / K, phi, z along the trajectory."""
-    t = np.atleast_1d(np.asarray(t, float))
-    rob = traj.robot
-    m, g, d = rob.mass, rob.g, rob.d
-    w, mu, th = traj.omega, traj.mu, traj.theta0
-    c0, s0 = math.cos(th), math.sin(th)
-    cI = rob.inertia_coefficient(th)
-    z = traj.z_s + traj.mu_zs * np.sin(w * t)
-    z_ddot = -traj.mu_zs * w**2 * np.sin(w * t)
-    phi = w * t - math.pi / 2
-    N_K = -m * (g + z_ddot) * c0 - m * mu * w**2 * s0
-    D_K = z * c0 - mu * s0 + d
-    K = N_K / D_K
-    c_w1 = w**2 * cI * s0 - d * K * (z * s0 + mu * c0)
-    zeta = mu * s0 - z * c0
-    return dict(K=K, N_K=N_K, D_K=D_K, c_w1=c_w1, zeta=zeta, eta=c_w1 / K, phi=phi, z=z)
-
-
-def combined_stiffness_76(traj: Combined, t, printed: bool = False) -> np.ndarray:
-    """Eq. (76): k_j = (K + h_j) / 6, k_{j+3} = k_j, with xi = c_w1 / (zeta r).
-
-    Correct h_1 = 2 xi cos(phi), from eqs. (72) and (75); the printed
-    h_1 = -2 sqrt(7) xi cos(phi + delta_phi1) (printed=True) does not satisfy sum h_j = 0.
-    """
-    c = combined_terms(traj, t)
-    xi = c["c_w1"] / (c["zeta"] * traj.robot.r)
-    phi = c["phi"]
-    if printed:
-        delta = math.atan2(math.sqrt(3) / math.sqrt(7), 2 / math.sqrt(7))
-        h1 = -2 * math.sqrt(7) * xi * np.cos(phi + delta)
-    else:
-        h1 = 2 * xi * np.cos(phi)
-    h2 = -2 * xi * np.cos(phi - math.pi / 3)
-    h3 = -2 * xi * np.cos(phi + math.pi / 3)
-    k = (c["K"][:, None] + np.stack([h1, h2, h3], axis=-1)) / 6
-    return np.concatenate([k, k], axis=-1)
+    k = traj.closed_form_stiffness(np.atleast_1d(np.asarray(t, float)), printed=printed)
+    if k is None:
+        raise ValueError(f"trajectory {traj.name!r} has no closed-form stiffness; its feedforward is the "
+                         f"exact inverse dynamics (closed_form=False, the default)")
+    return k

@@ -9,9 +9,9 @@ import numpy as np
 
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.core.errors import check_range
-from cspr_gym.core.feasibility import assert_feasible, combined_eta_over_period, combined_figures
-from cspr_gym.core.feedforward import closed_form_stiffness, inverse_dynamics
-from cspr_gym.core.trajectories import Combined, NaturalCombined, TransitionFromRest
+from cspr_gym.core.feasibility import assert_feasible
+from cspr_gym.core.feedforward import inverse_dynamics
+from cspr_gym.core.trajectories import TransitionFromRest
 from cspr_gym.core.workspace import static_workspace_report
 
 
@@ -24,8 +24,7 @@ def trajectory_report(reference: TransitionFromRest, allow_infeasible: bool = Fa
     ff_per = inverse_dynamics(traj.robot, traj.sample(t_per))
     t_all = np.linspace(0, reference.duration + traj.period, (reference.n_periods + 1) * n_per_period + 1)
     ff_all = inverse_dynamics(traj.robot, reference.sample(t_all))
-    k_cf = closed_form_stiffness(traj, t_per)
-    rel = np.abs(k_cf - ff_per.k) / np.abs(ff_per.k)
+    k_cf = traj.closed_form_stiffness(t_per)  # None where the family has none
     out = {
         "trajectory": traj.name,
         "parameters": traj.parameters(),
@@ -35,27 +34,18 @@ def trajectory_report(reference: TransitionFromRest, allow_infeasible: bool = Fa
         "transition_periods": reference.n_periods,
         "transition_s": reference.duration,
         "conditions": {c.name: c.as_dict() for c in conds},
-        "all_conditions_hold": all(c.holds for c in conds),
+        "all_conditions_hold": all(c.holds for c in conds) if conds else None,  # None: the family has none
         "tension_min_N": float(np.min(ff_all.tension)),
         "tension_max_N": float(np.max(ff_all.tension)),
         "periodic_tension_min_N": float(np.min(ff_per.tension)),
         "periodic_tension_max_N": float(np.max(ff_per.tension)),
         "transition_tension_min_N": float(np.min(ff_all.tension[t_all < reference.duration]))
         if reference.duration > 0 else None,
-        "closed_form_max_rel_error": float(rel.max()),
+        "closed_form_max_rel_error": None if k_cf is None else float(np.max(np.abs(k_cf - ff_per.k)
+                                                                          / np.abs(ff_per.k))),
         "static_workspace": static_workspace_report(traj).as_dict(),
     }
-    if isinstance(traj, Combined):
-        fig = combined_figures(traj)
-        eta = combined_eta_over_period(traj)
-        out.update(NK_max_N=fig["NK_max_N"], DK_max_m=fig["DK_max_m"],
-                   zeta_r_min_m2=fig["zeta_r_min_m2"], eta_bound_m2=fig["eta_bound_m2"],
-                   NKn_min=fig["NKn_min"], NK1_N=fig["NK1_N"],
-                   eta_bound_tight_m2=2 * eta["max_abs_eta_m2"],
-                   symmetric_stiffness_max_rel_error=float(
-                       np.max(np.abs(ff_per.k[:, :3] / ff_per.k[:, 3:] - 1))))
-    if isinstance(traj, NaturalCombined):
-        out["mu_m"] = traj.mu
+    out.update(traj.report_figures())
     return _plain(out)
 
 
