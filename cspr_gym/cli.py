@@ -251,6 +251,43 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_robustness(args) -> int:
+    """`cspr robustness`: every controller with one parameter moved past the training ranges."""
+    from cspr_gym.training.robustness import format_robustness, parse_vary, plot_robustness, robustness, write_json
+
+    agent = args.agent or default_agent()
+    vary = parse_vary(args.vary)  # refused before anything runs
+    for path, kind in ((args.out, "--out"), (args.plot, "--plot")):
+        if path is not None:
+            _check_output_file(kind, path)
+    rep = robustness(agent, vary, episodes=args.episodes, seed=args.seed, plant_set=args.plants,
+                     env_overrides=parse_sets(args.set))
+    if args.out:
+        write_json(rep, args.out)
+    if args.plot:
+        plot_robustness(rep, args.plot)
+    print(f"{rep['env_id']}: agent {agent} (base {rep['base_controller']}) and every controller on "
+          f"{rep['episodes']} held-out {rep['plant_set']} plants (seeds {rep['plant_seeds'][0]}.."
+          f"{rep['plant_seeds'][-1]}) per row, same plants and noise in every row; RMS position [mm] / "
+          "orientation [deg] / slack [s] / max tension [N]")
+    print(format_robustness(rep))
+    for path, what in ((args.out, "report"), (args.plot, "plot")):
+        if path:
+            print(f"{what} written to {path}")
+    return 0
+
+
+def _check_output_file(option: str, path: str) -> None:
+    """An output file's folder must exist and the path must not be a folder (checked before the run)."""
+    import pathlib
+
+    p = pathlib.Path(path)
+    if p.is_dir():
+        raise IsADirectoryError(f"{option} {path!r} is a folder; give a file name")
+    if not p.parent.is_dir():
+        raise FileNotFoundError(f"{option} {path!r}: folder {str(p.parent)!r} does not exist")
+
+
 def cmd_tune(args) -> int:
     """`cspr tune`: grid-search a classical controller's gains on training plants."""
     from cspr_gym.training.tuning import tune
@@ -411,6 +448,21 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", metavar="A,B", help=f"which classical controllers, of {', '.join(CONTROLLERS)} "
                    "(default all; the feedforward baseline always runs)")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("robustness", help="every controller with one plant or loop parameter moved past the "
+                       "training ranges, one row per value")
+    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
+    p.add_argument("--vary", action="append", metavar="PARAM=V1,V2,...",
+                   help="a randomised parameter (EA, winding_scale, ...: a scale of its training range, e.g. 0.5, "
+                   "or a range low:high), kp, kd, action_delay_steps, an observation-noise std, or noise_scale "
+                   "(all four noise stds multiplied); repeatable")
+    p.add_argument("--episodes", type=int, default=8, help="held-out plants per row (default 8)")
+    p.add_argument("--seed", type=int, default=0, help="which held-out plants (default 0)")
+    p.add_argument("--plants", choices=("test", "validation"), default="test", help="held-out plant set")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change an env keyword of every row")
+    p.add_argument("--out", metavar="FILE.json", help="write the report as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="plot each metric against each parameter")
+    p.set_defaults(func=cmd_robustness)
 
     p = sub.add_parser("tune", help="choose a classical controller's gains on training plants (prints every try)")
     p.add_argument("controller", choices=tuple(CONTROLLERS))

@@ -14,7 +14,7 @@ from cspr_gym.core.feedforward import inverse_dynamics_arrays
 from cspr_gym.core.orientation import quaternion_to_matrix, tilt_torsion_quaternion
 from cspr_gym.core.robot import Robot
 from cspr_gym.core.trajectories import FAMILIES, Ellipse, TransitionFromRest
-from cspr_gym.plant.config import RANDOMIZATION_RANGES, PlantConfig, randomize
+from cspr_gym.plant.config import RANDOMIZATION_RANGES, SOURCE_NAMES, PlantConfig, randomize
 from cspr_gym.plant.mjcf import DRUM_RAIL, FREE_LENGTH_OFFSET, default_model_texts
 from cspr_gym.plant.plant import CablePlant
 
@@ -186,8 +186,8 @@ def test_each_error_source_raises_the_error():
     ref = TransitionFromRest(Ellipse())
     rms = {c: baseline_run(ref, randomize(PlantConfig.condition(c), 0) if c != "ideal"
                            else PlantConfig.condition(c), periods=1)["rms_position_mm"]
-           for c in ("ideal", "elasticity", "pulleys", "spools", "all")}
-    for c in ("elasticity", "pulleys", "spools", "all"):
+           for c in ("ideal", *SOURCE_NAMES, "all")}
+    for c in (*SOURCE_NAMES, "all"):
         assert rms[c] > 3 * rms["ideal"], rms
 
 

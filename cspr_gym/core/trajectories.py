@@ -51,8 +51,9 @@ def make_trajectory(name: str, **params) -> Trajectory:
             f"unknown parameter(s) {sorted(unknown)} for trajectory {name!r}; "
             f"allowed: {sorted(fields)} and robot parameters {list(ROBOT_KEYS)}")
     text_fields = {f.name for f in dataclasses.fields(cls) if isinstance(f.default, str)}
+    optional = {f.name for f in dataclasses.fields(cls) if "None" in str(f.type)}  # None: the family's own choice
     for key, value in params.items():
-        if key not in text_fields:
+        if key not in text_fields and not (key in optional and value is None):
             check_range(key, value)
     robot_changes = {k: params.pop(k) for k in ROBOT_KEYS if k in params}
     robot = cls().robot if not robot_changes else cls().robot.with_changes(**robot_changes)

@@ -29,16 +29,18 @@ from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, o
     observation_bound,
 )
 from cspr_gym.control.rollout import reset_plant_to_reference
+from cspr_gym.core.distributions import TRAJECTORY_SEED_SETS, TrajectoryDistribution, trajectory_seed
 from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range
 from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.orientation import relative_rotation_vector
 from cspr_gym.core.trajectories import FAMILIES, MAX_PERIODS, TransitionFromRest, make_trajectory
-from cspr_gym.plant.config import PlantConfig, randomize
+from cspr_gym.plant.config import SOURCE_NAMES, PlantConfig, randomization_ranges, randomize
 from cspr_gym.plant.mjcf import TIMESTEP
 from cspr_gym.plant.plant import CablePlant, command_floor
 
 MAX_TABLE_ROWS = 2_000_000  # drive steps of an episode's reference table
 MAX_RENDER_SIZE = 8192  # pixels of a rendered frame's side
+MAX_ACTION_DELAY = 50  # policy steps of control latency (1 s at 50 Hz)
 # [low, high) of the plant seeds each set draws from; disjoint, so training never meets a
 # validation plant (model selection) and neither meets a test plant (reported results).
 PLANT_SEED_SETS = {"train": (0, 1_000_000), "validation": (1_000_000, 1_001_000), "test": (2_000_000, 2_001_000)}
@@ -71,10 +73,15 @@ def _check_human_render() -> None:
                          "render_mode='rgb_array' (headless with MUJOCO_GL=egl)")
 
 
-def observation_layout(base_controller: str = "feedforward") -> tuple:
+def observation_layout(base_controller: str = "feedforward", trajectory_parameters: int = 0) -> tuple:
     """The observation's entries for an env on this base: OBSERVATION_LAYOUT, plus the base's
-    correction for a classical base (so the observation of "feedforward" envs never changes)."""
-    return OBSERVATION_LAYOUT if base_controller == "feedforward" else OBSERVATION_LAYOUT + (BASE_CORRECTION_ENTRY,)
+    correction for a classical base, plus the drawn trajectory's parameters for an env with a
+    trajectory_distribution (so the observation of the other envs never changes)."""
+    layout = OBSERVATION_LAYOUT if base_controller == "feedforward" else OBSERVATION_LAYOUT + (BASE_CORRECTION_ENTRY,)
+    if trajectory_parameters:
+        layout += (("trajectory_parameters", trajectory_parameters, "-", 1.0,
+                    "the drawn trajectory's design parameters, each mapped to [-1, 1] over its range"),)
+    return layout
 
 
 _rotation_vector = numba.njit(relative_rotation_vector, nogil=True, cache=True)  # the core's formula, compiled
@@ -115,11 +122,23 @@ def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
     return np.where(whole, runs + len(cable_slack), np.argmin(cable_slack[::-1], axis=0))
 
 
-def _check_keywords(*, trajectory, trajectory_params, fidelity, elasticity, pulleys, spools, randomize, plant_seeds,
+def _check_seeds(name: str, seeds, sets: dict) -> None:
+    """A named seed set or a non-empty list of seeds >= 0."""
+    if isinstance(seeds, str):
+        check_choice(name, seeds, list(sets))
+        return
+    if not isinstance(seeds, (list, tuple)) or not seeds:
+        raise ValueError(f"{name} must be one of {list(sets)} or a non-empty list of seeds; got {seeds!r}")
+    for s in seeds:
+        check_int(f"{name} entry", s, low=0)
+
+
+def _check_keywords(*, trajectory, trajectory_params, fidelity, randomize, plant_seeds, trajectory_seeds,
                     periods, transition_periods, action_scale_mm, kp, kd, w_position, w_orientation, w_action_rate,
                     w_slack, w_tension_margin, position_noise_mm, orientation_noise_deg, velocity_noise,
                     length_noise_mm, closed_form, allow_infeasible, render_mode, width, height, camera,
-                    base_controller, base_controller_kwargs, **_checked_where_used):
+                    base_controller, base_controller_kwargs, randomization, action_delay_steps,
+                    **_checked_where_used):
     """Refuse a bad env keyword by name, before anything is built (the rates, scales and limits
     are checked where they are converted)."""
     if base_controller not in BASE_CONTROLLERS:
@@ -135,10 +154,13 @@ def _check_keywords(*, trajectory, trajectory_params, fidelity, elasticity, pull
     if render_mode == "human":
         _check_human_render()
     check_choice("fidelity", fidelity, ("ideal", "realistic"))
-    for name, flag in (("elasticity", elasticity), ("pulleys", pulleys), ("spools", spools),
-                       ("randomize", randomize), ("closed_form", closed_form),
+    for name in SOURCE_NAMES:  # the error sources' switches (cspr_gym.plant.config.ERROR_SOURCES)
+        check_bool(name, _checked_where_used[name])
+    for name, flag in (("randomize", randomize), ("closed_form", closed_form),
                        ("allow_infeasible", allow_infeasible)):
         check_bool(name, flag)
+    randomization_ranges(randomization)
+    check_int("action_delay_steps", action_delay_steps, low=0, high=MAX_ACTION_DELAY)
     if trajectory_params is not None and not isinstance(trajectory_params, dict):
         raise ValueError(f"trajectory_params must be a dict of design/robot parameters or None; "
                          f"got {trajectory_params!r}")
@@ -157,14 +179,8 @@ def _check_keywords(*, trajectory, trajectory_params, fidelity, elasticity, pull
         raise ValueError(f"camera must be a camera name; got {camera!r}")
     check_int("periods", periods, low=1, high=MAX_PERIODS)
     check_int("transition_periods", transition_periods, low=0, high=MAX_PERIODS)
-    if isinstance(plant_seeds, str):
-        check_choice("plant_seeds", plant_seeds, list(PLANT_SEED_SETS))
-    else:
-        if not isinstance(plant_seeds, (list, tuple)) or not plant_seeds:
-            raise ValueError(f"plant_seeds must be one of {list(PLANT_SEED_SETS)} or a non-empty list of "
-                             f"seeds; got {plant_seeds!r}")
-        for s in plant_seeds:
-            check_int("plant_seeds entry", s, low=0)
+    _check_seeds("plant_seeds", plant_seeds, PLANT_SEED_SETS)
+    _check_seeds("trajectory_seeds", trajectory_seeds, TRAJECTORY_SEED_SETS)
 
 
 class CsprTrackingEnv(gym.Env, EzPickle):
@@ -176,10 +192,18 @@ class CsprTrackingEnv(gym.Env, EzPickle):
 
       trajectory, trajectory_params [family of the id, None]: trajectory and its design/robot
         parameters, as `cspr trajectory --set`
+      trajectory_distribution, trajectory_seeds [None, "train"]: ranges `{"mu1": [0.6, 1.2], ...}`
+        of the family's design parameters: each reset draws a trajectory that the feasibility
+        checks accept (redrawn otherwise; info's `trajectory_redraws`) from a trajectory seed of
+        `trajectory_seeds` (sets as `plant_seeds`; `reset(options={"trajectory_seed": s})`),
+        and the observation gains the drawn parameters (docs/trajectories.md)
       fidelity ["realistic"]: `"ideal"` (the paper's plant, fixed) or `"realistic"`
       elasticity, pulleys, spools [True]: the realistic plant's error sources
       randomize [True]: draw every plant parameter per episode from its range
         (`cspr_gym.plant.config.RANDOMIZATION_RANGES`)
+      randomization [None]: per-parameter ranges in place of `RANDOMIZATION_RANGES`:
+        `{"EA": [250, 350]}` moves a range, `{"winding_scale": {"scale": 2}}` multiplies both its
+        ends (docs/plant.md); `None`: the training ranges, bit for bit
       plant_seeds ["train"]: `"train"` [0, 1e6), `"validation"` [1e6, 1e6+1000), `"test"`
         [2e6, 2e6+1000), or a list; `reset(options={"plant_seed": s})` picks one
       control_rate_hz [50]: policy rate (env `dt` = 0.02 s)
@@ -201,6 +225,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         0.01]: observation noise (std; `velocity_noise` in m/s and rad/s), from the env's np_random
       divergence_mm, max_slack_s [250, 0.5]: termination thresholds (position error; time a cable
         stays slack)
+      action_delay_steps [0]: control latency: the drives get the correction chosen this many
+        policy steps earlier (none before the first); 0 to 50
       closed_form [False]: the paper's closed-form feedforward on the periodic phase
       allow_infeasible [False]: accept trajectories that fail a feasibility condition
       render_mode, width, height, camera [None, 640, 480, "oblique"]: `"rgb_array"` (headless with
@@ -228,7 +254,9 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  width: int = 640, height: int = 480, camera: str = "oblique",
                  residual_tension_floor_N: float | None = None, w_tension_margin: float = 0.0,
                  tension_margin_N: float = 0.1, base_controller: str = "feedforward",
-                 base_controller_kwargs: dict | None = None):
+                 base_controller_kwargs: dict | None = None, randomization: dict | None = None,
+                 action_delay_steps: int = 0, trajectory_distribution: dict | None = None,
+                 trajectory_seeds="train"):
         # every keyword by name (a copy re-made from the pickle gets the same keywords)
         kw = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         EzPickle.__init__(self, **kw)
@@ -240,20 +268,39 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             raise ValueError(f"drive_rate_hz ({drive_rate_hz:g}) must be a whole multiple of control_rate_hz "
                              f"({control_rate_hz:g})")
         self.drive_steps = int(round(ratio))
-        self.reference = TransitionFromRest(make_trajectory(trajectory, **(trajectory_params or {})),
-                                            n_periods=transition_periods)
-        assert_feasible(self.reference, allow_infeasible=allow_infeasible)
+        self.distribution = None
+        if trajectory_distribution is not None:  # the first seed's draw sizes the spaces
+            self.distribution = TrajectoryDistribution(trajectory, trajectory_distribution,
+                                                       dict(trajectory_params or {}), transition_periods)
+            first = trajectory_seeds if not isinstance(trajectory_seeds, str) else [
+                TRAJECTORY_SEED_SETS[trajectory_seeds][0]]
+            self.reference, params, _ = self.distribution.draw(first[0])
+            self._trajectory_obs = self.distribution.scaled(params).astype(np.float32)
+        elif trajectory_seeds != "train":
+            raise ValueError(f"trajectory_seeds={trajectory_seeds!r} picks drawn trajectories, but this env has no "
+                             "trajectory_distribution: leave trajectory_seeds out")
+        else:
+            self.reference = TransitionFromRest(make_trajectory(trajectory, **(trajectory_params or {})),
+                                                n_periods=transition_periods)
+            assert_feasible(self.reference, allow_infeasible=allow_infeasible)
+        self.trajectory_seeds = trajectory_seeds
+        self.trajectory_seed = None
         if fidelity == "ideal":
             self.base_config = PlantConfig.condition("ideal")
         else:
-            self.base_config = PlantConfig(fidelity=fidelity, elasticity=bool(elasticity), pulleys=bool(pulleys),
-                                           spools=bool(spools))
+            self.base_config = PlantConfig(fidelity=fidelity, **{name: bool(kw[name]) for name in SOURCE_NAMES})
         self.randomize = bool(randomize) and fidelity != "ideal"
         if not self.randomize and plant_seeds != "train":
             raise ValueError(f"plant_seeds={plant_seeds!r} picks randomised plants, but this env's plant is fixed "
                              f"({'fidelity ideal' if fidelity == 'ideal' else 'randomize False'}): leave plant_seeds "
                              "out")
+        if not self.randomize and randomization is not None:
+            raise ValueError(f"randomization={randomization!r} sets the ranges plants are drawn from, but this env's "
+                             f"plant is fixed ({'fidelity ideal' if fidelity == 'ideal' else 'randomize False'})")
         self.plant_seeds = plant_seeds
+        self.ranges = randomization_ranges(randomization)
+        self.action_delay = int(action_delay_steps)
+        self._pending = np.zeros((self.action_delay, 6))  # corrections chosen, not yet delivered (oldest first)
         self.plant = CablePlant(self.reference.robot, self.base_config, control_dt=drive_dt, physics_dt=physics_dt)
         self.model = self.plant.model
         self.data = self.plant.data
@@ -261,7 +308,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         cameras = [self.model.camera(i).name for i in range(self.model.ncam)]
         if camera not in cameras:
             raise ValueError(f"camera must be one of the model's cameras {cameras}; got {camera!r}")
-        self._tabulate_reference(periods, drive_dt, closed_form, kp, kd)
+        self._table_args = (periods, drive_dt, closed_form, kp, kd)
+        self._tabulate_reference(*self._table_args)
         self._ramp = (np.arange(1, self.drive_steps + 1) / self.drive_steps)[:, None]
         self.action_scale = action_scale_mm / 1000.0
         self.residual_floor = command_floor("residual_tension_floor_N", residual_tension_floor_N)
@@ -322,10 +370,12 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         the spaces: the observation is the layout of this base."""
         self.base_controller_name = base_controller
         self.base = None
+        self._base_gains = {}
         if base_controller != "feedforward":
-            gains = {**default_gains(base_controller, trajectory), **(base_controller_kwargs or {})}
-            self.base = make_controller(base_controller, self.control_context(), **gains)
-        self.observation_layout = observation_layout(base_controller)
+            self._base_gains = {**default_gains(base_controller, trajectory), **(base_controller_kwargs or {})}
+            self.base = make_controller(base_controller, self.control_context(), **self._base_gains)
+        n_drawn = 0 if self.distribution is None else len(self.distribution.names)
+        self.observation_layout = observation_layout(base_controller, n_drawn)
         self.obs_dim = sum(n for _, n, _, _, _ in self.observation_layout)
         self.obs_bound = observation_bound(self.observation_layout)
         self._base_action = np.zeros(6)
@@ -358,9 +408,14 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"reset options must be a dict or None; got {options!r}")
         options = options or {}
-        unknown = set(options) - {"plant_seed"}
+        unknown = set(options) - {"plant_seed", "trajectory_seed"}
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: ['plant_seed']")
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: ['plant_seed', 'trajectory_seed']")
+        if "trajectory_seed" in options:
+            check_int("reset option trajectory_seed", options["trajectory_seed"], low=0)
+            if self.distribution is None:
+                raise ValueError(f"reset option trajectory_seed={options['trajectory_seed']!r} picks a drawn "
+                                 "trajectory, but this env has no trajectory_distribution")
         if "plant_seed" in options:
             check_int("reset option plant_seed", options["plant_seed"], low=0)
             if not self.randomize:
@@ -368,13 +423,25 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                                  "this env's plant is fixed (randomize False or fidelity ideal)")
         if self.randomize:
             self.plant_seed = int(options["plant_seed"]) if "plant_seed" in options else self._draw_seed()
-            self.plant.set_config(randomize(self.base_config, self.plant_seed))
+            self.plant.set_config(randomize(self.base_config, self.plant_seed, self.ranges))
         else:
             self.plant_seed = None
+        traj_info = {}
+        if self.distribution is not None:
+            self.trajectory_seed = (int(options["trajectory_seed"]) if "trajectory_seed" in options
+                                    else trajectory_seed(self.trajectory_seeds, self.np_random))
+            self.reference, params, redraws = self.distribution.draw(self.trajectory_seed)
+            self._trajectory_obs = self.distribution.scaled(params).astype(np.float32)
+            self._tabulate_reference(*self._table_args)
+            if self.base is not None:  # the base's context is the reference: the tuned gains on the new one
+                self.base = make_controller(self.base_controller_name, self.control_context(), **self._base_gains)
+            traj_info = {"trajectory_seed": self.trajectory_seed, "trajectory_parameters": params,
+                         "trajectory_redraws": redraws}
         reset_plant_to_reference(self.plant, self.table, self.base_config.nominal_EA)
         self._k = 0
         self._prev_action = np.zeros(6)
         self._prev_applied = np.zeros(6)
+        self._pending[:] = 0.0
         self._slack_run = np.zeros(6, np.int64)
         self._episode_over = None
         self._warnings_seen = self._mujoco_warnings()
@@ -382,7 +449,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if self.base is not None:
             self.base.reset()
         obs = self._observation()
-        return obs, {"plant_seed": self.plant_seed}
+        return obs, {"plant_seed": self.plant_seed, **traj_info}
 
     def step(self, action):
         """Apply the residual action for one control step; observation, reward, termination, truncation, info."""
@@ -390,6 +457,10 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             raise RuntimeError(f"step() called {self._episode_over}; call reset()")
         a = self._check_action(action)
         applied = a if self.base is None else np.clip(self._base_action + a, -1.0, 1.0)
+        if self.action_delay:  # latency: deliver the oldest correction pending, queue this one
+            chosen, applied = applied, self._pending[0].copy()
+            self._pending[:-1] = self._pending[1:]
+            self._pending[-1] = chosen
         res = self._drive(applied)
         self._k += 1
         self._last_tension = res.tension[-1].copy()
@@ -517,6 +588,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if self.base is not None:  # the base acts on what the policy sees, noise included
             self._base_action = self.base(obs)
             obs = np.concatenate([obs, self._base_action.astype(np.float32)])
+        if self.distribution is not None:
+            obs = np.concatenate([obs, self._trajectory_obs])
         return obs, p_err, o_err
 
     # ------------------------------------------------------------------ rendering

@@ -1,4 +1,4 @@
-"""Plant parameters: fidelity, the three error sources, their defaults and randomisation ranges.
+"""Plant parameters: fidelity, the error sources (ERROR_SOURCES), their defaults and randomisation ranges.
 
 Defaults are chosen for the paper's small prototype (0.316 kg platform, cables of 1 to 2.5 m,
 tensions 0.1 to 1.3 N); models/cspr/README.md gives the rationale of every number.
@@ -16,11 +16,60 @@ from cspr_gym.core.errors import check_range
 
 DRUM_INERTIA_NOMINAL = 1.0e-5  # kg m^2
 
-# the error-budget conditions: None is the ideal plant, else the realistic plant with these
-# error sources on, (elasticity, pulleys, spools): none of them, each alone, all of them
-CONDITION_SOURCES = {"ideal": None, "sources_off": (False, False, False), "elasticity": (True, False, False),
-                     "pulleys": (False, True, False), "spools": (False, False, True), "all": (True, True, True)}
+@dataclass(frozen=True)
+class ErrorSource:
+    """One way the realistic plant differs from the paper's ideal model, switched by a flag.
+
+    name: the switch, a bool field of PlantConfig, an env keyword and an error-budget condition
+    of its own; fields: the PlantConfig fields it owns; ranges: the uniform per-cable
+    randomisation range of each randomised field; kernel: what the drive loop reads from it
+    (CablePlant.set_config writes it, plant/drive_loop.py uses it); meaning: one line.
+    """
+
+    name: str
+    fields: tuple[str, ...]
+    ranges: dict[str, tuple[float, float]]
+    kernel: str
+    meaning: str
+
+
+# The error sources, in the order of their flags. A new source: docs/plant.md's recipe.
+ERROR_SOURCES: tuple[ErrorSource, ...] = (
+    ErrorSource(
+        "elasticity", ("EA", "EA_damping"),
+        {"EA": (350.0, 650.0), "EA_damping": (0.5, 1.5)},
+        "P_EA, P_DAMP (EA_rigid, EA_rigid_damping when off), I_ELASTIC",
+        "cables stretch under tension (axial stiffness EA, damping), no force when slack"),
+    ErrorSource(
+        "pulleys", ("pulley_radius",),
+        {"pulley_radius": (0.012, 0.018)},
+        "I_PULLEYS, I_MOCAP (swivel pulleys posed each step); the model is built with the pulleys",
+        "each cable wraps a swivel pulley at its exit point instead of a point eyelet"),
+    ErrorSource(
+        "spools", ("drum_inertia", "drum_friction", "torque_limit", "winding_scale", "winding_amplitude",
+                   "winding_phase"),
+        {"drum_inertia": (0.8e-5, 1.2e-5), "drum_friction": (0.5e-4, 1.5e-4), "torque_limit": (0.04, 0.06),
+         "winding_scale": (0.005, 0.015), "winding_amplitude": (0.3e-3, 0.7e-3),
+         "winding_phase": (0.0, 2 * math.pi)},
+        "drum masses and damping of the model, P_WSCALE, P_WAMP, P_WPHASE, P_TLIM, I_SPOOLS",
+        "drums with unmodelled inertia, friction, a torque limit and a winding error the encoder misses"),
+)
+SOURCE_NAMES = tuple(src.name for src in ERROR_SOURCES)
+
+# the error-budget conditions, from ERROR_SOURCES: None is the ideal plant, else the realistic
+# plant with these sources on: none of them, each alone, all of them
+CONDITION_SOURCES: dict[str, frozenset | None] = {
+    "ideal": None, "sources_off": frozenset(),
+    **{name: frozenset({name}) for name in SOURCE_NAMES}, "all": frozenset(SOURCE_NAMES)}
 CONDITIONS = tuple(CONDITION_SOURCES)
+
+
+def condition_flags(condition: str) -> dict[str, bool] | None:
+    """The source flags of an error-budget condition ({name: on}), None for the ideal plant."""
+    if condition not in CONDITION_SOURCES:
+        raise ValueError(f"unknown plant condition {condition!r}; choose one of {list(CONDITIONS)}")
+    on = CONDITION_SOURCES[condition]
+    return None if on is None else {name: name in on for name in SOURCE_NAMES}
 
 
 def _six(name, v, low=None, high=None, low_open=False):
@@ -72,7 +121,7 @@ class PlantConfig:
     def __post_init__(self):
         if self.fidelity not in ("ideal", "realistic"):
             raise ValueError(f"fidelity must be 'ideal' or 'realistic'; got {self.fidelity!r}")
-        for name in ("elasticity", "pulleys", "spools"):
+        for name in SOURCE_NAMES:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False; got {getattr(self, name)!r}")
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -93,13 +142,10 @@ class PlantConfig:
     def condition(cls, name: str, **overrides) -> PlantConfig:
         """An error-budget condition's plant (CONDITION_SOURCES): ideal; the realistic plant with no
         error source, each source alone, all of them."""
-        flags = CONDITION_SOURCES
-        if name not in flags:
-            raise ValueError(f"unknown plant condition {name!r}; choose one of {list(CONDITIONS)}")
-        if flags[name] is None:
-            return cls(fidelity="ideal", elasticity=False, pulleys=False, spools=False, **overrides)
-        e, p, s = flags[name]
-        return cls(fidelity="realistic", elasticity=e, pulleys=p, spools=s, **overrides)
+        flags = condition_flags(name)
+        if flags is None:
+            return cls(fidelity="ideal", **dict.fromkeys(SOURCE_NAMES, False), **overrides)
+        return cls(fidelity="realistic", **flags, **overrides)
 
     def replace(self, **changes) -> PlantConfig:
         """A copy with the given fields changed."""
@@ -118,18 +164,48 @@ class PlantConfig:
         return 500.0 if self.elasticity else self.EA_rigid
 
 
-# Randomisation: (low, high) of a uniform draw per cable.
+# Randomisation: (low, high) of a uniform draw per cable, every source's ranges in source order
 RANDOMIZATION_RANGES: dict[str, tuple[float, float]] = {
-    "EA": (350.0, 650.0),
-    "EA_damping": (0.5, 1.5),
-    "pulley_radius": (0.012, 0.018),
-    "drum_inertia": (0.8e-5, 1.2e-5),
-    "drum_friction": (0.5e-4, 1.5e-4),
-    "torque_limit": (0.04, 0.06),
-    "winding_scale": (0.005, 0.015),
-    "winding_amplitude": (0.3e-3, 0.7e-3),
-    "winding_phase": (0.0, 2 * math.pi),
-}
+    name: rng for src in ERROR_SOURCES for name, rng in src.ranges.items()}
+
+
+def randomization_ranges(spec: dict | None = None) -> dict[str, tuple[float, float]]:
+    """RANDOMIZATION_RANGES with the entries of `spec` moved or scaled (the env's and the config's
+    `randomization` keyword): {"EA": [250, 350]} replaces a range, {"winding_scale": {"scale": 2}}
+    multiplies both of its ends. Every range must give valid plants at both ends; None or {}:
+    today's ranges, bit for bit."""
+    from cspr_gym.core.errors import short_repr
+
+    if spec is None:
+        return dict(RANDOMIZATION_RANGES)
+    if not isinstance(spec, dict):
+        raise ValueError(f"randomization must be a dict {{parameter: [low, high] or {{'scale': s}}}} or None; "
+                         f"got {short_repr(spec)}")
+    unknown = sorted(set(spec) - set(RANDOMIZATION_RANGES), key=str)
+    if unknown:
+        raise ValueError(f"unknown randomization parameter(s) {short_repr(unknown)}; allowed: "
+                         f"{list(RANDOMIZATION_RANGES)}")
+    out = dict(RANDOMIZATION_RANGES)
+    for name, value in spec.items():
+        where = f"randomization[{name!r}]"
+        if isinstance(value, dict):
+            if set(value) != {"scale"}:
+                raise ValueError(f"{where} as a dict takes the one key 'scale' (both ends multiplied by it); got "
+                                 f"{short_repr(value)}")
+            scale = check_range(f"{where}['scale']", value["scale"], low=0.0)
+            lo, hi = (scale * x for x in RANDOMIZATION_RANGES[name])
+        elif isinstance(value, (list, tuple)) and len(value) == 2:
+            lo = check_range(f"{where} low", value[0])
+            hi = check_range(f"{where} high", value[1], low=lo)
+        else:
+            raise ValueError(f"{where} must be [low, high] or {{'scale': s}}; got {short_repr(value)}")
+        for end in (lo, hi):  # a range is valid where both of its ends make a valid plant
+            try:
+                PlantConfig(**{name: end})
+            except ValueError as err:
+                raise ValueError(f"{where} = [{lo:g}, {hi:g}] leaves the allowed values: {err}") from None
+        out[name] = (float(lo), float(hi))
+    return out
 
 
 def randomize(base: PlantConfig, seed: int, ranges: dict | None = None) -> PlantConfig:
@@ -138,6 +214,8 @@ def randomize(base: PlantConfig, seed: int, ranges: dict | None = None) -> Plant
     makes the effective radius larger than the bare drum's.
 
     The same seed always gives the same plant; training and evaluation use disjoint seeds.
+    Entries of `ranges` change the range of that parameter alone: every other draw stays the
+    same (one generator, a fixed order of parameters).
     """
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed must be a whole number >= 0; got {seed!r}")

@@ -51,12 +51,17 @@ class NormStats:
 
     @classmethod
     def of(cls, vecnorm) -> NormStats:
-        """The statistics of a VecNormalize."""
+        """The statistics of a VecNormalize (one that normalises no observation has none: SB3
+        then makes no obs_rms, and the identity's statistics are recorded)."""
+        obs_rms = getattr(vecnorm, "obs_rms", None)
+        shape = vecnorm.observation_space.shape
         return cls(norm_obs=bool(vecnorm.norm_obs), norm_reward=bool(vecnorm.norm_reward),
                    clip_obs=float(vecnorm.clip_obs), clip_reward=float(vecnorm.clip_reward),
                    gamma=float(vecnorm.gamma), epsilon=float(vecnorm.epsilon),
-                   obs_mean=np.array(vecnorm.obs_rms.mean, float), obs_var=np.array(vecnorm.obs_rms.var, float),
-                   obs_count=float(vecnorm.obs_rms.count), ret_mean=float(np.asarray(vecnorm.ret_rms.mean)),
+                   obs_mean=np.zeros(shape) if obs_rms is None else np.array(obs_rms.mean, float),
+                   obs_var=np.ones(shape) if obs_rms is None else np.array(obs_rms.var, float),
+                   obs_count=0.0 if obs_rms is None else float(obs_rms.count),
+                   ret_mean=float(np.asarray(vecnorm.ret_rms.mean)),
                    ret_var=float(np.asarray(vecnorm.ret_rms.var)), ret_count=float(vecnorm.ret_rms.count))
 
     def normalize_obs(self, obs: np.ndarray) -> np.ndarray:

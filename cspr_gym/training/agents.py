@@ -36,8 +36,9 @@ def observation_space_for(zoo: dict):
 
     from cspr_gym.envs.tracking import observation_bound, observation_layout
 
-    base = (zoo.get("env_kwargs") or {}).get("base_controller", "feedforward")
-    bound = observation_bound(observation_layout(base))
+    kwargs = zoo.get("env_kwargs") or {}
+    drawn = kwargs.get("trajectory_distribution") or {}
+    bound = observation_bound(observation_layout(kwargs.get("base_controller", "feedforward"), len(drawn)))
     return gym.spaces.Box(-bound, bound, bound.shape, np.float32), gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
 
 

@@ -150,3 +150,19 @@ class Progress(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         atomic_json({"num_timesteps": int(self.num_timesteps), "wall_time_s": self.clock()}, self.path)
+
+
+class WallTimeLimit(BaseCallback):
+    """Ends learning once the run's active wall time (every segment's) reaches `limit_s`, at the
+    end of a rollout: the run then finishes as a completed one (checkpoint, agent, curve)."""
+
+    def __init__(self, clock, limit_s: float):
+        super().__init__()
+        self.clock, self.limit_s, self.reached = clock, float(limit_s), False
+
+    def _on_step(self) -> bool:
+        return not self.reached
+
+    def _on_rollout_end(self) -> None:
+        if self.clock() >= self.limit_s:
+            self.reached = True

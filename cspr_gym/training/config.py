@@ -36,9 +36,10 @@ ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "en
 PPO_KEYS = {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
             "clip_range_vf", "normalize_advantage", "ent_coef", "vf_coef", "max_grad_norm", "use_sde",
             "sde_sample_freq", "target_kl", "stats_window_size"}
-CSPR_KEYS = {"vec_env", "seed", "eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads", "init_from"}
+CSPR_KEYS = {"vec_env", "seed", "eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads", "init_from",
+             "max_wall_time_s"}
 CSPR_DEFAULTS = {"vec_env": "dummy", "seed": 0, "eval_freq": 20000, "eval_episodes": 4,
-                 "checkpoint_freq": 50000, "torch_threads": 1, "init_from": None}
+                 "checkpoint_freq": 50000, "torch_threads": 1, "init_from": None, "max_wall_time_s": None}
 NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
 
 
@@ -75,6 +76,7 @@ RULES = {
     "eval_episodes": lambda k, v: check_int(k, v, low=1),
     "checkpoint_freq": lambda k, v: check_int(k, v, low=1),
     "torch_threads": lambda k, v: check_int(k, v, low=1),
+    "max_wall_time_s": _optional(_positive()),
 }
 
 

@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from cspr_gym.control.classical import CONTROLLERS
+from cspr_gym.core.distributions import held_out_trajectory_seeds
 from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.scoreboard import (
     CLASSICAL,
@@ -75,13 +76,17 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     overrides = dict(env_overrides or {})
     _check_overrides(overrides)
     env_kwargs = {**(cfg["zoo"].get("env_kwargs") or {}), **overrides, "plant_seeds": plant_set}
+    trajectories = None
+    if env_kwargs.get("trajectory_distribution") is not None:  # held-out (plant, trajectory) pairs
+        env_kwargs["trajectory_seeds"] = plant_set
+        trajectories = held_out_trajectory_seeds(episodes, seed, plant_set)
     import cspr_gym  # noqa: F401
 
     env = gym.make(cfg["env_id"], **env_kwargs).unwrapped
 
     policy = deterministic_policy(model, vecnorm)
     runs, transition_s = run_controllers(cfg["env_id"], env_kwargs, [n for n in names if n != POLICY], seeds, noise,
-                                         extra={POLICY: (env, policy)})
+                                         extra={POLICY: (env, policy)}, trajectory_seeds=trajectories)
     runs = {n: runs[n] for n in names}
     report = scoreboard(runs, transition_s, subject=POLICY, seed=seed)
     if FEEDFORWARD in runs:  # the keys of earlier reports, for existing users
@@ -89,7 +94,7 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
         report["ratio_rms_position"] = report["comparisons"][f"{POLICY}_vs_{FEEDFORWARD}"]["ratio_rms_position"]
     report["policy"] = report["controllers"][POLICY]
     report.update(env_id=cfg["env_id"], plant_set=plant_set, env_overrides=overrides, transition_s=transition_s,
-                  plant_seeds=seeds, episodes=episodes,
+                  plant_seeds=seeds, episodes=episodes, trajectory_seeds=trajectories,
                   base_controller=env.base_controller_name)
     report["agent"] = {k: meta.get(k) for k in ("num_timesteps", "wall_time_s", "env_steps_per_s", "machine", "seed",
                                                 "num_timesteps_including_init",

@@ -53,6 +53,8 @@ def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     kwargs = {**env_kwargs, "plant_seeds": plant_seeds}
+    if env_kwargs.get("trajectory_distribution") is not None:  # drawn trajectories from the same set as plants
+        kwargs["trajectory_seeds"] = plant_seeds
     cls = {"subproc": SubprocVecEnv, "batched": ThreadedVecEnv}.get(vec_env, DummyVecEnv)
     # "cspr_gym:<id>" imports cspr_gym (registering the ids) in every worker process
     return make_vec_env(f"cspr_gym:{env_id}", n_envs=n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=cls)

@@ -20,7 +20,7 @@ from cspr_gym.control.classical import CONTROLLERS, default_gains, make_controll
 from cspr_gym.control.rollout import tracking_metrics
 from cspr_gym.core.errors import check_int
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
-from cspr_gym.plant.config import CONDITION_SOURCES, CONDITIONS
+from cspr_gym.plant.config import CONDITIONS, condition_flags
 
 FEEDFORWARD = "feedforward"
 CLASSICAL = tuple(CONTROLLERS)
@@ -47,10 +47,14 @@ def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> l
     return [lo + seed * episodes + i for i in range(episodes)]
 
 
-def run_episode(env, policy, plant_seed: int, noise_seed: int) -> dict:
+def run_episode(env, policy, plant_seed: int, noise_seed: int, trajectory_seed: int | None = None) -> dict:
     """One episode of `policy` (obs -> action; its reset() is called first if it has one) on the
-    plant of `plant_seed` (None: the env's fixed plant)."""
-    obs, _ = env.reset(seed=noise_seed, options=None if plant_seed is None else {"plant_seed": plant_seed})
+    plant of `plant_seed` (None: the env's fixed plant) and, for an env with a trajectory
+    distribution, the trajectory of `trajectory_seed`."""
+    options = {} if plant_seed is None else {"plant_seed": plant_seed}
+    if trajectory_seed is not None:
+        options["trajectory_seed"] = trajectory_seed
+    obs, _ = env.reset(seed=noise_seed, options=options or None)
     if hasattr(policy, "reset"):
         policy.reset()
     rec = {k: [] for k in _RECORD}
@@ -127,9 +131,29 @@ def compare(a: list[dict], b: list[dict], seed: int = 0) -> dict:
 
 
 def classical_policy(name: str, env, gains: dict | None = None):
-    """A classical controller for `env` (a feedforward env) with its tuned gains, as a policy."""
+    """A classical controller for `env` (a feedforward env) with its tuned gains, as a policy.
+    On an env that draws its trajectory per episode, the controller is made again on each
+    episode's reference (its context), with the same gains."""
     traj = env.reference.trajectory.name
-    return make_controller(name, env.control_context(), **{**default_gains(name, traj), **(gains or {})})
+    gains = {**default_gains(name, traj), **(gains or {})}
+    if getattr(env, "distribution", None) is None:
+        return make_controller(name, env.control_context(), **gains)
+    return _PerEpisodeController(name, env, gains)
+
+
+class _PerEpisodeController:
+    """A classical controller remade on the env's reference at every reset (drawn trajectories)."""
+
+    def __init__(self, name: str, env, gains: dict):
+        self.name, self.env, self.gains = name, env, gains
+        self.controller = make_controller(name, env.control_context(), **gains)
+
+    def reset(self):
+        """Make the controller on the episode's reference (called after env.reset)."""
+        self.controller = make_controller(self.name, self.env.control_context(), **self.gains)
+
+    def __call__(self, obs):
+        return self.controller(obs)
 
 
 def feedforward_env_kwargs(env_kwargs: dict) -> dict:
@@ -137,9 +161,11 @@ def feedforward_env_kwargs(env_kwargs: dict) -> dict:
     return {k: v for k, v in env_kwargs.items() if k not in ("base_controller", "base_controller_kwargs")}
 
 
-def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_seeds, extra=None) -> tuple:
+def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_seeds, extra=None,
+                    trajectory_seeds=None) -> tuple:
     """Episodes of the feedforward baseline and of the classical controllers `names`, plus any
-    `extra` {name: (env, policy)}, on the same plants and noise; returns (runs, transition_s)."""
+    `extra` {name: (env, policy)}, on the same plants, noise (and drawn trajectories, one per
+    plant, for an env with a trajectory distribution); returns (runs, transition_s)."""
     import cspr_gym  # noqa: F401
 
     env = gym.make(env_id, **feedforward_env_kwargs(env_kwargs)).unwrapped
@@ -153,7 +179,8 @@ def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_see
         else:
             raise ValueError(f"unknown controller {name!r}; choose from {[FEEDFORWARD, *CLASSICAL]}")
     policies.update(extra or {})
-    runs = {name: [run_episode(e, pol, s, n) for s, n in zip(plant_seeds, noise_seeds)]
+    trajs = [None] * len(plant_seeds) if trajectory_seeds is None else list(trajectory_seeds)
+    runs = {name: [run_episode(e, pol, s, n, tr) for s, n, tr in zip(plant_seeds, noise_seeds, trajs)]
             for name, (e, pol) in policies.items()}
     transition_s = env.reference.duration
     env.close()
@@ -192,8 +219,8 @@ def format_scoreboard(board: dict) -> str:
 
 def _condition_kwargs(condition: str) -> dict:
     """The env keywords of an error-budget condition (cspr_gym.plant.config.CONDITION_SOURCES)."""
-    flags = CONDITION_SOURCES[condition]
-    return {"fidelity": "ideal"} if flags is None else dict(zip(("elasticity", "pulleys", "spools"), flags))
+    flags = condition_flags(condition)
+    return {"fidelity": "ideal"} if flags is None else flags
 
 
 def controller_budget(trajectory: str, trajectory_params: dict | None, transition_periods: int, periods: int,

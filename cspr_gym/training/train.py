@@ -21,7 +21,7 @@ from cspr_gym.core.atomic import atomic_write
 from cspr_gym.core.errors import check_int
 from cspr_gym.training.agent_files import MANIFEST, NormStats, atomic_json, load_model, recover_folder, save_agent
 from cspr_gym.training.agents import load_agent, observation_space_for, resolve_agent_dir
-from cspr_gym.training.callbacks import Checkpoint, Progress, Validation
+from cspr_gym.training.callbacks import Checkpoint, Progress, Validation, WallTimeLimit
 from cspr_gym.training.config import load_config, normalize_kwargs, ppo_kwargs
 from cspr_gym.training.runs import (
     PROGRESS,
@@ -41,8 +41,11 @@ MAX_TIMESTEPS = 10**10  # env steps of one run (about two months of this machine
 def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock):
     """Validation on held-out plants (best model to out/best), checkpoints, the progress clock."""
     every = cfg["cspr"]["checkpoint_freq"] // int(cfg["zoo"].get("n_envs", 1))
-    return [Validation(cfg, out, eval_env, clock), Checkpoint(every, out / "checkpoint", total_timesteps, clock),
-            Progress(out, clock)]
+    out = [Validation(cfg, out, eval_env, clock), Checkpoint(every, out / "checkpoint", total_timesteps, clock),
+           Progress(out, clock)]
+    if cfg["cspr"]["max_wall_time_s"] is not None:
+        out.append(WallTimeLimit(clock, cfg["cspr"]["max_wall_time_s"]))
+    return out
 
 
 def _initial_agent(path: str, venv):
@@ -207,8 +210,8 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     model, venv, eval_env = _build_model(cfg, out_dir, state, seed, init_from)
     clock = Clock(wall_before)
     steps0 = int(model.num_timesteps)
-    interrupted, segment = _learn(model, _callbacks(cfg, out_dir, eval_env, total, clock), total, progress_bar,
-                                  new_run=state is None)
+    callbacks = _callbacks(cfg, out_dir, eval_env, total, clock)
+    interrupted, segment = _learn(model, callbacks, total, progress_bar, new_run=state is None)
     save_checkpoint(model, venv, out_dir / "checkpoint", total, clock())
     atomic_json({"num_timesteps": int(model.num_timesteps), "wall_time_s": clock()}, out_dir / PROGRESS)
     done_steps = int(model.num_timesteps) - steps0
@@ -217,6 +220,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         "total_timesteps": total, "interrupted": interrupted, "wall_time_s": clock(),
         "env_steps_per_s": done_steps / segment if done_steps > 0 and segment > 0 else None,
         "machine": machine(), "n_envs": int(cfg["zoo"].get("n_envs", 1)), "vec_env": cfg["cspr"]["vec_env"],
+        "stopped_by_wall_time_limit": any(getattr(c, "reached", False) for c in callbacks),
     }
     if (out_dir / "init_from.json").is_file():
         info["init_from"] = json.loads((out_dir / "init_from.json").read_text())
