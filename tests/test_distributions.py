@@ -108,3 +108,17 @@ def test_distribution_keywords_refused_where_they_mean_nothing():
     env = gym.make("cspr_gym/Ellipse-v0").unwrapped
     with pytest.raises(ValueError, match="trajectory_seed=3 picks a drawn trajectory, but this env has no"):
         env.reset(options={"trajectory_seed": 3})
+
+
+def test_nominal_scores_the_generalist_on_the_specialists_trajectory():
+    env = gym.make("cspr_gym/Ellipse-v0", trajectory_distribution=ELLIPSES, trajectory_nominal=True,
+                   transition_periods=3, periods=1).unwrapped
+    _, info = env.reset(seed=0, options={"trajectory_seed": 2_000_001})  # a seed changes nothing here
+    assert info["trajectory_seed"] is None
+    assert info["trajectory_parameters"] == {"mu1": 1.0, "mu2": 0.6, "alpha": pytest.approx(np.pi / 4), "mu_zc": 0.4}
+    special = gym.make("cspr_gym/Ellipse-v0", transition_periods=3, periods=1).unwrapped
+    np.testing.assert_array_equal(env.table.p, special.table.p)  # the paper's ellipse itself
+    with pytest.raises(ValueError, match=r"the nominal 'ellipse' has \{'mu1': 1.0\} outside"):
+        gym.make("cspr_gym/Ellipse-v0", trajectory_distribution={"mu1": [0.1, 0.5]}, trajectory_nominal=True)
+    with pytest.raises(ValueError, match="trajectory_nominal=True scores a generalist .* no trajectory_distribution"):
+        gym.make("cspr_gym/Ellipse-v0", trajectory_nominal=True)

@@ -90,6 +90,20 @@ class TrajectoryDistribution:
         raise ValueError(f"trajectory_distribution {self.ranges} of {self.family!r}: {MAX_REDRAWS} draws for "
                          f"trajectory seed {seed} were all refused (the last: {last}); narrow the ranges")
 
+    def nominal(self) -> tuple[TransitionFromRest, dict, int]:
+        """(reference, parameters, 0) of the family's own trajectory (its defaults with the fixed
+        parameters): a generalist scored where the specialist was trained. Refused where a
+        default lies outside its range (the observation would leave [-1, 1])."""
+        traj = make_trajectory(self.family, **self.fixed)
+        params = {name: float(getattr(traj, name)) for name in self.ranges}
+        outside = {k: v for k, v in params.items() if not self.ranges[k][0] <= v <= self.ranges[k][1]}
+        if outside:
+            raise ValueError(f"the nominal {self.family!r} has {outside} outside trajectory_distribution "
+                             f"{self.ranges}")
+        ref = TransitionFromRest(traj, n_periods=self.transition_periods)
+        assert_feasible(ref)
+        return ref, params, 0
+
     def acceptance(self, n: int = 200, first_seed: int = 0) -> dict:
         """How often a raw draw is accepted, over n trajectory seeds (a property of the ranges)."""
         redraws = [self.draw(first_seed + i)[2] for i in range(n)]

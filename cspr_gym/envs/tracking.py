@@ -73,11 +73,22 @@ def _check_human_render() -> None:
                          "render_mode='rgb_array' (headless with MUJOCO_GL=egl)")
 
 
-def observation_layout(base_controller: str = "feedforward", trajectory_parameters: int = 0) -> tuple:
+# what observe_last_period repeats from one period earlier: the errors a repetitive controller learns from
+LAST_PERIOD_ENTRIES = ("position_error", "orientation_error", "cable_length_error", "previous_action")
+_LAST_PERIOD_INDEX = np.concatenate([np.arange(OBS_OFFSET[name], OBS_OFFSET[name] + n)
+                                     for name, n, *_ in OBSERVATION_LAYOUT if name in LAST_PERIOD_ENTRIES])
+
+
+def observation_layout(base_controller: str = "feedforward", trajectory_parameters: int = 0,
+                       last_period: bool = False) -> tuple:
     """The observation's entries for an env on this base: OBSERVATION_LAYOUT, plus the base's
-    correction for a classical base, plus the drawn trajectory's parameters for an env with a
+    correction for a classical base, plus the same errors one period earlier for an env that
+    observes its last period, plus the drawn trajectory's parameters for an env with a
     trajectory_distribution (so the observation of the other envs never changes)."""
     layout = OBSERVATION_LAYOUT if base_controller == "feedforward" else OBSERVATION_LAYOUT + (BASE_CORRECTION_ENTRY,)
+    if last_period:
+        layout += tuple((f"{name}_last_period", n, unit, bound, f"{name} one period earlier (0 in the first period)")
+                        for name, n, unit, bound, _ in OBSERVATION_LAYOUT if name in LAST_PERIOD_ENTRIES)
     if trajectory_parameters:
         layout += (("trajectory_parameters", trajectory_parameters, "-", 1.0,
                     "the drawn trajectory's design parameters, each mapped to [-1, 1] over its range"),)
@@ -197,6 +208,12 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         checks accept (redrawn otherwise; info's `trajectory_redraws`) from a trajectory seed of
         `trajectory_seeds` (sets as `plant_seeds`; `reset(options={"trajectory_seed": s})`),
         and the observation gains the drawn parameters (docs/trajectories.md)
+      observe_last_period [False]: memory for the policy: the observation repeats the position,
+        orientation and cable-length errors and the action of one period earlier (the nearest
+        whole step; zeros in the first period), what a repetitive controller learns from
+      trajectory_nominal [False]: with a trajectory_distribution, every episode on the family's own
+        trajectory (its defaults: the paper's example) instead of a draw, observed on the
+        distribution's scale: a generalist scored against the specialist
       fidelity ["realistic"]: `"ideal"` (the paper's plant, fixed) or `"realistic"`
       elasticity, pulleys, spools [True]: the realistic plant's error sources
       randomize [True]: draw every plant parameter per episode from its range
@@ -256,7 +273,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  tension_margin_N: float = 0.1, base_controller: str = "feedforward",
                  base_controller_kwargs: dict | None = None, randomization: dict | None = None,
                  action_delay_steps: int = 0, trajectory_distribution: dict | None = None,
-                 trajectory_seeds="train"):
+                 trajectory_seeds="train", trajectory_nominal: bool = False, observe_last_period: bool = False):
         # every keyword by name (a copy re-made from the pickle gets the same keywords)
         kw = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         EzPickle.__init__(self, **kw)
@@ -268,21 +285,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             raise ValueError(f"drive_rate_hz ({drive_rate_hz:g}) must be a whole multiple of control_rate_hz "
                              f"({control_rate_hz:g})")
         self.drive_steps = int(round(ratio))
-        self.distribution = None
-        if trajectory_distribution is not None:  # the first seed's draw sizes the spaces
-            self.distribution = TrajectoryDistribution(trajectory, trajectory_distribution,
-                                                       dict(trajectory_params or {}), transition_periods)
-            first = trajectory_seeds if not isinstance(trajectory_seeds, str) else [
-                TRAJECTORY_SEED_SETS[trajectory_seeds][0]]
-            self.reference, params, _ = self.distribution.draw(first[0])
-            self._trajectory_obs = self.distribution.scaled(params).astype(np.float32)
-        elif trajectory_seeds != "train":
-            raise ValueError(f"trajectory_seeds={trajectory_seeds!r} picks drawn trajectories, but this env has no "
-                             "trajectory_distribution: leave trajectory_seeds out")
-        else:
-            self.reference = TransitionFromRest(make_trajectory(trajectory, **(trajectory_params or {})),
-                                                n_periods=transition_periods)
-            assert_feasible(self.reference, allow_infeasible=allow_infeasible)
+        self._set_reference(trajectory, trajectory_params, trajectory_distribution, trajectory_seeds,
+                            trajectory_nominal, transition_periods, allow_infeasible)
         self.trajectory_seeds = trajectory_seeds
         self.trajectory_seed = None
         if fidelity == "ideal":
@@ -320,6 +324,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                                          max_slack_s, drive_dt)
         self._noise_scale = np.repeat([position_noise_mm / 1000.0, math.radians(orientation_noise_deg), velocity_noise,
                                        velocity_noise, length_noise_mm / 1000.0], [3, 3, 3, 3, 6])
+        self.observe_last_period = check_bool("observe_last_period", observe_last_period)
         self._set_base_and_spaces(base_controller, base_controller_kwargs, trajectory)
         self.metadata = {**self.metadata, "render_fps": int(round(control_rate_hz))}
         self.render_mode = render_mode
@@ -333,10 +338,39 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._last_tension = None
         self.plant_seed = None
 
+    def _set_reference(self, trajectory, trajectory_params, trajectory_distribution, trajectory_seeds,
+                       trajectory_nominal, transition_periods, allow_infeasible) -> None:
+        """The reference: the named trajectory, or for a trajectory distribution the draw of its
+        first seed (or its nominal), which sizes the spaces; each reset draws again."""
+        self.distribution = None
+        self.trajectory_nominal = check_bool("trajectory_nominal", trajectory_nominal)
+        if trajectory_distribution is None:
+            if trajectory_seeds != "train":
+                raise ValueError(f"trajectory_seeds={trajectory_seeds!r} picks drawn trajectories, but this env has "
+                                 "no trajectory_distribution: leave trajectory_seeds out")
+            if trajectory_nominal:
+                raise ValueError("trajectory_nominal=True scores a generalist on its family's own trajectory, but "
+                                 "this env has no trajectory_distribution")
+            self.reference = TransitionFromRest(make_trajectory(trajectory, **(trajectory_params or {})),
+                                                n_periods=transition_periods)
+            assert_feasible(self.reference, allow_infeasible=allow_infeasible)
+            return
+        self.distribution = TrajectoryDistribution(trajectory, trajectory_distribution, dict(trajectory_params or {}),
+                                                   transition_periods)
+        if self.trajectory_nominal:
+            self.reference, params, _ = self.distribution.nominal()
+        else:
+            first = trajectory_seeds if not isinstance(trajectory_seeds, str) else [
+                TRAJECTORY_SEED_SETS[trajectory_seeds][0]]
+            self.reference, params, _ = self.distribution.draw(first[0])
+        self._trajectory_obs = self.distribution.scaled(params).astype(np.float32)
+
     def _tabulate_reference(self, periods: int, drive_dt: float, closed_form: bool, kp: float, kd: float) -> None:
         """The episode's reference and baseline set-points on the drive grid, and the reference
         entries of the observation at each control step."""
         self.n_steps = self.reference.episode_steps(periods, self.dt)
+        self._period_steps = max(1, int(round(self.reference.trajectory.period / self.dt)))
+        self._history = np.zeros((self.n_steps + 1, len(_LAST_PERIOD_INDEX)), np.float32)  # for observe_last_period
         n_drive = self.n_steps * self.drive_steps
         if n_drive > MAX_TABLE_ROWS:  # refused before allocating: each row holds ~100 float64s
             raise ValueError(f"periods={periods} and transition_periods={self.reference.n_periods} at drive_rate_hz="
@@ -375,7 +409,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             self._base_gains = {**default_gains(base_controller, trajectory), **(base_controller_kwargs or {})}
             self.base = make_controller(base_controller, self.control_context(), **self._base_gains)
         n_drawn = 0 if self.distribution is None else len(self.distribution.names)
-        self.observation_layout = observation_layout(base_controller, n_drawn)
+        self.observation_layout = observation_layout(base_controller, n_drawn, self.observe_last_period)
         self.obs_dim = sum(n for _, n, _, _, _ in self.observation_layout)
         self.obs_bound = observation_bound(self.observation_layout)
         self._base_action = np.zeros(6)
@@ -428,9 +462,13 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             self.plant_seed = None
         traj_info = {}
         if self.distribution is not None:
-            self.trajectory_seed = (int(options["trajectory_seed"]) if "trajectory_seed" in options
-                                    else trajectory_seed(self.trajectory_seeds, self.np_random))
-            self.reference, params, redraws = self.distribution.draw(self.trajectory_seed)
+            if self.trajectory_nominal:
+                self.trajectory_seed = None
+                self.reference, params, redraws = self.distribution.nominal()
+            else:
+                self.trajectory_seed = (int(options["trajectory_seed"]) if "trajectory_seed" in options
+                                        else trajectory_seed(self.trajectory_seeds, self.np_random))
+                self.reference, params, redraws = self.distribution.draw(self.trajectory_seed)
             self._trajectory_obs = self.distribution.scaled(params).astype(np.float32)
             self._tabulate_reference(*self._table_args)
             if self.base is not None:  # the base's context is the reference: the tuned gains on the new one
@@ -588,6 +626,11 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if self.base is not None:  # the base acts on what the policy sees, noise included
             self._base_action = self.base(obs)
             obs = np.concatenate([obs, self._base_action.astype(np.float32)])
+        if self.observe_last_period:  # the errors and action of one period earlier (zeros before)
+            self._history[k] = obs[_LAST_PERIOD_INDEX]
+            j = k - self._period_steps
+            past = self._history[j] if j >= 0 else np.zeros(len(_LAST_PERIOD_INDEX), np.float32)
+            obs = np.concatenate([obs, past])
         if self.distribution is not None:
             obs = np.concatenate([obs, self._trajectory_obs])
         return obs, p_err, o_err

@@ -38,7 +38,8 @@ def observation_space_for(zoo: dict):
 
     kwargs = zoo.get("env_kwargs") or {}
     drawn = kwargs.get("trajectory_distribution") or {}
-    bound = observation_bound(observation_layout(kwargs.get("base_controller", "feedforward"), len(drawn)))
+    bound = observation_bound(observation_layout(kwargs.get("base_controller", "feedforward"), len(drawn),
+                                                 bool(kwargs.get("observe_last_period", False))))
     return gym.spaces.Box(-bound, bound, bound.shape, np.float32), gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
 
 

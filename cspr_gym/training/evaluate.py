@@ -77,7 +77,8 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     _check_overrides(overrides)
     env_kwargs = {**(cfg["zoo"].get("env_kwargs") or {}), **overrides, "plant_seeds": plant_set}
     trajectories = None
-    if env_kwargs.get("trajectory_distribution") is not None:  # held-out (plant, trajectory) pairs
+    if env_kwargs.get("trajectory_distribution") is not None and not env_kwargs.get("trajectory_nominal"):
+        # held-out (plant, trajectory) pairs: test plant i with test trajectory i
         env_kwargs["trajectory_seeds"] = plant_set
         trajectories = held_out_trajectory_seeds(episodes, seed, plant_set)
     import cspr_gym  # noqa: F401

@@ -17,6 +17,7 @@ import math
 
 import gymnasium as gym
 
+from cspr_gym.core.distributions import held_out_trajectory_seeds
 from cspr_gym.core.errors import check_int, check_range, short_repr
 from cspr_gym.plant.config import RANDOMIZATION_RANGES, randomization_ranges
 from cspr_gym.training.agents import deterministic_policy, load_agent
@@ -128,12 +129,17 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
                                       for v in values]
     import cspr_gym  # noqa: F401
 
+    trajectories = None  # an agent of a trajectory distribution: test plant i with test trajectory i
+    if base_kwargs.get("trajectory_distribution") is not None and not base_kwargs.get("trajectory_nominal"):
+        trajectories = held_out_trajectory_seeds(episodes, seed, plant_set)
     out = []
     for name, value, overrides in rows:
         kwargs = {**base_kwargs, **overrides, "plant_seeds": plant_set}
+        if trajectories is not None:
+            kwargs["trajectory_seeds"] = plant_set
         env = gym.make(cfg["env_id"], **kwargs).unwrapped
         runs, transition_s = run_controllers(cfg["env_id"], kwargs, (FEEDFORWARD, *CLASSICAL), seeds, noise,
-                                             extra={POLICY: (env, policy)})
+                                             extra={POLICY: (env, policy)}, trajectory_seeds=trajectories)
         env.close()
         metrics = {n: summary(eps, transition_s) for n, eps in runs.items()}
         best = min(CLASSICAL, key=lambda n: metrics[n]["rms_position_mm"])
@@ -144,7 +150,7 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
             "vs_best_classical": {n: compare(runs[n], runs[best], seed) for n in runs if n != best},
         })
     return {"agent": str(agent_dir), "env_id": cfg["env_id"], "plant_set": plant_set, "plant_seeds": seeds,
-            "episodes": episodes, "env_overrides": dict(env_overrides or {}),
+            "episodes": episodes, "env_overrides": dict(env_overrides or {}), "trajectory_seeds": trajectories,
             "base_controller": base_kwargs.get("base_controller", FEEDFORWARD), "rows": out,
             "agent_num_timesteps": meta.get("num_timesteps")}
 
@@ -213,7 +219,7 @@ def plot_robustness(report: dict, path: str) -> None:
     axes[0][0].legend(fontsize=6)
     fig.suptitle(f"{report['env_id']}: {report['episodes']} {report['plant_set']} plants per point "
                  "(dashed: the agent's own plants)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.25 / len(params)))
     save_figure(fig, path)
 
 
