@@ -1,5 +1,5 @@
-"""The docs say what the code does: the env keyword table of docs/environment.md is the env's
-docstring and signature; the README's and the pages' examples run."""
+"""The docs say what the code does: the env keyword table of docs/environment.md and the env's
+docstring are made from its keyword list and match its signature; the README's and the pages' examples run."""
 
 import inspect
 import pathlib
@@ -38,6 +38,23 @@ def test_the_docstrings_keyword_list_is_the_env_signature():
 
 def test_readme_keyword_table_is_made_from_the_docstring():
     assert readme_block(ENVIRONMENT) == markdown_table()
+
+
+def test_the_docstring_check_and_table_come_from_one_list():
+    """The docstring's list reads back as KEYWORDS; every keyword has an entry (and a check, or
+    a note that it is checked where used), and a bad value of each checked one is refused by
+    name before the env is built."""
+    from cspr_gym.envs.keywords import KEYWORDS
+
+    assert keyword_entries(CsprTrackingEnv.__doc__) == keyword_entries()
+    assert all(kw.allowed and kw.meaning for kw in KEYWORDS)
+    for kw in KEYWORDS:
+        checks = kw.checks * len(kw.names) if len(kw.checks) == 1 else kw.checks
+        for name, check in zip(kw.names, checks):
+            if check is None or name == "trajectory":
+                continue
+            with pytest.raises(ValueError, match=name):
+                CsprTrackingEnv(**{name: object()})
 
 
 def test_the_table_is_written_between_the_markers(tmp_path):

@@ -30,20 +30,22 @@ from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, o
 )
 from cspr_gym.control.rollout import reset_plant_to_reference
 from cspr_gym.core.distributions import TRAJECTORY_SEED_SETS, TrajectoryDistribution, trajectory_seed
-from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range
+from cspr_gym.core.errors import check_bool, check_int, check_range
 from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.orientation import relative_rotation_vector
-from cspr_gym.core.trajectories import FAMILIES, MAX_PERIODS, TransitionFromRest, make_trajectory
+from cspr_gym.core.trajectories import TransitionFromRest, make_trajectory
+from cspr_gym.envs.keywords import (  # noqa: F401  (PLANT_SEED_SETS, MAX_*: the env's public names)
+    MAX_ACTION_DELAY,
+    MAX_RENDER_SIZE,
+    PLANT_SEED_SETS,
+    check_keywords,
+    keyword_docstring,
+)
 from cspr_gym.plant.config import SOURCE_NAMES, PlantConfig, randomization_ranges, randomize
 from cspr_gym.plant.mjcf import TIMESTEP
 from cspr_gym.plant.plant import CablePlant, command_floor
 
 MAX_TABLE_ROWS = 2_000_000  # drive steps of an episode's reference table
-MAX_RENDER_SIZE = 8192  # pixels of a rendered frame's side
-MAX_ACTION_DELAY = 50  # policy steps of control latency (1 s at 50 Hz)
-# [low, high) of the plant seeds each set draws from; disjoint, so training never meets a
-# validation plant (model selection) and neither meets a test plant (reported results).
-PLANT_SEED_SETS = {"train": (0, 1_000_000), "validation": (1_000_000, 1_001_000), "test": (2_000_000, 2_001_000)}
 
 # the kernel's offsets, from the layout (numba compiles module constants in)
 _P, _O, _V, _W = (OBS_OFFSET[k] for k in ("position_error", "orientation_error", "velocity_error",
@@ -133,129 +135,31 @@ def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
     return np.where(whole, runs + len(cable_slack), np.argmin(cable_slack[::-1], axis=0))
 
 
-def _check_seeds(name: str, seeds, sets: dict) -> None:
-    """A named seed set or a non-empty list of seeds >= 0."""
-    if isinstance(seeds, str):
-        check_choice(name, seeds, list(sets))
-        return
-    if not isinstance(seeds, (list, tuple)) or not seeds:
-        raise ValueError(f"{name} must be one of {list(sets)} or a non-empty list of seeds; got {seeds!r}")
-    for s in seeds:
-        check_int(f"{name} entry", s, low=0)
-
-
-def _check_keywords(*, trajectory, trajectory_params, fidelity, randomize, plant_seeds, trajectory_seeds,
-                    periods, transition_periods, action_scale_mm, kp, kd, w_position, w_orientation, w_action_rate,
-                    w_slack, w_tension_margin, position_noise_mm, orientation_noise_deg, velocity_noise,
-                    length_noise_mm, closed_form, allow_infeasible, render_mode, width, height, camera,
-                    base_controller, base_controller_kwargs, randomization, action_delay_steps,
-                    **_checked_where_used):
-    """Refuse a bad env keyword by name, before anything is built (the rates, scales and limits
-    are checked where they are converted)."""
+def _check_keywords(**kw) -> None:
+    """Refuse a bad env keyword by name, before anything is built: each by its entry of
+    cspr_gym.envs.keywords.KEYWORDS, then the checks that relate keywords to one another."""
+    check_keywords(kw)
+    base_controller, base_controller_kwargs = kw["base_controller"], kw["base_controller_kwargs"]
     if base_controller not in BASE_CONTROLLERS:
         raise ValueError(f"unknown base_controller {base_controller!r}; choose one of {list(BASE_CONTROLLERS)}")
-    if base_controller_kwargs is not None and not isinstance(base_controller_kwargs, dict):
-        raise ValueError(f"base_controller_kwargs must be a dict of gains or None; got {base_controller_kwargs!r}")
     if base_controller == "feedforward" and base_controller_kwargs:
         raise ValueError(f"base_controller 'feedforward' takes no gains; got base_controller_kwargs="
                          f"{base_controller_kwargs!r}")
-    check_choice("trajectory", trajectory, sorted(FAMILIES))
-    if render_mode not in (None, "human", "rgb_array"):
-        raise ValueError(f"render_mode must be None, 'human' or 'rgb_array'; got {render_mode!r}")
-    if render_mode == "human":
+    if kw["render_mode"] == "human":
         _check_human_render()
-    check_choice("fidelity", fidelity, ("ideal", "realistic"))
-    for name in SOURCE_NAMES:  # the error sources' switches (cspr_gym.plant.config.ERROR_SOURCES)
-        check_bool(name, _checked_where_used[name])
-    for name, flag in (("randomize", randomize), ("closed_form", closed_form),
-                       ("allow_infeasible", allow_infeasible)):
-        check_bool(name, flag)
-    randomization_ranges(randomization)
-    check_int("action_delay_steps", action_delay_steps, low=0, high=MAX_ACTION_DELAY)
-    if trajectory_params is not None and not isinstance(trajectory_params, dict):
-        raise ValueError(f"trajectory_params must be a dict of design/robot parameters or None; "
-                         f"got {trajectory_params!r}")
-    for name, w in (("w_position", w_position), ("w_orientation", w_orientation),
-                    ("w_action_rate", w_action_rate), ("w_slack", w_slack),
-                    ("w_tension_margin", w_tension_margin), ("position_noise_mm", position_noise_mm),
-                    ("orientation_noise_deg", orientation_noise_deg), ("velocity_noise", velocity_noise),
-                    ("length_noise_mm", length_noise_mm)):
-        check_range(name, w, low=0.0)
-    check_range("action_scale_mm", action_scale_mm, low=0.0, low_open=True)
-    check_range("kp", kp, low=0.0)
-    check_range("kd", kd, low=0.0)
-    check_int("width", width, low=1, high=MAX_RENDER_SIZE)
-    check_int("height", height, low=1, high=MAX_RENDER_SIZE)
-    if not isinstance(camera, str):
-        raise ValueError(f"camera must be a camera name; got {camera!r}")
-    check_int("periods", periods, low=1, high=MAX_PERIODS)
-    check_int("transition_periods", transition_periods, low=0, high=MAX_PERIODS)
-    _check_seeds("plant_seeds", plant_seeds, PLANT_SEED_SETS)
-    _check_seeds("trajectory_seeds", trajectory_seeds, TRAJECTORY_SEED_SETS)
 
 
 class CsprTrackingEnv(gym.Env, EzPickle):
     """Track a periodic CSPR trajectory with a residual on the analytic baseline.
 
-    Keywords (all optional), one entry each: names [defaults]: meaning. This list is the one
-    description of the keywords: docs/environment.md's table is made from it (python -m
-    cspr_gym.envs.keywords), and tests/test_docs.py checks both against the signature.
+    Keywords (all optional), one entry each: names [defaults]: meaning. The list is made from
+    cspr_gym.envs.keywords.KEYWORDS (their one description: default, what is allowed, meaning and
+    check), as is docs/environment.md's table; tests/test_docs.py checks both against the signature.
 
-      trajectory, trajectory_params [family of the id, None]: trajectory and its design/robot
-        parameters, as `cspr trajectory --set`
-      trajectory_distribution, trajectory_seeds [None, "train"]: ranges `{"mu1": [0.6, 1.2], ...}`
-        of the family's design parameters: each reset draws a trajectory that the feasibility
-        checks accept (redrawn otherwise; info's `trajectory_redraws`) from a trajectory seed of
-        `trajectory_seeds` (sets as `plant_seeds`; `reset(options={"trajectory_seed": s})`),
-        and the observation gains the drawn parameters (docs/trajectories.md)
-      observe_last_period [False]: memory for the policy: the observation repeats the position,
-        orientation and cable-length errors and the action of one period earlier (the nearest
-        whole step; zeros in the first period), what a repetitive controller learns from
-      trajectory_nominal [False]: with a trajectory_distribution, every episode on the family's own
-        trajectory (its defaults: the paper's example) instead of a draw, observed on the
-        distribution's scale: a generalist scored against the specialist
-      fidelity ["realistic"]: `"ideal"` (the paper's plant, fixed) or `"realistic"`
-      elasticity, pulleys, spools [True]: the realistic plant's error sources
-      randomize [True]: draw every plant parameter per episode from its range
-        (`cspr_gym.plant.config.RANDOMIZATION_RANGES`)
-      randomization [None]: per-parameter ranges in place of `RANDOMIZATION_RANGES`:
-        `{"EA": [250, 350]}` moves a range, `{"winding_scale": {"scale": 2}}` multiplies both its
-        ends (docs/plant.md); `None`: the training ranges, bit for bit
-      plant_seeds ["train"]: `"train"` [0, 1e6), `"validation"` [1e6, 1e6+1000), `"test"`
-        [2e6, 2e6+1000), or a list; `reset(options={"plant_seed": s})` picks one
-      control_rate_hz [50]: policy rate (env `dt` = 0.02 s)
-      drive_rate_hz [500]: the drives' PD rate (a whole multiple of `control_rate_hz` and a whole
-        fraction of the physics rate 1 / `physics_dt`)
-      physics_dt [0.0005]: MuJoCo's timestep [s], at most 0.01 (the study in models/cspr/README.md)
-      transition_periods, periods [4, 3]: episode = blend from rest + periods (860 steps)
-      action_scale_mm [10]: cable-length correction per unit action, ramped linearly from the
-        previous one over the env step
-      residual_tension_floor_N [None]: slack guard: the correction may not take a drive command
-        below min(this, the baseline drive's command); info's `residual_limited_time_s` says how
-        long it cut the correction
-      kp, kd [150, 12]: the drives' PD gains [N/m, N s/m]
-      w_position, w_orientation, w_action_rate, w_slack [1, 0.5, 0.05, 1]: reward weights
-      position_scale_mm, orientation_scale_deg [5, 1]: widths of the tracking terms
-      w_tension_margin, tension_margin_N [0, 0.1]: dense slack penalty: its weight, and the
-        tension below which it starts (the step's mean of max(0, 1 - lowest tension / margin))
-      position_noise_mm, orientation_noise_deg, velocity_noise, length_noise_mm [0.1, 0.05, 0.005,
-        0.01]: observation noise (std; `velocity_noise` in m/s and rad/s), from the env's np_random
-      divergence_mm, max_slack_s [250, 0.5]: termination thresholds (position error; time a cable
-        stays slack)
-      action_delay_steps [0]: control latency: the drives get the correction chosen this many
-        policy steps earlier (none before the first); 0 to 50
-      closed_form [False]: the paper's closed-form feedforward on the periodic phase
-      allow_infeasible [False]: accept trajectories that fail a feasibility condition
-      render_mode, width, height, camera [None, 640, 480, "oblique"]: `"rgb_array"` (headless with
-        `MUJOCO_GL=egl`) or `"human"`; `camera` one of the model's (`front`, `oblique`, `top`)
-      base_controller, base_controller_kwargs ["feedforward", None]: what the action is added to:
-        the analytic baseline alone, or a classical controller (`"task_pi"`, `"repetitive"`) with
-        its gains (default: the tuned ones); the drives get the sum, clipped to [-1, 1] x
-        `action_scale_mm`, and the observation gains the base's correction; see
-        docs/controllers.md
-    """
+{keywords}    """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    __doc__ = __doc__.replace("{keywords}", keyword_docstring())
 
     def __init__(self, trajectory: str = "ellipse", trajectory_params: dict | None = None,
                  fidelity: str = "realistic", elasticity: bool = True, pulleys: bool = True,
