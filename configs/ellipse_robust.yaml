@@ -1,6 +1,6 @@
 # Robust training where `cspr robustness` showed a weakness: the ellipse agent's margin over the best
 # classical controller shrinks to 0.85x with twice the winding error (docs/robustness.md). Fine-tunes
-# the shipped agent on plants whose winding scale is drawn from 0.5-3% instead of 0.5-1.5%.
+# the shipped agent for 15 minutes on plants whose winding scale is drawn from 0.5-3% instead of 0.5-1.5%.
 cspr_gym/Ellipse-v0:
   n_timesteps: 2000000
   policy: MlpPolicy
@@ -29,4 +29,4 @@ cspr:
   checkpoint_freq: 50000
   torch_threads: 1
   init_from: agents/ellipse
-  max_wall_time_s: 1740
+  max_wall_time_s: 900

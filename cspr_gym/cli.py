@@ -220,10 +220,13 @@ def cmd_evaluate(args) -> int:
         raise ValueError("--write-report records the test-set figures; got --plants validation")
     if args.write_report and args.set:
         raise ValueError("--write-report records the agent's own env; got --set " + " ".join(args.set))
+    if args.write_report and args.against:
+        raise ValueError("--write-report records the agent's own scoreboard; got --against " + args.against)
     if args.write_report and args.controllers:
         raise ValueError("--write-report records every controller; got --controllers " + args.controllers)
     rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot, plant_set=args.plants,
-                   env_overrides=parse_sets(args.set), controllers=_controllers_arg(args.controllers))
+                   env_overrides=parse_sets(args.set), controllers=_controllers_arg(args.controllers),
+                   against=args.against)
     if args.write_report:
         write_report(agent, rep)
     if args.json:
@@ -439,6 +442,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", metavar="A,B", help=f"which to run, of feedforward, {', '.join(CONTROLLERS)}, "
                    "policy (default all)")
     p.add_argument("--write-report", action="store_true", help="save report.json in the agent folder")
+    p.add_argument("--against", metavar="AGENT_DIR", help="another agent on the same plants, noise and trajectory "
+                   "(a family agent with --set trajectory_nominal=true against the specialist), compared with it")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("compare", help="the baseline and the classical controllers on held-out plants, no agent")

@@ -122,3 +122,33 @@ def test_nominal_scores_the_generalist_on_the_specialists_trajectory():
         gym.make("cspr_gym/Ellipse-v0", trajectory_distribution={"mu1": [0.1, 0.5]}, trajectory_nominal=True)
     with pytest.raises(ValueError, match="trajectory_nominal=True scores a generalist .* no trajectory_distribution"):
         gym.make("cspr_gym/Ellipse-v0", trajectory_nominal=True)
+
+
+@pytest.mark.parametrize("name", ["ellipse_family", "combined_family"])
+def test_shipped_family_agents_score_held_out_pairs(name):
+    """The family agents load and are scored on test plant i with test trajectory i, every
+    controller on the same pair; the policy's observation carries the drawn parameters."""
+    from cspr_gym.training.agents import load_agent, shipped_agent_dir
+    from cspr_gym.training.evaluate import evaluate
+
+    folder = shipped_agent_dir(name)
+    model, _, cfg, _ = load_agent(folder)
+    drawn = cfg["zoo"]["env_kwargs"]["trajectory_distribution"]
+    assert model.observation_space.shape[0] == 39 + 6 + len(drawn)
+    rep = evaluate(str(folder), episodes=2, env_overrides={"periods": 1, "transition_periods": 3})
+    assert rep["trajectory_seeds"] == [2_000_000, 2_000_001] == rep["plant_seeds"]
+    assert rep["policy"]["rms_position_mm"] > 0 and set(rep["controllers"]) == {"feedforward", "task_pi",
+                                                                                 "repetitive", "policy"}
+
+
+def test_a_generalist_against_its_specialist_on_the_nominal_trajectory(capsys):
+    from cspr_gym.cli import main
+    from cspr_gym.training.agents import shipped_agent_dir
+
+    short = ["--set", "periods=1", "--set", "transition_periods=3", "--episodes", "2"]
+    family, special = str(shipped_agent_dir("ellipse_family")), str(shipped_agent_dir("ellipse"))
+    assert main(["evaluate", family, *short, "--set", "trajectory_nominal=true", "--against", special]) == 0
+    out = capsys.readouterr().out
+    assert "against" in out.splitlines()[1] and "policy_vs_against: RMS ratio" in out
+    assert main(["evaluate", family, *short, "--against", special]) == 2  # drawn trajectories: not the same motion
+    assert "tracks another trajectory than this agent's env" in capsys.readouterr().err

@@ -57,11 +57,14 @@ def _check_overrides(overrides: dict) -> None:
 
 
 def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | None = None,
-             plant_set: str = "test", env_overrides: dict | None = None, controllers=None) -> dict:
+             plant_set: str = "test", env_overrides: dict | None = None, controllers=None,
+             against: str | None = None) -> dict:
     """The policy, the feedforward baseline and the classical controllers on `episodes` held-out
     plants: the test set (the reported figures) or the validation set (for choosing between
     models without looking at the test set). env_overrides: env keywords to change from the
-    agent's config (e.g. a robustness study). controllers: which to run (default all)."""
+    agent's config (e.g. a robustness study). controllers: which to run (default all).
+    against: another agent, run on its own env with the same plants and noise (a generalist
+    against a specialist: both envs must track the same trajectory), compared with the policy."""
     _check_count(episodes, seed)
     names = _controller_list(controllers, ALL_CONTROLLERS)
     if POLICY not in names:
@@ -88,6 +91,10 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     policy = deterministic_policy(model, vecnorm)
     runs, transition_s = run_controllers(cfg["env_id"], env_kwargs, [n for n in names if n != POLICY], seeds, noise,
                                          extra={POLICY: (env, policy)}, trajectory_seeds=trajectories)
+    if against is not None:
+        shared = {k: v for k, v in overrides.items() if not k.startswith("trajectory_")}  # periods, noise, ...
+        runs[AGAINST] = _against_runs(against, cfg["env_id"], env, plant_set, seeds, noise, shared)
+        names = [*names, AGAINST]
     runs = {n: runs[n] for n in names}
     report = scoreboard(runs, transition_s, subject=POLICY, seed=seed)
     if FEEDFORWARD in runs:  # the keys of earlier reports, for existing users
@@ -104,6 +111,30 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
         plot_comparison(runs, pathlib.Path(plot_dir), cfg["env_id"], seeds[0])
     env.close()
     return report
+
+
+AGAINST = "against"
+
+
+def _against_runs(agent_dir: str, env_id: str, env, plant_set: str, seeds: list, noise: list,
+                  overrides: dict) -> list:
+    """The other agent's episodes on its own env (with the same env overrides), the same plants
+    and noise; refused unless its env tracks the same trajectory as `env` (the same reference on
+    the control grid)."""
+    from cspr_gym.training.scoreboard import run_episode
+
+    model, vecnorm, cfg, _ = load_agent(agent_dir)
+    if cfg["env_id"] != env_id:
+        raise ValueError(f"--against {agent_dir!r} was trained on {cfg['env_id']}, this agent on {env_id}")
+    other = gym.make(cfg["env_id"], **{**(cfg["zoo"].get("env_kwargs") or {}), **overrides,
+                                       "plant_seeds": plant_set}).unwrapped
+    if other.table.p.shape != env.table.p.shape or not np.allclose(other.table.p, env.table.p, atol=1e-12):
+        raise ValueError(f"--against {agent_dir!r} tracks another trajectory than this agent's env (for a "
+                         "generalist, --set trajectory_nominal=true puts it on its family's own trajectory)")
+    policy = deterministic_policy(model, vecnorm)
+    out = [run_episode(other, policy, s, n) for s, n in zip(seeds, noise)]
+    other.close()
+    return out
 
 
 def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: int = 50, seed: int = 0,
