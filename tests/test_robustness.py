@@ -24,7 +24,7 @@ SHORT = {"periods": 1, "transition_periods": 3}
     (["EA"], ["--vary must be PARAM=V1,V2,...", "'EA'"]),
     (["EA=1", "EA=2"], ["--vary EA given twice"]),
     (["EA=soft"], ["--vary EA value (a scale of the training range) must be a number", "'soft'"]),
-    (["EA=400:300"], ["--vary EA value high must be in [400, inf)", "300"]),
+    (["EA=400:300"], ["--vary EA value '400:300'", "high must be in [400, inf)", "300"]),
     (["winding_scale=30"], ["randomization['winding_scale']", "[-0.2, 0.2]"]),
     (["EA=1,,2"], ["1 to 20 comma-separated values"]),
     (["action_delay_steps=1.5"], ["whole number of policy steps", "'1.5'"]),

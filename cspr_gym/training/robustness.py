@@ -77,7 +77,10 @@ def _value(name: str, text: str):
             value = [_number(f"{where} low", lo), _number(f"{where} high", hi)]
         else:  # a scale of the training range
             value = {"scale": _number(f"{where} (a scale of the training range)", text)}
-        randomization_ranges({name: value})  # refused by name where it leaves the allowed values
+        try:  # refused by name where it leaves the allowed values
+            randomization_ranges({name: value})
+        except ValueError as err:
+            raise ValueError(f"{where} {short_repr(text)}: {err}") from None
         return value
     if name == "action_delay_steps":
         v = _number(where, text)
