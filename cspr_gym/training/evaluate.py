@@ -12,7 +12,6 @@ import gymnasium as gym
 import numpy as np
 
 from cspr_gym.control.classical import CONTROLLERS
-from cspr_gym.core.distributions import held_out_trajectory_seeds
 from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.scoreboard import (
     CLASSICAL,
@@ -20,6 +19,7 @@ from cspr_gym.training.scoreboard import (
     METRIC_KEYS,
     format_scoreboard,
     held_out_plant_seeds,
+    held_out_trajectory_pairs,
     run_controllers,
     scoreboard,
 )
@@ -79,11 +79,7 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     overrides = dict(env_overrides or {})
     _check_overrides(overrides)
     env_kwargs = {**(cfg["zoo"].get("env_kwargs") or {}), **overrides, "plant_seeds": plant_set}
-    trajectories = None
-    if env_kwargs.get("trajectory_distribution") is not None and not env_kwargs.get("trajectory_nominal"):
-        # held-out (plant, trajectory) pairs: test plant i with test trajectory i
-        env_kwargs["trajectory_seeds"] = plant_set
-        trajectories = held_out_trajectory_seeds(episodes, seed, plant_set)
+    env_kwargs, trajectories = held_out_trajectory_pairs(env_kwargs, episodes, seed, plant_set)
     import cspr_gym  # noqa: F401
 
     env = gym.make(cfg["env_id"], **env_kwargs).unwrapped

@@ -17,7 +17,6 @@ import math
 
 import gymnasium as gym
 
-from cspr_gym.core.distributions import held_out_trajectory_seeds
 from cspr_gym.core.errors import check_int, check_range, short_repr
 from cspr_gym.plant.config import RANDOMIZATION_RANGES, randomization_ranges
 from cspr_gym.training.agents import deterministic_policy, load_agent
@@ -26,6 +25,7 @@ from cspr_gym.training.scoreboard import (
     FEEDFORWARD,
     compare,
     held_out_plant_seeds,
+    held_out_trajectory_pairs,
     run_controllers,
     summary,
 )
@@ -87,9 +87,7 @@ def _value(name: str, text: str):
         if v != int(v):
             raise ValueError(f"{where} must be a whole number of policy steps; got {short_repr(text)}")
         return int(v)
-    if name == NOISE_SCALE:
-        return check_range(where, _number(where, text), low=0.0)
-    return check_range(where, _number(where, text), low=0.0)
+    return check_range(where, _number(where, text), low=0.0)  # a gain, a noise std or a noise scale
 
 
 def row_overrides(name: str, value, env_kwargs: dict) -> dict:
@@ -132,14 +130,10 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
                                       for v in values]
     import cspr_gym  # noqa: F401
 
-    trajectories = None  # an agent of a trajectory distribution: test plant i with test trajectory i
-    if base_kwargs.get("trajectory_distribution") is not None and not base_kwargs.get("trajectory_nominal"):
-        trajectories = held_out_trajectory_seeds(episodes, seed, plant_set)
     out = []
     for name, value, overrides in rows:
-        kwargs = {**base_kwargs, **overrides, "plant_seeds": plant_set}
-        if trajectories is not None:
-            kwargs["trajectory_seeds"] = plant_set
+        kwargs, trajectories = held_out_trajectory_pairs({**base_kwargs, **overrides, "plant_seeds": plant_set},
+                                                         episodes, seed, plant_set)
         env = gym.make(cfg["env_id"], **kwargs).unwrapped
         runs, transition_s = run_controllers(cfg["env_id"], kwargs, (FEEDFORWARD, *CLASSICAL), seeds, noise,
                                              extra={POLICY: (env, policy)}, trajectory_seeds=trajectories)
@@ -153,7 +147,8 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
             "vs_best_classical": {n: compare(runs[n], runs[best], seed) for n in runs if n != best},
         })
     return {"agent": str(agent_dir), "env_id": cfg["env_id"], "plant_set": plant_set, "plant_seeds": seeds,
-            "episodes": episodes, "env_overrides": dict(env_overrides or {}), "trajectory_seeds": trajectories,
+            "episodes": episodes, "env_overrides": dict(env_overrides or {}),
+            "trajectory_seeds": held_out_trajectory_pairs(base_kwargs, episodes, seed, plant_set)[1],
             "base_controller": base_kwargs.get("base_controller", FEEDFORWARD), "rows": out,
             "agent_num_timesteps": meta.get("num_timesteps")}
 

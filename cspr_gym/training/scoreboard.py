@@ -47,6 +47,17 @@ def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> l
     return [lo + seed * episodes + i for i in range(episodes)]
 
 
+def held_out_trajectory_pairs(env_kwargs: dict, episodes: int, seed: int, plant_set: str):
+    """(env keywords, trajectory seeds) of a held-out scoreboard: for an env that draws its
+    trajectory, test plant i with test trajectory i of the same set (None where the env tracks
+    one trajectory, its nominal included)."""
+    from cspr_gym.core.distributions import held_out_trajectory_seeds
+
+    if env_kwargs.get("trajectory_distribution") is None or env_kwargs.get("trajectory_nominal"):
+        return env_kwargs, None
+    return {**env_kwargs, "trajectory_seeds": plant_set}, held_out_trajectory_seeds(episodes, seed, plant_set)
+
+
 def run_episode(env, policy, plant_seed: int, noise_seed: int, trajectory_seed: int | None = None) -> dict:
     """One episode of `policy` (obs -> action; its reset() is called first if it has one) on the
     plant of `plant_seed` (None: the env's fixed plant) and, for an env with a trajectory
