@@ -3,10 +3,12 @@
 import json
 import pathlib
 
+import numpy as np
 import pytest
 
 from cspr_gym.training.agents import load_agent
 from cspr_gym.training.config import load_config
+from cspr_gym.training.sweep import trial_state
 from cspr_gym.training.train import train
 
 CONFIG = """cspr_gym/Ellipse-v0:
@@ -34,6 +36,13 @@ def test_a_run_stops_at_its_wall_time_limit(tmp_path):
     assert 64 < meta["num_timesteps"] <= 128
     model, stats, _, _ = load_agent(out)  # a config without `normalize` ships a loadable agent
     assert not stats.norm_obs and model.observation_space.shape == stats.obs_mean.shape
+    # its last model was validated (off the eval_freq grid), so ship can choose it
+    with np.load(pathlib.Path(out) / "eval" / "evaluations.npz") as d:
+        assert list(d["timesteps"]) == [meta["num_timesteps"]]
+    assert json.loads((pathlib.Path(out) / "best" / "agent.json").read_text())["num_timesteps"] == meta["num_timesteps"]
+    # a sweep counts it finished (rerunning the sweep skips it), not resumable
+    state = trial_state(out)
+    assert state["status"] == "finished" and state["num_timesteps"] == meta["num_timesteps"]
 
 
 @pytest.mark.parametrize("value, msg", [(0, "max_wall_time_s must be in (0, inf); got 0"),

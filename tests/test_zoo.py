@@ -9,6 +9,8 @@ import sys
 import pytest
 import yaml
 
+from cspr_gym.training.algorithms import ALGORITHMS
+
 pytest.importorskip("rl_zoo3")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / "configs").glob("*.yaml"))
@@ -29,19 +31,20 @@ def test_rl_zoo_trains_and_replays_each_committed_config(config, tmp_path):
     (env_id, block), = ((k, v) for k, v in data.items() if k != "cspr")
     assert "cspr" in data  # the extra top-level key RL Zoo must ignore
     logs = tmp_path / "logs"
-    train = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", env_id,
+    algo = ALGORITHMS[block["policy"]].zoo_algo  # RL Zoo's --algo for the config's policy (ppo, ppo_lstm)
+    train = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
                             "--gym-packages", "cspr_gym", "-conf", str(config), "-n", "2048", "-f", str(logs),
                             "--seed", "0", "--eval-freq", "-1"], cwd=tmp_path, capture_output=True, text=True,
                            timeout=600)
     assert train.returncode == 0, train.stdout[-3000:] + train.stderr[-3000:]
-    run = logs / "ppo" / f"{env_id.replace('/', '-')}_1"
+    run = logs / algo / f"{env_id.replace('/', '-')}_1"
     assert (run / f"{env_id.replace('/', '-')}.zip").is_file()
     used = yaml.load((run / env_id.replace("/", "-") / "config.yml").read_text(), Loader=_Loader)
     assert set(used) == set(block) and not set(used) & set(data["cspr"])
     for key in ("n_envs", "n_steps", "batch_size", "gamma", "env_kwargs"):
         if key in block:
             assert used[key] == block[key], key
-    enjoy = subprocess.run([sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", env_id,
+    enjoy = subprocess.run([sys.executable, "-m", "rl_zoo3.enjoy", "--algo", algo, "--env", env_id,
                             "--gym-packages", "cspr_gym", "-f", str(logs), "--no-render", "-n", "200", "--exp-id",
                             "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert enjoy.returncode == 0, enjoy.stdout[-3000:] + enjoy.stderr[-3000:]

@@ -248,14 +248,15 @@ def archive_settings(path: pathlib.Path) -> dict:
 
 
 def load_model(path: pathlib.Path, observation_space, action_space, zoo: dict, env=None):
-    """PPO from SB3's archive without unpickling anything in it: every cloudpickled setting is
+    """The config's model (PPO, RecurrentPPO) from SB3's archive without unpickling anything in it: every cloudpickled setting is
     supplied from the config (`zoo`, its env block) and the env's spaces instead."""
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.common.utils import FloatSchedule
 
+    from cspr_gym.training.algorithms import algorithm_of
+
+    algo, policy_class = algorithm_of(zoo).load()
     data = archive_settings(path)
-    supplied = {"policy_class": ActorCriticPolicy, "observation_space": observation_space,
+    supplied = {"policy_class": policy_class, "observation_space": observation_space,
                 "action_space": action_space,
                 "lr_schedule": FloatSchedule(float(data.get("learning_rate", zoo.get("learning_rate", 3e-4)))),
                 "clip_range": FloatSchedule(float(zoo.get("clip_range", 0.2))),
@@ -265,6 +266,6 @@ def load_model(path: pathlib.Path, observation_space, action_space, zoo: dict, e
         if isinstance(value, dict) and ":serialized:" in value:
             custom[key] = supplied.get(key)  # None for state that learn() rebuilds (_last_obs, buffers)
     try:
-        return PPO.load(str(path), env=env, device="cpu", custom_objects=custom)
+        return algo.load(str(path), env=env, device="cpu", custom_objects=custom)
     except (ValueError, KeyError, RuntimeError, zipfile.BadZipFile) as e:
         raise ValueError(f"model file {str(path)!r} cannot be loaded for this config: {e}") from None

@@ -80,12 +80,12 @@ def load_agent(agent_dir: str | pathlib.Path):
 
 
 def deterministic_policy(model, stats: NormStats):
-    """obs -> action as PPO acts when evaluated: the Gaussian's mean of the normalised
-    observation, clipped to the action space."""
-    def policy(obs):
-        action, _ = model.predict(stats.normalize_obs(obs[None]), deterministic=True)
-        return np.clip(action[0], -1.0, 1.0).astype(np.float32)
-    return policy
+    """obs -> action as the model acts when evaluated: the Gaussian's mean of the normalised
+    observation, clipped to the action space; a recurrent model's state is carried between
+    calls and starts again at its reset() (algorithms.ActingPolicy)."""
+    from cspr_gym.training.algorithms import ActingPolicy
+
+    return ActingPolicy(model, stats.normalize_obs)
 
 
 def _archived_shape(path: pathlib.Path):

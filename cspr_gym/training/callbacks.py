@@ -12,6 +12,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from cspr_gym.core.atomic import atomic_write
+from cspr_gym.training.algorithms import ActingPolicy
 from cspr_gym.training.agent_files import (
     NormStats,
     atomic_json,
@@ -36,6 +37,8 @@ def validation_episodes(env, n_episodes: int, seed: int, policy_step, normalised
     env is a VecNormalize whose original reward is the one to sum."""
     env.seed(seed)
     obs = env.reset()
+    reset = getattr(policy_step, "reset", lambda: None)  # a recurrent policy starts each episode afresh
+    reset()
     errors, returns, lengths, per_episode, ret, n = [], [], [], [], 0.0, 0
     while len(returns) < n_episodes:
         obs, reward, done, info = env.step(policy_step(obs))
@@ -47,6 +50,7 @@ def validation_episodes(env, n_episodes: int, seed: int, policy_step, normalised
             lengths.append(n)
             per_episode.append(math.sqrt(float(np.mean(np.square(errors[-n:])))))
             ret, n = 0.0, 0
+            reset()
     return returns, lengths, math.sqrt(float(np.mean(np.square(errors)))), np.asarray(per_episode)
 
 
@@ -90,12 +94,22 @@ class Validation(BaseCallback):
         self.every = max(1, self.cs["eval_freq"] // int(self.cfg["zoo"].get("n_envs", 1)))
 
     def _on_step(self) -> bool:
-        if self.n_calls % self.every:
-            return True
+        if self.n_calls % self.every == 0:
+            self.validate()
+        return True
+
+    def validate_last(self) -> None:
+        """A run stopped by its wall time ends off the evaluation grid: its last model is
+        validated too (once), so `cspr ship` can take the model at the end of the budget."""
+        steps = self.record.get("timesteps", [])
+        if self.model is not None and (not steps or int(steps[-1]) != int(self.num_timesteps)):
+            self.validate()
+
+    def validate(self) -> None:
+        """The model now on the validation plants: a row of the record; best/ if it is the best."""
         sync_envs_normalization(self.training_env, self.eval_env)
         print(f"validation at step {self.num_timesteps}", flush=True)
-        returns, lengths, rms, per_episode = self._episodes(
-            self.eval_env, lambda obs: self.model.predict(obs, deterministic=True)[0], True)
+        returns, lengths, rms, per_episode = self._episodes(self.eval_env, ActingPolicy(self.model), True)
         row = {"timesteps": self.num_timesteps, "segment": self.segment, "wall_time_s": self.clock(),
                "results": returns, "ep_lengths": lengths, "rms_position_mm": rms,
                "ratio_rms_position": rms / self.baseline_rms,
@@ -121,7 +135,6 @@ class Validation(BaseCallback):
         atomic_write(str(self.out.joinpath(*EVALUATIONS)), lambda f: np.savez(f, **arrays), binary=True)
         print(f"validation at step {self.num_timesteps}: reward {mean:.4g}, RMS ratio to the baseline "
               f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
-        return True
 
 
 class Checkpoint(BaseCallback):

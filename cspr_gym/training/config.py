@@ -2,7 +2,7 @@
 
     cspr_gym/Ellipse-v0:            # one block keyed by env id, as in rl_zoo3/hyperparams/ppo.yml
       n_timesteps: 1.0e6
-      policy: MlpPolicy
+      policy: MlpPolicy             # PPO; MlpLstmPolicy: RecurrentPPO (algorithms.py)
       n_envs: 4
       normalize: "dict(norm_obs=True, norm_reward=False)"
       policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[128, 128], vf=[128, 128]))"
@@ -214,8 +214,11 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     for key in ("n_timesteps", "policy"):
         if key not in zoo:
             raise ConfigError(f"config block {env_id!r} lacks the required key {key!r}")
-    if zoo["policy"] != "MlpPolicy":
-        raise ConfigError(f"policy must be 'MlpPolicy' (the observation is a vector); got {short_repr(zoo['policy'])}")
+    from cspr_gym.training.algorithms import ALGORITHMS
+
+    if not isinstance(zoo["policy"], str) or zoo["policy"] not in ALGORITHMS:
+        raise ConfigError(f"config file {str(path)!r}: policy must be one of {sorted(ALGORITHMS)} (the observation "
+                          f"is a vector; MlpLstmPolicy is sb3-contrib's RecurrentPPO); got {short_repr(zoo['policy'])}")
     cspr = dict(CSPR_DEFAULTS)
     extra = data.get("cspr") or {}
     if not isinstance(extra, dict):

@@ -28,6 +28,11 @@ def _deterministic_actor(model, stats):
     from stable_baselines3.common.policies import ActorCriticPolicy
 
     policy = model.policy
+    if getattr(policy, "lstm_actor", None) is not None:
+        raise ValueError(f"policy type {type(policy).__name__} (MlpLstmPolicy, sb3-contrib's RecurrentPPO) cannot be "
+                         "exported: the ONNX graph here is a function of the observation alone, and a recurrent "
+                         "policy also needs its LSTM state in and out; only SB3's feed-forward ActorCriticPolicy "
+                         "(MlpPolicy, Gaussian actions, no gSDE) is supported")
     if type(policy) is not ActorCriticPolicy or policy.use_sde:
         raise ValueError(f"policy type {type(policy).__name__} cannot be exported: only SB3's feed-forward "
                          "ActorCriticPolicy (MlpPolicy, Gaussian actions, no gSDE) is supported")

@@ -273,8 +273,8 @@ def check_address(address: str | None) -> None:
 
 
 def trial_state(trial_dir: str | pathlib.Path) -> dict:
-    """A trial's state on disk: finished (the whole run done), resumable (a run folder, not done)
-    or new; with its steps and wall time."""
+    """A trial's state on disk: finished (the whole run done, or stopped by its max_wall_time_s:
+    a completed run), resumable (a run folder, not done) or new; with its steps and wall time."""
     d = pathlib.Path(trial_dir)
     state = {"status": "new", "num_timesteps": 0, "wall_time_s": 0.0}
     if (d / "progress.json").is_file():
@@ -284,7 +284,8 @@ def trial_state(trial_dir: str | pathlib.Path) -> dict:
         state["status"] = "resumable"
     if (d / MANIFEST).is_file():
         m = json.loads((d / MANIFEST).read_text())
-        if not m.get("interrupted") and int(m["num_timesteps"]) >= int(m["total_timesteps"]):
+        done = int(m["num_timesteps"]) >= int(m["total_timesteps"]) or m.get("stopped_by_wall_time_limit") is True
+        if not m.get("interrupted") and done:
             state.update(status="finished", num_timesteps=int(m["num_timesteps"]),
                          wall_time_s=float(m.get("wall_time_s") or state["wall_time_s"]))
     return state

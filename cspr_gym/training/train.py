@@ -1,4 +1,4 @@
-"""`cspr train`: Stable-Baselines3 PPO on the residual tracking env, resumable through any kill.
+"""`cspr train`: Stable-Baselines3 PPO (or sb3-contrib's RecurrentPPO, algorithms.py) on the residual tracking env, resumable through any kill.
 
 Reads like the method: validate the whole config; make the vectorised, normalised env; make PPO
 from the config (or load it from the run's checkpoint); learn with a validation callback on
@@ -146,8 +146,9 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
 
 def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int, init_from: str | None):
     """(model, training env, validation env): PPO from the checkpoint, from an agent, or new."""
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
+
+    from cspr_gym.training.algorithms import algorithm_of
 
     zoo, cs = cfg["zoo"], cfg["cspr"]
     env_kwargs = dict(zoo.get("env_kwargs") or {})
@@ -165,7 +166,8 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
             venv, load_weights, init_record = _initial_agent(init, venv)
         else:
             venv = VecNormalize(venv, **normalize_kwargs(zoo))
-        model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
+        algo, _ = algorithm_of(zoo).load()
+        model = algo(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
                     **ppo_kwargs(zoo))
         if init:
             load_weights(model)
@@ -212,6 +214,9 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     steps0 = int(model.num_timesteps)
     callbacks = _callbacks(cfg, out_dir, eval_env, total, clock)
     interrupted, segment = _learn(model, callbacks, total, progress_bar, new_run=state is None)
+    stopped_by_wall_time = any(getattr(c, "reached", False) for c in callbacks)
+    if stopped_by_wall_time and not interrupted:
+        callbacks[0].validate_last()  # the model at the end of the budget is a candidate for best/
     save_checkpoint(model, venv, out_dir / "checkpoint", total, clock())
     atomic_json({"num_timesteps": int(model.num_timesteps), "wall_time_s": clock()}, out_dir / PROGRESS)
     done_steps = int(model.num_timesteps) - steps0
@@ -220,7 +225,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         "total_timesteps": total, "interrupted": interrupted, "wall_time_s": clock(),
         "env_steps_per_s": done_steps / segment if done_steps > 0 and segment > 0 else None,
         "machine": machine(), "n_envs": int(cfg["zoo"].get("n_envs", 1)), "vec_env": cfg["cspr"]["vec_env"],
-        "stopped_by_wall_time_limit": any(getattr(c, "reached", False) for c in callbacks),
+        "stopped_by_wall_time_limit": stopped_by_wall_time,
     }
     if (out_dir / "init_from.json").is_file():
         info["init_from"] = json.loads((out_dir / "init_from.json").read_text())
