@@ -10,7 +10,8 @@
    rest (what changes from one period to the next: noise, drift, transients), and each period's
    RMS in turn (a memory that learns shows as a falling row); and the repeating part split
    again across the plants, into the waveform common to them all (what a policy blind to the
-   plant can cancel) and each plant's own (what needs the plant identified: memory). Errors
+   plant can cancel) and each plant's own (what needs the plant identified: memory); and how
+   often the correction the drives get (base and residual, |a| <= 1) sits at its bound. Errors
    are the true position errors, vectors in mm, at the control rate.
 
     python docs/levers/error_anatomy.py [--agent agents/combined] [--plants 10]
@@ -60,10 +61,11 @@ def periodic_split(env, policy, plant_seed: int, noise_seed: int) -> tuple:
     obs, _ = env.reset(seed=noise_seed, options={"plant_seed": plant_seed})
     if hasattr(policy, "reset"):
         policy.reset()
-    errors, done = [], False
+    errors, applied, done = [], [], False
     while not done:
         obs, _, term, trunc, _ = env.step(policy(obs))
         errors.append(1000.0 * (env.plant.position - env._ref_p[env._k]))
+        applied.append(env._prev_applied.copy())  # the correction the drives got (base + residual), in [-1, 1]
         done = term or trunc
     if term:
         raise RuntimeError(f"plant {plant_seed}: the episode terminated early")
@@ -77,7 +79,8 @@ def periodic_split(env, policy, plant_seed: int, noise_seed: int) -> tuple:
     ms = lambda x: float(np.mean(np.sum(x**2, axis=-1)))  # noqa: E731
     mean = periodic.mean(axis=0)
     rest = ms(periodic - mean) * n / (n - 1)
-    return (ms(periodic), ms(mean) - rest / n, rest, *(ms(x) for x in periodic)), mean
+    at_bound = float(np.mean(np.abs(np.asarray(applied)[k0:k0 + n * p]) >= 0.999))
+    return (ms(periodic), ms(mean) - rest / n, rest, *(ms(x) for x in periodic)), mean, at_bound
 
 
 def plant_split(waveforms: list) -> tuple[float, float]:
@@ -115,14 +118,15 @@ def main():
     seeds = held_out_plant_seeds(args.plants, 0, "validation")
     print(f"position error after the transition on {args.plants} validation plants (mm, pooled RMS):")
     print(f"{'':12s} {'all':>8s} {'repeating':>10s} {'rest':>8s}  {'repeating share':>15s}  "
-          f"{'each period in turn':>20s}  {'repeating: common':>17s} {'own':>6s}")
+          f"{'each period in turn':>20s}  {'repeating: common':>17s} {'own':>6s}  at the action bound")
     for name, (e, pol) in controllers.items():
         runs = [periodic_split(e, pol, s, i) for i, s in enumerate(seeds)]
         total, rep, rest, *periods = np.mean([r[0] for r in runs], axis=0)
         common, own = plant_split([r[1] for r in runs])
         print(f"{name:12s} {math.sqrt(total):8.3f} {math.sqrt(max(rep, 0.0)):10.3f} {math.sqrt(rest):8.3f}  "
               f"{rep / total:15.1%}  " + " ".join(f"{math.sqrt(x):6.3f}" for x in periods)
-              + f"  {math.sqrt(max(common, 0.0)):17.3f} {math.sqrt(own):6.3f}")
+              + f"  {math.sqrt(max(common, 0.0)):17.3f} {math.sqrt(own):6.3f}  "
+              f"{np.mean([r[2] for r in runs]):6.1%} of cable-steps")
 
 
 if __name__ == "__main__":
