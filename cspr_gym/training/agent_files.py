@@ -248,8 +248,9 @@ def archive_settings(path: pathlib.Path) -> dict:
 
 
 def load_model(path: pathlib.Path, observation_space, action_space, zoo: dict, env=None):
-    """The config's model (PPO, RecurrentPPO) from SB3's archive without unpickling anything in it: every cloudpickled setting is
-    supplied from the config (`zoo`, its env block) and the env's spaces instead."""
+    """The config's model (PPO, RecurrentPPO) from SB3's archive without unpickling anything in
+    it: every cloudpickled setting is supplied from the config (`zoo`, its env block) and the
+    env's spaces instead."""
     from stable_baselines3.common.utils import FloatSchedule
 
     from cspr_gym.training.algorithms import algorithm_of

@@ -5,8 +5,8 @@ that acts with one of their models, memory included.
     policy: MlpLstmPolicy  RecurrentPPO (sb3-contrib): an LSTM RL Zoo: --algo ppo_lstm
                            before the actor's and critic's MLPs
 
-One place to add a learner: its entry here (the class, its policy class, whether it carries a
-recurrent state); the trainer, the loader, the validation callback and every evaluation go
+One place to add a learner: its entry here (the class, its policy class, whether it exports);
+the trainer, the loader, the validation callback and every evaluation go
 through it. The ONNX export covers the policies whose entry says `exportable`.
 """
 
@@ -26,7 +26,6 @@ class Algorithm:
     cls: str
     policy_module: str
     policy_cls: str
-    recurrent: bool     # the policy carries a state from step to step (reset at each episode)
     exportable: bool    # `cspr export` writes its ONNX
     package: str        # what to pip install where the module is missing
 
@@ -45,9 +44,9 @@ class Algorithm:
 
 ALGORITHMS = {
     "MlpPolicy": Algorithm("ppo", "stable_baselines3", "PPO", "stable_baselines3.common.policies",
-                           "ActorCriticPolicy", recurrent=False, exportable=True, package="stable-baselines3"),
+                           "ActorCriticPolicy", exportable=True, package="stable-baselines3"),
     "MlpLstmPolicy": Algorithm("ppo_lstm", "sb3_contrib", "RecurrentPPO", "sb3_contrib.common.recurrent.policies",
-                               "RecurrentActorCriticPolicy", recurrent=True, exportable=False,
+                               "RecurrentActorCriticPolicy", exportable=False,
                                package="sb3-contrib"),
 }
 
@@ -67,7 +66,7 @@ class ActingPolicy:
     def __init__(self, model, normalize=None):
         self.model = model
         self.normalize = normalize
-        self.recurrent = bool(getattr(model.policy, "lstm_actor", None) is not None)
+        self.recurrent = getattr(model.policy, "lstm_actor", None) is not None  # its predict() takes a state
         self.reset()
 
     def reset(self) -> None:

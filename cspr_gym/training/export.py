@@ -19,6 +19,7 @@ import numpy as np
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.training.agent_files import sha256
 from cspr_gym.training.agents import load_agent, resolve_agent_dir
+from cspr_gym.training.algorithms import algorithm_of
 
 OPSET = 17
 
@@ -28,11 +29,6 @@ def _deterministic_actor(model, stats):
     from stable_baselines3.common.policies import ActorCriticPolicy
 
     policy = model.policy
-    if getattr(policy, "lstm_actor", None) is not None:
-        raise ValueError(f"policy type {type(policy).__name__} (MlpLstmPolicy, sb3-contrib's RecurrentPPO) cannot be "
-                         "exported: the ONNX graph here is a function of the observation alone, and a recurrent "
-                         "policy also needs its LSTM state in and out; only SB3's feed-forward ActorCriticPolicy "
-                         "(MlpPolicy, Gaussian actions, no gSDE) is supported")
     if type(policy) is not ActorCriticPolicy or policy.use_sde:
         raise ValueError(f"policy type {type(policy).__name__} cannot be exported: only SB3's feed-forward "
                          "ActorCriticPolicy (MlpPolicy, Gaussian actions, no gSDE) is supported")
@@ -106,6 +102,12 @@ def export_policy(agent_dir: str | pathlib.Path, out: str | pathlib.Path) -> tup
         raise IsADirectoryError(f"--out {str(out)!r} is a folder; give a file name")
     folder = resolve_agent_dir(agent_dir)
     model, stats, cfg, meta = load_agent(folder)
+    algo = algorithm_of(cfg["zoo"])
+    if not algo.exportable:
+        raise ValueError(f"policy type {type(model.policy).__name__} ({cfg['zoo']['policy']}, {algo.cls}) cannot be "
+                         "exported: the ONNX graph here is a function of the observation alone, and a recurrent "
+                         "policy also needs its LSTM state in and out; only SB3's feed-forward ActorCriticPolicy "
+                         "(MlpPolicy, Gaussian actions, no gSDE) is supported")
     actor = _deterministic_actor(model, stats)
     example = torch.zeros(1, stats.obs_mean.shape[0])
     tmp = out.with_name(f".tmp-{out.name}")

@@ -1,4 +1,5 @@
-"""`cspr train`: Stable-Baselines3 PPO (or sb3-contrib's RecurrentPPO, algorithms.py) on the residual tracking env, resumable through any kill.
+"""`cspr train`: Stable-Baselines3 PPO (or sb3-contrib's RecurrentPPO, algorithms.py) on the residual tracking
+env, resumable through any kill.
 
 Reads like the method: validate the whole config; make the vectorised, normalised env; make PPO
 from the config (or load it from the run's checkpoint); learn with a validation callback on
