@@ -24,6 +24,16 @@ cspr:
 """
 
 
+def train_config(tmp_path_factory, text: str, name: str = "runs"):
+    """(config path, run folder) of a config's text trained in a temporary folder of its own."""
+    from cspr_gym.training.train import train
+
+    folder = tmp_path_factory.mktemp(name)
+    cfg = folder / f"{name}.yaml"
+    cfg.write_text(text)
+    return cfg, train(str(cfg), out=str(folder / "run"), progress_bar=False)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def no_files_left_in_the_working_folder():
     """No test may leave files where it was started (MuJoCo's log, a default --out, ...)."""

@@ -13,6 +13,8 @@ import pytest
 
 pytest.importorskip("sb3_contrib")
 
+from conftest import train_config  # noqa: E402
+
 from cspr_gym.training.agents import deterministic_policy, load_agent, ship_agent  # noqa: E402
 from cspr_gym.training.config import ConfigError, load_config  # noqa: E402
 from cspr_gym.training.evaluate import evaluate  # noqa: E402
@@ -39,10 +41,7 @@ cspr:
 
 @pytest.fixture(scope="module")
 def lstm_run(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("lstm")
-    cfg = folder / "lstm.yaml"
-    cfg.write_text(LSTM)
-    return cfg, train(str(cfg), out=str(folder / "run"), progress_bar=False)
+    return train_config(tmp_path_factory, LSTM, "lstm")
 
 
 def _by_hand(model, vecnorm, observations):
@@ -110,7 +109,7 @@ def test_recurrent_policy_carries_its_state_and_matches_the_lstm_by_hand(lstm_ru
         policy(obs)
     assert np.abs(policy(seen[0]) - first).max() > 1e-6
     # reset starts afresh: the episode repeats exactly
-    seen2, acts2, rms2 = episode()
+    _, acts2, _ = episode()
     np.testing.assert_array_equal(acts2, acts)
     # evaluate scores the same episode; its second episode starts from a fresh state too
     rep = evaluate(str(out), episodes=2, controllers=["feedforward", "policy"])
@@ -141,3 +140,12 @@ def test_unknown_policy_is_refused_naming_the_choices(tmp_path):
     cfg.write_text(LSTM.replace("MlpLstmPolicy", "CnnLstmPolicy"))
     with pytest.raises(ConfigError, match=r"policy must be one of \['MlpLstmPolicy', 'MlpPolicy'\].*CnnLstmPolicy"):
         load_config(cfg)
+
+
+def test_a_learner_whose_package_is_missing_is_named_with_its_install_command():
+    from cspr_gym.training.algorithms import Algorithm
+
+    algo = Algorithm("x", "no_such_module_here", "X", "no_such_module_here", "P", exportable=False,
+                     package="no-such-package")
+    with pytest.raises(ImportError, match="needs no-such-package .*install it with pip install no-such-package"):
+        algo.load()

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import TINY
+from conftest import TINY, train_config
 
 from cspr_gym.cli import main
 from cspr_gym.training.agent_files import MANIFEST, read_manifest, recover_folder, sha256
@@ -171,10 +171,7 @@ def test_ship_refuses_a_target_it_would_destroy_and_touches_nothing(tmp_path, ca
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("runs")
-    cfg = folder / "tiny.yaml"
-    cfg.write_text(TINY)
-    return cfg, train(str(cfg), out=str(folder / "run"), progress_bar=False)
+    return train_config(tmp_path_factory, TINY, "tiny")
 
 
 def test_ship_with_force_replaces_only_an_agent_folder(tiny_run, tmp_path):

@@ -7,7 +7,7 @@ import pathlib
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TINY
+from conftest import TINY, train_config
 
 from cspr_gym.training import train as train_mod
 from cspr_gym.training.agent_files import save_agent
@@ -21,11 +21,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("runs")
-    cfg = folder / "tiny.yaml"
-    cfg.write_text(TINY)
-    out = train(str(cfg), out=str(folder / "run"), progress_bar=False)
-    return cfg, out
+    return train_config(tmp_path_factory, TINY, "tiny")
 
 
 def test_train_save_load_evaluate(tiny_run):
