@@ -29,7 +29,7 @@ def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None =
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from cspr_gym.training.config import load_config, normalize_kwargs, ppo_kwargs
+    from cspr_gym.training.config import learner_kwargs, load_config, normalize_kwargs
     from cspr_gym.training.runs import make_env
 
     cfg = load_config(config)
@@ -40,7 +40,7 @@ def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None =
     venv = make_env(cfg["env_id"], int(zoo.get("n_envs", 1)), dict(zoo.get("env_kwargs") or {}), seed,
                     vec_env or cs["vec_env"], "train")
     venv = VecNormalize(venv, **normalize_kwargs(zoo))
-    model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, **ppo_kwargs(zoo))
+    model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, **learner_kwargs(zoo))
     return model, venv
 
 

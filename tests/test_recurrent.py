@@ -145,7 +145,8 @@ def test_unknown_policy_is_refused_naming_the_choices(tmp_path):
 def test_a_learner_whose_package_is_missing_is_named_with_its_install_command():
     from cspr_gym.training.algorithms import Algorithm
 
-    algo = Algorithm("x", "no_such_module_here", "X", "no_such_module_here", "P", exportable=False,
-                     package="no-such-package")
-    with pytest.raises(ImportError, match="needs no-such-package .*install it with pip install no-such-package"):
+    algo = Algorithm("x", "MlpPolicy", "no_such_module_here", "X", "no_such_module_here", "P", frozenset(),
+                     exportable=False, package="no-such-package")
+    with pytest.raises(ImportError, match="learner 'x' of this config needs no-such-package .*install it with pip "
+                                          "install no-such-package"):
         algo.load()

@@ -9,7 +9,7 @@ import sys
 import pytest
 import yaml
 
-from cspr_gym.training.algorithms import ALGORITHMS
+from cspr_gym.training.config import load_config
 
 pytest.importorskip("rl_zoo3")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -31,7 +31,7 @@ def test_rl_zoo_trains_and_replays_each_committed_config(config, tmp_path):
     (env_id, block), = ((k, v) for k, v in data.items() if k != "cspr")
     assert "cspr" in data  # the extra top-level key RL Zoo must ignore
     logs = tmp_path / "logs"
-    algo = ALGORITHMS[block["policy"]].zoo_algo  # RL Zoo's --algo for the config's policy (ppo, ppo_lstm)
+    algo = load_config(config)["cspr"]["algo"]  # RL Zoo's --algo for the config (ppo, ppo_lstm, sac, tqc)
     train = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
                             "--gym-packages", "cspr_gym", "-conf", str(config), "-n", "2048", "-f", str(logs),
                             "--seed", "0", "--eval-freq", "-1"], cwd=tmp_path, capture_output=True, text=True,

@@ -29,6 +29,8 @@ _ENTRY = re.compile(r"^(?P<names>\w+(?:, \w+)*) \[(?P<defaults>[^\]]*)\]: (?P<me
 
 MAX_RENDER_SIZE = 8192  # pixels of a rendered frame's side
 MAX_ACTION_DELAY = 50  # policy steps of control latency (1 s at 50 Hz)
+MAX_PREVIEW_STEPS = 250  # policy steps of reference preview (5 s at 50 Hz: two periods of the combined motion)
+MAX_PREVIEW_POINTS = 16  # preview points (12 observation entries each)
 # [low, high) of the plant seeds each set draws from; disjoint, so training never meets a
 # validation plant (model selection) and neither meets a test plant (reported results).
 PLANT_SEED_SETS = {"train": (0, 1_000_000), "validation": (1_000_000, 1_001_000), "test": (2_000_000, 2_001_000)}
@@ -84,6 +86,20 @@ def _seeds(sets: dict):
     return check
 
 
+def _preview(k, v):
+    if v is None:
+        return
+    if not isinstance(v, (list, tuple)) or not v:
+        raise ValueError(f"{k} must be None or a non-empty list of policy-step offsets, e.g. [5, 10, 25]; got "
+                         f"{short_repr(v)}")
+    if len(v) > MAX_PREVIEW_POINTS:
+        raise ValueError(f"{k} has {len(v)} offsets; at most {MAX_PREVIEW_POINTS} are allowed")
+    for h in v:
+        check_int(f"{k} entry", h, low=1, high=MAX_PREVIEW_STEPS)
+    if any(b <= a for a, b in zip(v, v[1:])):
+        raise ValueError(f"{k} must be strictly increasing; got {short_repr(v)}")
+
+
 def _camera_name(k, v):
     if not isinstance(v, str):
         raise ValueError(f"{k} must be a camera name; got {short_repr(v)}")
@@ -123,6 +139,11 @@ KEYWORDS: tuple[Keyword, ...] = (
             "memory for the policy: the observation repeats the position, orientation and cable-length errors and "
             "the action of one period earlier (the nearest whole step; zeros in the first period), what a "
             "repetitive controller learns from", (check_bool,)),
+    Keyword(("preview_steps",), ("None",), f"None or a strictly increasing list of whole numbers in [1, "
+            f"{MAX_PREVIEW_STEPS}] (at most {MAX_PREVIEW_POINTS})",
+            "reference preview, as a real controller streams it: for each offset h (policy steps) the observation "
+            "gains the reference position [mm] and rotation [deg] h steps ahead relative to this step's reference, "
+            "and the feedforward tensions [N] there (the last step's beyond the episode's end)", (_preview,)),
     Keyword(("fidelity",), ('"realistic"',), '`"ideal"` or `"realistic"`',
             '`"ideal"` (the paper\'s plant, fixed) or `"realistic"`', (_choice(("ideal", "realistic")),)),
     Keyword(_SOURCES, ("True",), "True or False",

@@ -36,6 +36,8 @@ from cspr_gym.core.orientation import relative_rotation_vector
 from cspr_gym.core.trajectories import TransitionFromRest, make_trajectory
 from cspr_gym.envs.keywords import (  # noqa: F401  (PLANT_SEED_SETS, MAX_*: the env's public names)
     MAX_ACTION_DELAY,
+    MAX_PREVIEW_POINTS,
+    MAX_PREVIEW_STEPS,
     MAX_RENDER_SIZE,
     PLANT_SEED_SETS,
     check_keywords,
@@ -82,19 +84,44 @@ _LAST_PERIOD_INDEX = np.concatenate([np.arange(OBS_OFFSET[name], OBS_OFFSET[name
 
 
 def observation_layout(base_controller: str = "feedforward", trajectory_parameters: int = 0,
-                       last_period: bool = False) -> tuple:
+                       last_period: bool = False, preview_steps=None) -> tuple:
     """The observation's entries for an env on this base: OBSERVATION_LAYOUT, plus the base's
     correction for a classical base, plus the same errors one period earlier for an env that
-    observes its last period, plus the drawn trajectory's parameters for an env with a
-    trajectory_distribution (so the observation of the other envs never changes)."""
+    observes its last period, plus the reference preview for an env with preview_steps, plus
+    the drawn trajectory's parameters for an env with a trajectory_distribution (so the
+    observation of the other envs never changes)."""
     layout = OBSERVATION_LAYOUT if base_controller == "feedforward" else OBSERVATION_LAYOUT + (BASE_CORRECTION_ENTRY,)
     if last_period:
         layout += tuple((f"{name}_last_period", n, unit, bound, f"{name} one period earlier (0 in the first period)")
                         for name, n, unit, bound, _ in OBSERVATION_LAYOUT if name in LAST_PERIOD_ENTRIES)
+    for h in preview_steps or ():
+        layout += ((f"preview_{h}_position", 3, "mm", 1e4,
+                    f"reference position {h} steps ahead minus this step's, fixed frame"),
+                   (f"preview_{h}_rotation", 3, "deg", 360.0,
+                    f"rotation vector from this step's reference orientation to the one {h} steps ahead, its frame"),
+                   (f"preview_{h}_feedforward_tension", 6, "N", 1e3,
+                    f"analytic feedforward tension of each cable {h} steps ahead"))
     if trajectory_parameters:
         layout += (("trajectory_parameters", trajectory_parameters, "-", 1.0,
                     "the drawn trajectory's design parameters, each mapped to [-1, 1] over its range"),)
     return layout
+
+
+def preview_table(p: np.ndarray, quat: np.ndarray, tension: np.ndarray, preview_steps) -> np.ndarray | None:
+    """The preview entries of every control step k (rows, float32): for each offset h, the
+    reference position at k + h minus at k [mm], the rotation vector of quat[k]^T quat[k + h]
+    [deg] and the feedforward tensions at k + h [N]; k + h beyond the last step is the last step.
+    None without preview_steps."""
+    if not preview_steps:
+        return None
+    n = len(p)
+    k = np.arange(n)
+    parts = []
+    for h in preview_steps:
+        j = np.minimum(k + h, n - 1)
+        rot = relative_rotation_vector(*quat[k].T, *quat[j].T)
+        parts += [1000.0 * (p[j] - p[k]), np.degrees(np.stack(rot, 1)), tension[j]]
+    return np.concatenate(parts, 1).astype(np.float32)
 
 
 _rotation_vector = numba.njit(relative_rotation_vector, nogil=True, cache=True)  # the core's formula, compiled
@@ -177,11 +204,13 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  tension_margin_N: float = 0.1, base_controller: str = "feedforward",
                  base_controller_kwargs: dict | None = None, randomization: dict | None = None,
                  action_delay_steps: int = 0, trajectory_distribution: dict | None = None,
-                 trajectory_seeds="train", trajectory_nominal: bool = False, observe_last_period: bool = False):
+                 trajectory_seeds="train", trajectory_nominal: bool = False, observe_last_period: bool = False,
+                 preview_steps: list | None = None):
         # every keyword by name (a copy re-made from the pickle gets the same keywords)
         kw = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         EzPickle.__init__(self, **kw)
         _check_keywords(**kw)
+        self.preview_steps = None if preview_steps is None else tuple(int(h) for h in preview_steps)
         self.dt = 1.0 / check_range("control_rate_hz", control_rate_hz, low=0.0, low_open=True)
         drive_dt = 1.0 / check_range("drive_rate_hz", drive_rate_hz, low=0.0, low_open=True)
         ratio = self.dt / drive_dt
@@ -289,6 +318,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._ref_blend = np.clip(self.table.t[k] / max(self.reference.duration, 1e-12), 0.0, 1.0)
         self._ref_ff = self.table.tension_at_t[k]
         self._ref_len = np.vstack([self.setpoints.length, self.setpoints.length[-1:]])[k]
+        self._preview = preview_table(self._ref_p, self._ref_quat, self._ref_ff, self.preview_steps)
 
     def _set_reward_and_termination(self, w_position, w_orientation, w_action_rate, w_slack, w_tension_margin,
                                     tension_margin_N, position_scale_mm, orientation_scale_deg, divergence_mm,
@@ -313,7 +343,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             self._base_gains = {**default_gains(base_controller, trajectory), **(base_controller_kwargs or {})}
             self.base = make_controller(base_controller, self.control_context(), **self._base_gains)
         n_drawn = 0 if self.distribution is None else len(self.distribution.names)
-        self.observation_layout = observation_layout(base_controller, n_drawn, self.observe_last_period)
+        self.observation_layout = observation_layout(base_controller, n_drawn, self.observe_last_period,
+                                                     self.preview_steps)
         self.obs_dim = sum(n for _, n, _, _, _ in self.observation_layout)
         self.obs_bound = observation_bound(self.observation_layout)
         self._base_action = np.zeros(6)
@@ -535,6 +566,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             j = k - self._period_steps
             past = self._history[j] if j >= 0 else np.zeros(len(_LAST_PERIOD_INDEX), np.float32)
             obs = np.concatenate([obs, past])
+        if self._preview is not None:
+            obs = np.concatenate([obs, self._preview[k]])
         if self.distribution is not None:
             obs = np.concatenate([obs, self._trajectory_obs])
         return obs, p_err, o_err

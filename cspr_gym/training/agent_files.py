@@ -247,21 +247,35 @@ def archive_settings(path: pathlib.Path) -> dict:
         raise ValueError(f"model file {str(path)!r} is damaged or not an SB3 archive: {e}") from None
 
 
-def load_model(path: pathlib.Path, observation_space, action_space, zoo: dict, env=None):
-    """The config's model (PPO, RecurrentPPO) from SB3's archive without unpickling anything in
-    it: every cloudpickled setting is supplied from the config (`zoo`, its env block) and the
-    env's spaces instead."""
+def _target_entropy(value, action_space) -> float:
+    """An off-policy learner's target entropy: the config's, or "auto", minus the action's size (SB3's rule)."""
+    return float(-np.prod(action_space.shape)) if value == "auto" else float(value)
+
+
+def load_model(path: pathlib.Path, observation_space, action_space, cfg: dict, env=None):
+    """The config's model (its learner: PPO, RecurrentPPO, SAC, TQC) from SB3's archive without
+    unpickling anything in it: every cloudpickled setting is supplied from the config (`cfg`,
+    load_config's) and the env's spaces instead. An off-policy model comes with an empty replay
+    buffer (a checkpoint's is load_replay_buffer's)."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
     from stable_baselines3.common.utils import FloatSchedule
 
     from cspr_gym.training.algorithms import algorithm_of
 
-    algo, policy_class = algorithm_of(zoo).load()
+    zoo = cfg["zoo"]
+    algo, policy_class = algorithm_of(cfg).load()
     data = archive_settings(path)
+    freq = zoo.get("train_freq", 1)
+    freq = freq if isinstance(freq, (list, tuple)) else (freq, "step")
     supplied = {"policy_class": policy_class, "observation_space": observation_space,
                 "action_space": action_space,
                 "lr_schedule": FloatSchedule(float(data.get("learning_rate", zoo.get("learning_rate", 3e-4)))),
                 "clip_range": FloatSchedule(float(zoo.get("clip_range", 0.2))),
-                "policy_kwargs": zoo.get("policy_kwargs") or {}}
+                "policy_kwargs": zoo.get("policy_kwargs") or {},
+                "replay_buffer_class": ReplayBuffer,
+                "train_freq": TrainFreq(int(freq[0]), TrainFrequencyUnit(freq[1])),
+                "target_entropy": _target_entropy(zoo.get("target_entropy", "auto"), action_space)}
     custom = {}
     for key, value in data.items():
         if isinstance(value, dict) and ":serialized:" in value:

@@ -39,7 +39,8 @@ def observation_space_for(zoo: dict):
     kwargs = zoo.get("env_kwargs") or {}
     drawn = kwargs.get("trajectory_distribution") or {}
     bound = observation_bound(observation_layout(kwargs.get("base_controller", "feedforward"), len(drawn),
-                                                 bool(kwargs.get("observe_last_period", False))))
+                                                 bool(kwargs.get("observe_last_period", False)),
+                                                 kwargs.get("preview_steps")))
     return gym.spaces.Box(-bound, bound, bound.shape, np.float32), gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
 
 
@@ -72,7 +73,7 @@ def load_agent(agent_dir: str | pathlib.Path):
         base = (cfg["zoo"].get("env_kwargs") or {}).get("base_controller", "feedforward")
         raise ValueError(f"agent {str(folder)!r} was trained for observations of shape {tuple(data_space)}; "
                          f"this cspr_gym's env on base {base!r} gives {obs_space.shape}")
-    model = load_model(folder / meta["model"], obs_space, act_space, cfg["zoo"])
+    model = load_model(folder / meta["model"], obs_space, act_space, cfg)
     if stats.obs_mean.shape != obs_space.shape:
         raise ValueError(f"agent {str(folder)!r}: its normalisation is for observations of shape "
                          f"{stats.obs_mean.shape}; the env gives {obs_space.shape}")

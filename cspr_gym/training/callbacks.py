@@ -152,17 +152,21 @@ class Checkpoint(BaseCallback):
 
 
 class Progress(BaseCallback):
-    """progress.json after every rollout: a kill loses at most one rollout of wall time."""
+    """progress.json after every rollout, at most every `every_s` seconds (an off-policy learner
+    ends a rollout every few env steps): a kill loses at most one rollout or `every_s` of wall time."""
 
-    def __init__(self, out: pathlib.Path, clock):
+    def __init__(self, out: pathlib.Path, clock, every_s: float = 5.0):
         super().__init__()
-        self.path, self.clock = out / PROGRESS, clock
+        self.path, self.clock, self.every_s, self.last = out / PROGRESS, clock, float(every_s), -math.inf
 
     def _on_step(self) -> bool:
         return True
 
     def _on_rollout_end(self) -> None:
-        atomic_json({"num_timesteps": int(self.num_timesteps), "wall_time_s": self.clock()}, self.path)
+        now = self.clock()
+        if now - self.last >= self.every_s:
+            atomic_json({"num_timesteps": int(self.num_timesteps), "wall_time_s": now}, self.path)
+            self.last = now
 
 
 class WallTimeLimit(BaseCallback):

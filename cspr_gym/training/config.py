@@ -2,13 +2,14 @@
 
     cspr_gym/Ellipse-v0:            # one block keyed by env id, as in rl_zoo3/hyperparams/ppo.yml
       n_timesteps: 1.0e6
-      policy: MlpPolicy             # PPO; MlpLstmPolicy: RecurrentPPO (algorithms.py)
+      policy: MlpPolicy             # PPO; MlpLstmPolicy: RecurrentPPO; or cspr: algo (algorithms.py)
       n_envs: 4
       normalize: "dict(norm_obs=True, norm_reward=False)"
       policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[128, 128], vf=[128, 128]))"
-      n_steps: 1024                 # ... any other PPO constructor argument
+      n_steps: 1024                 # ... any other constructor argument of the learner
       env_kwargs: {periods: 3}
     cspr:                           # ignored by RL Zoo
+      algo: ppo                     # RL Zoo's --algo: ppo, ppo_lstm, sac, tqc (default: the policy's)
       vec_env: dummy                # or subproc, or batched (the envs stepped by threads over the cores)
       seed: 0
       eval_freq: 20000              # env steps between validation evaluations
@@ -17,7 +18,7 @@
       init_from: agents/ellipse       # optional: start from this agent's weights and statistics
 
 `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf FILE` reads
-the env block as it is.
+the env block as it is (with the config's algo as --algo).
 """
 
 from __future__ import annotations
@@ -33,12 +34,9 @@ from cspr_gym.core.errors import check_bool, check_choice, check_int, check_rang
 from cspr_gym.values import read_yaml
 
 ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "env_kwargs"}
-PPO_KEYS = {"learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
-            "clip_range_vf", "normalize_advantage", "ent_coef", "vf_coef", "max_grad_norm", "use_sde",
-            "sde_sample_freq", "target_kl", "stats_window_size"}
-CSPR_KEYS = {"vec_env", "seed", "eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads", "init_from",
+CSPR_KEYS = {"algo", "vec_env", "seed", "eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads", "init_from",
              "max_wall_time_s"}
-CSPR_DEFAULTS = {"vec_env": "dummy", "seed": 0, "eval_freq": 20000, "eval_episodes": 4,
+CSPR_DEFAULTS = {"algo": None, "vec_env": "dummy", "seed": 0, "eval_freq": 20000, "eval_episodes": 4,
                  "checkpoint_freq": 50000, "torch_threads": 1, "init_from": None, "max_wall_time_s": None}
 NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
 
@@ -49,6 +47,44 @@ def _positive(low_open=True):
 
 def _optional(rule):
     return lambda k, v: None if v is None else rule(k, v)
+
+
+def _train_freq(k, v):
+    """SB3's train_freq: a number of steps, or [n, "step" | "episode"]."""
+    if isinstance(v, (list, tuple)):
+        if len(v) != 2:
+            raise ValueError(f"{k} must be a whole number >= 1 or [n, 'step' | 'episode']; got {short_repr(v)}")
+        check_int(f"{k}[0]", v[0], low=1)
+        check_choice(f"{k}[1]", v[1], ("step", "episode"))
+    else:
+        check_int(k, v, low=1)
+
+
+def _gradient_steps(k, v):
+    check_int(k, v, low=-1)
+    if v == 0:
+        raise ValueError(f"{k} must be -1 (as many as env steps) or a whole number >= 1; got 0")
+
+
+def _entropy_coefficient(k, v):
+    """An off-policy learner's ent_coef: a number > 0, "auto" (learned) or "auto_x" (learned from x > 0)."""
+    if isinstance(v, str):
+        start = v[5:] if v.startswith("auto_") else None
+        if v == "auto":
+            return
+        try:
+            ok = start is not None and float(start) > 0 and math.isfinite(float(start))
+        except ValueError:
+            ok = False
+        if not ok:
+            raise ValueError(f"{k} must be a number > 0, 'auto' or 'auto_x' with x > 0; got {short_repr(v)}")
+        return
+    check_range(k, v, low=0.0, low_open=True)
+
+
+def _target_entropy(k, v):
+    if v != "auto":
+        check_range(k, v)
 
 
 # what each hyperparameter may be; each rule raises a ValueError naming the key and the value
@@ -70,6 +106,15 @@ RULES = {
     "sde_sample_freq": lambda k, v: check_int(k, v, low=-1),
     "target_kl": _optional(_positive()),
     "stats_window_size": lambda k, v: check_int(k, v, low=1),
+    "buffer_size": lambda k, v: check_int(k, v, low=1, high=10**8),
+    "learning_starts": lambda k, v: check_int(k, v, low=0),
+    "tau": lambda k, v: check_range(k, v, low=0.0, high=1.0, low_open=True),
+    "train_freq": _train_freq,
+    "gradient_steps": _gradient_steps,
+    "target_update_interval": lambda k, v: check_int(k, v, low=1),
+    "target_entropy": _target_entropy,
+    "use_sde_at_warmup": check_bool,
+    "top_quantiles_to_drop_per_net": lambda k, v: check_int(k, v, low=0),
     "vec_env": lambda k, v: check_choice(k, v, ("dummy", "subproc", "batched")),
     "seed": lambda k, v: check_int(k, v, low=0, high=2**32 - 1),
     "eval_freq": lambda k, v: check_int(k, v, low=1),
@@ -207,17 +252,13 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     zoo = data[env_id]
     if not isinstance(zoo, dict):
         raise ConfigError(f"config block {env_id!r} must be a mapping of hyperparameters")
-    unknown = set(zoo) - ZOO_KEYS - PPO_KEYS
-    if unknown:
-        raise ConfigError(f"unknown config key(s) {short_repr(sorted(map(str, unknown)))} in {env_id!r}; allowed: "
-                          f"{sorted(ZOO_KEYS | PPO_KEYS)}")
     for key in ("n_timesteps", "policy"):
         if key not in zoo:
             raise ConfigError(f"config block {env_id!r} lacks the required key {key!r}")
-    from cspr_gym.training.algorithms import ALGORITHMS
+    from cspr_gym.training.algorithms import ALGORITHMS, DEFAULT_ALGO, POLICIES
 
-    if not isinstance(zoo["policy"], str) or zoo["policy"] not in ALGORITHMS:
-        raise ConfigError(f"config file {str(path)!r}: policy must be one of {sorted(ALGORITHMS)} (the observation "
+    if not isinstance(zoo["policy"], str) or zoo["policy"] not in POLICIES:
+        raise ConfigError(f"config file {str(path)!r}: policy must be one of {POLICIES} (the observation "
                           f"is a vector; MlpLstmPolicy is sb3-contrib's RecurrentPPO); got {short_repr(zoo['policy'])}")
     cspr = dict(CSPR_DEFAULTS)
     extra = data.get("cspr") or {}
@@ -228,6 +269,19 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
         raise ConfigError(f"unknown config key(s) {short_repr(sorted(map(str, unknown)))} in 'cspr'; allowed: "
                           f"{sorted(CSPR_KEYS)}")
     cspr.update(extra)
+    if cspr["algo"] is None:
+        cspr["algo"] = DEFAULT_ALGO[zoo["policy"]]
+    if not isinstance(cspr["algo"], str) or cspr["algo"] not in ALGORITHMS:
+        raise ConfigError(f"config file {str(path)!r}: cspr.algo must be one of {sorted(ALGORITHMS)} (RL Zoo's "
+                          f"--algo); got {short_repr(cspr['algo'])}")
+    learner = ALGORITHMS[cspr["algo"]]
+    if zoo["policy"] != learner.policy:
+        raise ConfigError(f"config file {str(path)!r}: cspr.algo {learner.zoo_algo!r} takes policy "
+                          f"{learner.policy!r}; got {short_repr(zoo['policy'])}")
+    unknown = set(zoo) - ZOO_KEYS - learner.keys
+    if unknown:
+        raise ConfigError(f"unknown config key(s) {short_repr(sorted(map(str, unknown)))} in {env_id!r} for "
+                          f"{learner.cls} (cspr.algo {learner.zoo_algo!r}); allowed: {sorted(ZOO_KEYS | learner.keys)}")
     if cspr["init_from"] is not None and not isinstance(cspr["init_from"], str):
         raise ConfigError(f"cspr.init_from must be an agent folder path; got {short_repr(cspr['init_from'])}")
     zoo = copy.deepcopy(zoo)
@@ -240,11 +294,12 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
         raise ConfigError(f"config file {str(path)!r}: n_timesteps must be a whole number in [1, 1e10]; got "
                           f"{short_repr(n)}")
     zoo["n_timesteps"] = int(n)
+    rules = {**RULES, "ent_coef": _entropy_coefficient} if learner.off_policy else RULES
     for block, values in ((env_id, zoo), ("cspr", cspr)):
         for key, value in values.items():
-            if key in RULES:
+            if key in rules:
                 try:
-                    RULES[key](key, value)
+                    rules[key](key, value)
                 except ValueError as e:
                     raise ConfigError(f"config file {str(path)!r}, block {block!r}: {e}") from None
     if "policy_kwargs" in zoo and not isinstance(zoo["policy_kwargs"], dict):
@@ -263,8 +318,8 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     return {"env_id": env_id, "zoo": zoo, "cspr": cspr, "text": text}
 
 
-def ppo_kwargs(zoo: dict) -> dict:
-    """The env block's PPO constructor arguments (what is not RL Zoo's own key)."""
+def learner_kwargs(zoo: dict) -> dict:
+    """The env block's constructor arguments of its learner (what is not RL Zoo's own key)."""
     return {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs"}}
 
 

@@ -102,12 +102,14 @@ def export_policy(agent_dir: str | pathlib.Path, out: str | pathlib.Path) -> tup
         raise IsADirectoryError(f"--out {str(out)!r} is a folder; give a file name")
     folder = resolve_agent_dir(agent_dir)
     model, stats, cfg, meta = load_agent(folder)
-    algo = algorithm_of(cfg["zoo"])
+    algo = algorithm_of(cfg)
     if not algo.exportable:
+        why = ("a recurrent policy also needs its LSTM state in and out" if algo.zoo_algo == "ppo_lstm" else
+               f"{algo.cls}'s actor squashes its Gaussian through tanh, which this exporter does not write")
         raise ValueError(f"policy type {type(model.policy).__name__} ({cfg['zoo']['policy']}, {algo.cls}) cannot be "
-                         "exported: the ONNX graph here is a function of the observation alone, and a recurrent "
-                         "policy also needs its LSTM state in and out; only SB3's feed-forward ActorCriticPolicy "
-                         "(MlpPolicy, Gaussian actions, no gSDE) is supported")
+                         f"exported: the ONNX graph here is a function of the observation alone, and {why}; only "
+                         "SB3's feed-forward ActorCriticPolicy (PPO's MlpPolicy, Gaussian actions, no gSDE) is "
+                         "supported")
     actor = _deterministic_actor(model, stats)
     example = torch.zeros(1, stats.obs_mean.shape[0])
     tmp = out.with_name(f".tmp-{out.name}")

@@ -6,7 +6,8 @@ Run folder:
     config.yaml             the config, as given
     run.json                the seed of the run (a --seed override included), kept by every resume
     progress.json           steps and active wall time over every segment (rewritten each rollout)
-    checkpoint/             state.json naming the newest complete model/normalisation pair
+    checkpoint/             state.json naming the newest complete model/normalisation pair (and
+                            an off-policy learner's replay buffer, replay_buffer_STEPS.npz)
     eval/evaluations.npz    every validation evaluation of every segment
     best/                   the best validation model of the whole run (an agent folder)
     tb/                     TensorBoard logs
@@ -19,6 +20,7 @@ import os
 import pathlib
 import platform
 import time
+import zipfile
 
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -71,16 +73,50 @@ class Clock:
         return self.before_s + time.time() - self.t0
 
 
+REPLAY_BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def save_replay_buffer(buffer, path: pathlib.Path) -> None:
+    """An off-policy learner's replay buffer as an npz of plain arrays (SB3's own save is a
+    pickle, which a resume would have to unpickle), written atomically."""
+    arrays = {name: getattr(buffer, name) for name in REPLAY_BUFFER_FIELDS}
+    arrays.update(pos=np.asarray(buffer.pos), full=np.asarray(buffer.full))
+    atomic_write(str(path), lambda f: np.savez(f, **arrays), binary=True)
+
+
+def load_replay_buffer(model, path: pathlib.Path) -> None:
+    """A checkpoint's replay buffer into model.replay_buffer (made by the model for this config:
+    the same shapes, or the file is refused, naming it)."""
+    buffer = model.replay_buffer
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            for name in REPLAY_BUFFER_FIELDS:
+                if d[name].shape != getattr(buffer, name).shape:
+                    raise ValueError(f"{name} has shape {d[name].shape}; this config's buffer holds "
+                                     f"{getattr(buffer, name).shape}")
+                getattr(buffer, name)[...] = d[name]
+            pos, full = int(d["pos"]), bool(d["full"])
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        raise ValueError(f"replay buffer {str(path)!r} is damaged or not this run's: {e}") from None
+    if not 0 <= pos < buffer.buffer_size:
+        raise ValueError(f"replay buffer {str(path)!r}: position {pos} is outside [0, {buffer.buffer_size})")
+    buffer.pos, buffer.full = pos, full
+
+
 def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, wall_time_s: float) -> None:
-    """Files named by step count, then state.json pointing at them: a kill at any moment leaves
-    state.json naming a complete pair."""
+    """Files named by step count (an off-policy learner's replay buffer too), then state.json
+    pointing at them: a kill at any moment leaves state.json naming a complete set."""
     folder.mkdir(parents=True, exist_ok=True)
     steps = int(model.num_timesteps)
     save_model(model, folder / f"model_{steps}.zip")
     NormStats.of(vecnorm).save(folder / f"vecnormalize_{steps}.npz")
-    atomic_json({"num_timesteps": steps, "total_timesteps": int(total_timesteps), "wall_time_s": wall_time_s,
-                 "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.npz"}, folder / "state.json")
-    for old in list(folder.glob("model_*.zip")) + list(folder.glob("vecnormalize_*.npz")):
+    state = {"num_timesteps": steps, "total_timesteps": int(total_timesteps), "wall_time_s": wall_time_s,
+             "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.npz"}
+    if getattr(model, "replay_buffer", None) is not None:
+        save_replay_buffer(model.replay_buffer, folder / f"replay_buffer_{steps}.npz")
+        state["replay_buffer"] = f"replay_buffer_{steps}.npz"
+    atomic_json(state, folder / "state.json")
+    for old in [*folder.glob("model_*.zip"), *folder.glob("vecnormalize_*.npz"), *folder.glob("replay_buffer_*.npz")]:
         if not old.name.endswith(f"_{steps}{old.suffix}"):
             old.unlink(missing_ok=True)
 

@@ -43,7 +43,8 @@ import yaml
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.core.errors import short_repr
 from cspr_gym.training.agent_files import MANIFEST, atomic_json
-from cspr_gym.training.config import CSPR_KEYS, PPO_KEYS, ZOO_KEYS, ConfigError, load_config, zoo_names
+from cspr_gym.training.algorithms import LEARNER_KEYS
+from cspr_gym.training.config import CSPR_KEYS, ZOO_KEYS, ConfigError, load_config, zoo_names
 from cspr_gym.values import read_value
 
 SPEC = "sweep_spec.json"
@@ -121,7 +122,7 @@ def _env_keywords() -> set[str]:
 
 
 def resolve_key(key: str, env_id: str) -> tuple[str, ...]:
-    """A --grid key as a path into the config file: PPO arguments and RL Zoo keys live in the env
+    """A --grid key as a path into the config file: learner arguments and RL Zoo keys live in the env
     block, `cspr` keys in the cspr block, env keywords in env_kwargs, policy_kwargs.KEY inside
     policy_kwargs. A dotted path (cspr.eval_freq, env_kwargs.w_slack) says it outright."""
     env_kw = _env_keywords()
@@ -134,7 +135,7 @@ def resolve_key(key: str, env_id: str) -> tuple[str, ...]:
     if head == "seed" or parts == ("cspr", "seed"):
         raise SweepError(f"--grid key {key!r}: seeds are given with --seeds")
     if len(parts) == 1:
-        if head in (PPO_KEYS | ZOO_KEYS) - {"env_kwargs"}:
+        if head in (LEARNER_KEYS | ZOO_KEYS) - {"env_kwargs"}:
             return (env_id, head)
         if head in CSPR_KEYS:
             return ("cspr", head)
@@ -147,7 +148,7 @@ def resolve_key(key: str, env_id: str) -> tuple[str, ...]:
             return (env_id, "env_kwargs", parts[1])
         if head in ("policy_kwargs", "normalize"):
             return (env_id, head, parts[1])
-    allowed = sorted((PPO_KEYS | ZOO_KEYS | CSPR_KEYS | env_kw) - {"seed", "env_kwargs"})
+    allowed = sorted((LEARNER_KEYS | ZOO_KEYS | CSPR_KEYS | env_kw) - {"seed", "env_kwargs"})
     raise SweepError(f"--grid key {key!r} is not a config key; allowed: {allowed}, as KEY or with its block "
                      "(cspr.KEY, env_kwargs.KEY, policy_kwargs.KEY, normalize.KEY)")
 

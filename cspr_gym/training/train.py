@@ -23,13 +23,14 @@ from cspr_gym.core.errors import check_int
 from cspr_gym.training.agent_files import MANIFEST, NormStats, atomic_json, load_model, recover_folder, save_agent
 from cspr_gym.training.agents import load_agent, observation_space_for, resolve_agent_dir
 from cspr_gym.training.callbacks import Checkpoint, Progress, Validation, WallTimeLimit
-from cspr_gym.training.config import load_config, normalize_kwargs, ppo_kwargs
+from cspr_gym.training.config import learner_kwargs, load_config, normalize_kwargs
 from cspr_gym.training.runs import (
     PROGRESS,
     RUN,
     VALIDATION_NOISE_SEED,
     Clock,
     is_run_folder,
+    load_replay_buffer,
     machine,
     make_env,
     save_checkpoint,
@@ -159,7 +160,9 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
     if state is not None:
         ckpt = out_dir / "checkpoint"
         venv = NormStats.load(ckpt / state["vecnormalize"]).wrap(venv, training=True)
-        model = load_model(ckpt / state["model"], obs_space, act_space, zoo, env=venv)
+        model = load_model(ckpt / state["model"], obs_space, act_space, cfg, env=venv)
+        if state.get("replay_buffer"):
+            load_replay_buffer(model, ckpt / state["replay_buffer"])
         model.tensorboard_log = str(out_dir / "tb")
     else:
         init = init_from if init_from is not None else cs["init_from"]
@@ -167,9 +170,9 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
             venv, load_weights, init_record = _initial_agent(init, venv)
         else:
             venv = VecNormalize(venv, **normalize_kwargs(zoo))
-        algo, _ = algorithm_of(zoo).load()
+        algo, _ = algorithm_of(cfg).load()
         model = algo(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
-                    **ppo_kwargs(zoo))
+                    **learner_kwargs(zoo))
         if init:
             load_weights(model)
             atomic_json(init_record, out_dir / "init_from.json")
@@ -191,7 +194,7 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
     try:
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress_bar,
-                        reset_num_timesteps=new_run, tb_log_name="ppo")
+                        reset_num_timesteps=new_run, tb_log_name=type(model).__name__.lower())
     except KeyboardInterrupt as e:
         interrupted = str(e) if str(e) in ("SIGINT", "SIGTERM") else "SIGINT"
     finally:

@@ -35,13 +35,13 @@ def initial_residual(cfg: dict, env) -> tuple[float, float, float]:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from cspr_gym.training.algorithms import algorithm_of
-    from cspr_gym.training.config import normalize_kwargs, ppo_kwargs
+    from cspr_gym.training.config import learner_kwargs, normalize_kwargs
 
     zoo = cfg["zoo"]
     venv = VecNormalize(DummyVecEnv([lambda: gym.make(cfg["env_id"], **(zoo.get("env_kwargs") or {}))]),
                         **normalize_kwargs(zoo))
-    algo, _ = algorithm_of(zoo).load()
-    model = algo(zoo["policy"], venv, seed=0, device="cpu", **ppo_kwargs(zoo))
+    algo, _ = algorithm_of(cfg).load()
+    model = algo(zoo["policy"], venv, seed=0, device="cpu", **learner_kwargs(zoo))
     obs, means = venv.reset(), []
     done = [False]
     while not done[0]:  # the statistics learn as training would see them
