@@ -383,7 +383,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_baseline)
 
-    p = sub.add_parser("train", help="train a residual PPO agent from a config (RL Zoo format)")
+    p = sub.add_parser("train", help="train a residual agent from a config (RL Zoo format; PPO, or the learner of cspr: algo)")
     p.add_argument("config", help="YAML config, e.g. configs/combined.yaml (with --resume: the run's, or the same)")
     p.add_argument("--timesteps", type=int, help="override n_timesteps")
     p.add_argument("--seed", type=int, help="override the config's seed")
@@ -399,7 +399,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("config", help="YAML config, e.g. configs/ellipse.yaml")
     p.add_argument("--seeds", required=True, help="seeds: a range 0-4, a list 0,3,7, or both 0-2,5")
     p.add_argument("--grid", action="append", metavar="KEY=V1,V2",
-                   help="a config key and its values (PPO argument, env keyword, cspr key; a dotted path "
+                   help="a config key and its values (learner argument, env keyword, cspr key; a dotted path "
                    "such as env_kwargs.w_slack or policy_kwargs.log_std_init where needed); repeat for a product")
     p.add_argument("--address", help="a Ray cluster's HOST:PORT (or ray://HOST:PORT, or auto); "
                    "default: a local Ray on this machine's cores")

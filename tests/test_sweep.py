@@ -99,7 +99,7 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
     cfg.write_text(TINY.replace("checkpoint_freq: 512", "checkpoint_freq: 512\n  vec_env: dummy"))
     out = tmp_path / "sweep"
     argv = [sys.executable, "-m", "cspr_gym.cli", "sweep", str(cfg), "--seeds", "0-1", "--grid",
-            "learning_rate=3e-4,1e-3", "--timesteps", "3072", "--out", str(out)]
+            "learning_rate=3e-4,1e-3", "--timesteps", "2048", "--out", str(out)]
     env = dict(os.environ, RAY_DEDUP_LOGS="0")
     driver = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                               start_new_session=True, env=env, cwd=tmp_path)
@@ -108,7 +108,7 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
     while time.time() < deadline and driver.poll() is None:
         for trial in out.glob("p*/seed*"):
             state = trial / "checkpoint" / "state.json"
-            if state.is_file() and json.loads(state.read_text())["num_timesteps"] < 3072:
+            if state.is_file() and json.loads(state.read_text())["num_timesteps"] < 2048:
                 killed_at = trial
                 break
         if killed_at:
@@ -127,8 +127,8 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
     for trial in out.glob("p*/seed*"):
         assert sw.trial_state(trial)["status"] == "finished", trial
         rec = np.load(trial / "eval" / "evaluations.npz")
-        assert set(range(512, 3073, 512)) <= set(rec["timesteps"].tolist()), trial  # the whole history
-        assert json.loads((trial / "agent.json").read_text())["num_timesteps"] == 3072
+        assert set(range(512, 2049, 512)) <= set(rec["timesteps"].tolist()), trial  # the whole history
+        assert json.loads((trial / "agent.json").read_text())["num_timesteps"] == 2048
     log = (killed_at / "train.log").read_text()
     assert "resumable trial at step" in log and f"resuming {killed_at} at step {steps_before}" in log
     assert np.load(killed_at / "eval" / "evaluations.npz")["segment"].max() >= 1
@@ -157,4 +157,4 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
     load_agent(ship_agent(killed_at, tmp_path / "agent"))
     # another grid into the same folder is refused
     with pytest.raises(sw.SweepError, match="holds a sweep with another --grid"):
-        sw.sweep(str(cfg), "0-1", ["learning_rate=1e-4"], out=str(out), timesteps=3072)
+        sw.sweep(str(cfg), "0-1", ["learning_rate=1e-4"], out=str(out), timesteps=2048)

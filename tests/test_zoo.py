@@ -32,18 +32,21 @@ def test_rl_zoo_trains_and_replays_each_committed_config(config, tmp_path):
     assert "cspr" in data  # the extra top-level key RL Zoo must ignore
     logs = tmp_path / "logs"
     algo = load_config(config)["cspr"]["algo"]  # RL Zoo's --algo for the config (ppo, ppo_lstm, sac, tqc)
+    # one short rollout (RL Zoo's own override of the config's rollout length and epochs): what is
+    # checked is that the config's block reaches RL Zoo as it is, trains and replays, not learning
+    short = {"n_steps": 64, "n_epochs": 1} if algo.startswith("ppo") else {"learning_starts": 64}
     train = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
-                            "--gym-packages", "cspr_gym", "-conf", str(config), "-n", "2048", "-f", str(logs),
-                            "--seed", "0", "--eval-freq", "-1"], cwd=tmp_path, capture_output=True, text=True,
-                           timeout=600)
+                            "--gym-packages", "cspr_gym", "-conf", str(config), "-n", "256", "-f", str(logs),
+                            "--seed", "0", "--eval-freq", "-1", "-params", *(f"{k}:{v}" for k, v in short.items())],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert train.returncode == 0, train.stdout[-3000:] + train.stderr[-3000:]
     run = logs / algo / f"{env_id.replace('/', '-')}_1"
     assert (run / f"{env_id.replace('/', '-')}.zip").is_file()
     used = yaml.load((run / env_id.replace("/", "-") / "config.yml").read_text(), Loader=_Loader)
     assert set(used) == set(block) and not set(used) & set(data["cspr"])
-    for key in ("n_envs", "n_steps", "batch_size", "gamma", "env_kwargs"):
+    for key in ("n_envs", "n_steps", "n_epochs", "learning_starts", "batch_size", "gamma", "env_kwargs"):
         if key in block:
-            assert used[key] == block[key], key
+            assert used[key] == short.get(key, block[key]), key
     enjoy = subprocess.run([sys.executable, "-m", "rl_zoo3.enjoy", "--algo", algo, "--env", env_id,
                             "--gym-packages", "cspr_gym", "-f", str(logs), "--no-render", "-n", "200", "--exp-id",
                             "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600)

@@ -1,4 +1,4 @@
-"""`cspr train`: Stable-Baselines3 PPO (or sb3-contrib's RecurrentPPO, algorithms.py) on the residual tracking
+"""`cspr train`: Stable-Baselines3 PPO (or RecurrentPPO, SAC, TQC: algorithms.py) on the residual tracking
 env, resumable through any kill.
 
 Reads like the method: validate the whole config; make the vectorised, normalised env; make PPO
@@ -147,7 +147,8 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
 
 
 def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int, init_from: str | None):
-    """(model, training env, validation env): PPO from the checkpoint, from an agent, or new."""
+    """(model, training env, validation env): the learner from the checkpoint (its replay buffer too), from an
+    agent, or new."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from cspr_gym.training.algorithms import algorithm_of
