@@ -4,6 +4,8 @@ import pathlib
 import subprocess
 import sys
 
+import numpy as np
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
@@ -13,3 +15,48 @@ def test_error_anatomy_refuses_too_few_plants(tmp_path):
     assert out.returncode == 2
     assert "--plants must be a whole number from 2 to 1000 (a split across plants needs two); got 1" in out.stderr
     assert not list(tmp_path.iterdir())
+
+
+def _lever_table(tmp_path, *args):
+    return subprocess.run([sys.executable, str(ROOT / "docs" / "levers" / "lever_table.py"), *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_lever_table_refuses_bad_inputs_by_name(tmp_path):
+    for args, message in ((["--plants", "1"], "--plants must be a whole number in [2, 1000]; got 1"),
+                          (["--jobs", "0"], "--jobs must be a whole number in [1, 64]; got 0"),
+                          (["recipe"], "a lever is LABEL=RUN[,RUN...]; got 'recipe'"),
+                          (["recipe=nowhere"], "no finished run at ['nowhere']"),
+                          (["recipe="], "every lever needs at least one run")):
+        out = _lever_table(tmp_path, *args)
+        assert out.returncode == 2, (args, out.stderr)
+        assert message in out.stderr, (args, out.stderr)
+    assert not list(tmp_path.iterdir())
+
+
+def test_lever_table_scores_runs_against_the_repetitive_controller(tmp_path):
+    """Two runs of a tiny config as the seeds of one lever, on 2 validation plants: the table's
+    IQM is the mean of the middle half of the four per-plant ratios, and each ratio is the
+    policy's RMS over the repetitive controller's on that plant, as `cspr evaluate` prints them."""
+    import json
+
+    from conftest import TINY
+    from scipy import stats
+
+    from cspr_gym.training.evaluate import evaluate
+    from cspr_gym.training.train import train
+
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY.replace("n_timesteps: 1024", "n_timesteps: 256").replace("eval_freq: 512", "eval_freq: 256"))
+    runs = [str(train(str(cfg), seed=s, out=str(tmp_path / f"run{s}"), progress_bar=False)) for s in (0, 1)]
+    out = _lever_table(tmp_path, "--plants", "2", "--jobs", "1", "--out", str(tmp_path / "t"), "tiny=" + ",".join(runs))
+    assert out.returncode == 0, out.stderr
+    rec = json.loads((tmp_path / "t.json").read_text())["tiny"]
+    ratios = np.array([r["ratio"] for r in rec])
+    assert ratios.shape == (2, 2) and rec[0]["plant_seeds"] == [1_000_000, 1_000_001]
+    rep = evaluate(runs[1], episodes=2, plant_set="validation", controllers=["repetitive", "policy"])
+    np.testing.assert_allclose(ratios[1], np.array(rep["controllers"]["policy"]["per_episode_rms_position_mm"])
+                               / rep["controllers"]["repetitive"]["per_episode_rms_position_mm"], rtol=1e-12)
+    row = next(line for line in out.stdout.splitlines() if line.startswith("| tiny |"))
+    assert f"| {stats.trim_mean(ratios.ravel(), 0.25):.3f} [" in row
+    assert (tmp_path / "t.md").read_text().strip() == out.stdout.strip()

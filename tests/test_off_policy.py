@@ -13,7 +13,7 @@ from conftest import train_config
 
 from cspr_gym.control.observation import OBS_DIM, observation_slice
 from cspr_gym.training.agents import deterministic_policy, load_agent, observation_space_for, ship_agent
-from cspr_gym.training.config import ConfigError, load_config
+from cspr_gym.training.config import ConfigError, learner_kwargs, load_config
 from cspr_gym.training.evaluate import evaluate
 from cspr_gym.training.runs import load_replay_buffer
 from cspr_gym.training.train import train
@@ -151,6 +151,7 @@ def test_off_policy_settings_that_are_allowed_load(tmp_path):
                                                  "  gradient_steps: -1\n  target_entropy: -3.0"))
     zoo = load_config(cfg)["zoo"]
     assert zoo["ent_coef"] == "auto_0.1" and zoo["train_freq"] == [1, "episode"]
+    assert learner_kwargs(zoo)["train_freq"] == (1, "episode")  # the tuple SB3 takes, as RL Zoo makes it
     ppo = tmp_path / "ppo.yaml"
     ppo.write_text(SAC.replace("  algo: sac\n", "").replace("  buffer_size: 2000\n  learning_starts: 64\n", ""))
     assert load_config(ppo)["cspr"]["algo"] == "ppo"  # a config without algo: its policy's default

@@ -319,8 +319,12 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
 
 
 def learner_kwargs(zoo: dict) -> dict:
-    """The env block's constructor arguments of its learner (what is not RL Zoo's own key)."""
-    return {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs"}}
+    """The env block's constructor arguments of its learner (what is not RL Zoo's own key); a
+    train_freq [n, unit] as the tuple SB3 takes (as RL Zoo does)."""
+    out = {k: v for k, v in zoo.items() if k not in {"n_timesteps", "policy", "n_envs", "normalize", "env_kwargs"}}
+    if isinstance(out.get("train_freq"), list):
+        out["train_freq"] = tuple(out["train_freq"])
+    return out
 
 
 def normalize_kwargs(zoo: dict) -> dict:

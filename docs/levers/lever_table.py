@@ -1,0 +1,114 @@
+"""Issue 21's lever table at equal wall time: each lever's runs (one per seed, the model at the end
+of the budget) and the repetitive controller on the same validation plants with the same noise;
+per lever the RMS position ratio to the repetitive controller per plant, its IQM over seeds and
+plants with rliable's 95% stratified bootstrap CI (seeds resampled within each plant), and the
+mean orientation error, slack and env steps per second over the seeds.
+
+    python docs/levers/lever_table.py [--plants 20] [--jobs 2] [--out docs/levers/lever_table] [LABEL=RUN[,RUN...] ...]
+
+Without LABEL=RUN arguments it scores the equal-wall-time sweeps of docs/training.md (their run
+folders under sweeps/, which are not committed: the sweeps' commands remake them). It prints the
+markdown table and writes it (OUT.md) with every per-plant figure (OUT.json).
+"""
+
+import argparse
+import json
+import pathlib
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.errors import check_int
+from cspr_gym.training.evaluate import evaluate
+from cspr_gym.training.sweep import interval_estimates
+
+W = "max_wall_time_s=1200"
+LEVERS = {  # label: run folders, one per seed
+    "the recipe (PPO, MLP)": [f"sweeps/combined_wall1200/p0-w_orientation=0.5_{W}/seed{s}" for s in (0, 1)],
+    "w_orientation 1.0 (shared the machine)": [f"sweeps/combined_wall1200/p1-w_orientation=1.0_{W}/seed{s}"
+                                               for s in (0, 1)],
+    "recurrent (RecurrentPPO, LSTM 64)": [f"sweeps/combined_lstm/p0-{W}/seed{s}" for s in (0, 1)],
+    "reference preview (5, 15, 40 steps)": [f"sweeps/combined_preview/p0-{W}/seed{s}" for s in (0, 1)],
+    "off-policy (SAC)": [f"sweeps/combined_sac/p0-{W}/seed{s}" for s in (0, 1)],
+}
+
+
+def score(run: str, plants: int) -> dict:
+    """One run's model and the repetitive controller on the first `plants` validation plants."""
+    rep = evaluate(run, episodes=plants, plant_set="validation", controllers=["repetitive", "policy"])
+    meta = json.loads((pathlib.Path(run) / "agent.json").read_text())
+    pol, ref = rep["controllers"]["policy"], rep["controllers"]["repetitive"]
+    return {"run": run, "plant_seeds": rep["plant_seeds"], "num_timesteps": meta["num_timesteps"],
+            "wall_time_s": meta["wall_time_s"], "env_steps_per_s": meta["num_timesteps"] / meta["wall_time_s"],
+            "ratio": (np.asarray(pol["per_episode_rms_position_mm"])
+                      / np.asarray(ref["per_episode_rms_position_mm"])).tolist(),
+            "rms_orientation_deg": pol["rms_orientation_deg"], "slack_time_s": pol["slack_time_s"],
+            "repetitive": {k: ref[k] for k in ("rms_position_mm", "rms_orientation_deg", "slack_time_s")}}
+
+
+def table(levers: dict[str, list[dict]]) -> str:
+    """The markdown table of the scored levers."""
+    matrices = {k: np.array([r["ratio"] for r in runs]) for k, runs in levers.items()}  # (seeds, plants)
+    est = interval_estimates(matrices, reps=2000)
+    first = next(iter(levers.values()))[0]["repetitive"]
+    n = next(iter(matrices.values())).shape[1]
+    rows = [f"| lever | seeds | env steps (steps/s) | RMS ratio to the repetitive controller, IQM [95% CI] | "
+            f"orientation (deg; repetitive {first['rms_orientation_deg']:.4g}) | slack (s; repetitive "
+            f"{first['slack_time_s']:.4g}) |", "|---|---|---|---|---|---|"]
+    for k, runs in levers.items():
+        _, iqm, _, (lo, hi) = est[k]
+        steps = ", ".join(f"{r['num_timesteps']:,}" for r in runs)
+        rate = ", ".join(f"{r['env_steps_per_s']:.0f}" for r in runs)
+        rows.append(f"| {k} | {len(runs)} | {steps} ({rate}) | {iqm:.3f} [{lo:.3f}, {hi:.3f}] | "
+                    f"{np.mean([r['rms_orientation_deg'] for r in runs]):.3f} | "
+                    f"{np.mean([r['slack_time_s'] for r in runs]):.3f} |")
+    return (f"{n} validation plants (seeds {first_seed(levers)}..{first_seed(levers) + n - 1}), the same for every "
+            f"run and the repetitive controller; each run's model at the end of its budget\n\n" + "\n".join(rows))
+
+
+def first_seed(levers) -> int:
+    return int(next(iter(levers.values()))[0]["plant_seeds"][0])
+
+
+def parse_lever(text: str) -> tuple[str, list[str]]:
+    """LABEL=RUN[,RUN...] from the command line."""
+    if "=" not in text:
+        raise SystemExit(f"lever_table.py: error: a lever is LABEL=RUN[,RUN...]; got {text!r}")
+    label, runs = text.split("=", 1)
+    return label, [r for r in runs.split(",") if r]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("levers", nargs="*", metavar="LABEL=RUN[,RUN...]")
+    ap.add_argument("--plants", type=int, default=20, help="validation plants (at least 2)")
+    ap.add_argument("--out", default="docs/levers/lever_table", help="OUT.md and OUT.json are written")
+    ap.add_argument("--jobs", type=int, default=2, help="evaluations at once (processes)")
+    args = ap.parse_args(argv)
+    try:
+        check_int("--plants", args.plants, low=2, high=1000)
+        check_int("--jobs", args.jobs, low=1, high=64)
+    except ValueError as e:
+        ap.error(str(e))
+    spec = dict(parse_lever(t) for t in args.levers) if args.levers else LEVERS
+    missing = [r for runs in spec.values() for r in runs if not (pathlib.Path(r) / "agent.json").is_file()]
+    if missing:
+        ap.error(f"no finished run at {missing}: remake it with the sweep command of docs/training.md")
+    if any(not runs for runs in spec.values()):
+        ap.error("every lever needs at least one run")
+    jobs = [(k, r) for k, runs in spec.items() for r in runs]
+    with ProcessPoolExecutor(args.jobs) as pool:  # each evaluation on one core
+        done = list(pool.map(score, [r for _, r in jobs], [args.plants] * len(jobs)))
+    scored = {k: [s for (key, _), s in zip(jobs, done) if key == k] for k in spec}
+    text = table(scored)
+    print(text)
+    out = pathlib.Path(args.out)
+    atomic_write(str(out.with_suffix(".md")), lambda f: f.write(text + "\n"))
+    atomic_write(str(out.with_suffix(".json")), lambda f: json.dump(scored, f, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
