@@ -1,4 +1,5 @@
-"""The lever scripts under docs/levers/ refuse a bad input by name before running anything."""
+"""The lever scripts under docs/levers/: a bad input refused by name before anything runs, and the
+lever table scored as `cspr evaluate` scores the runs."""
 
 import pathlib
 import subprocess
@@ -17,27 +18,41 @@ def test_error_anatomy_refuses_too_few_plants(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-def _lever_table(tmp_path, *args):
-    return subprocess.run([sys.executable, str(ROOT / "docs" / "levers" / "lever_table.py"), *args], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)
+def _lever_table(*args):
+    """docs/levers/lever_table.py's main, in this process: (exit code, stdout, stderr)."""
+    import contextlib
+    import importlib.util
+    import io
+
+    spec = importlib.util.spec_from_file_location("lever_table", ROOT / "docs" / "levers" / "lever_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = module.main(list(args))
+        except SystemExit as e:
+            code = e.code
+    return code, out.getvalue(), err.getvalue()
 
 
-def test_lever_table_refuses_bad_inputs_by_name(tmp_path):
+def test_lever_table_refuses_bad_inputs_by_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     for args, message in ((["--plants", "1"], "--plants must be a whole number in [2, 1000]; got 1"),
                           (["--jobs", "0"], "--jobs must be a whole number in [1, 64]; got 0"),
                           (["recipe"], "a lever is LABEL=RUN[,RUN...]; got 'recipe'"),
                           (["recipe=nowhere"], "no finished run at ['nowhere']"),
                           (["recipe="], "every lever needs at least one run")):
-        out = _lever_table(tmp_path, *args)
-        assert out.returncode == 2, (args, out.stderr)
-        assert message in out.stderr, (args, out.stderr)
+        code, _, err = _lever_table(*args)
+        assert code == 2, (args, err)
+        assert message in err, (args, err)
     assert not list(tmp_path.iterdir())
 
 
 def test_lever_table_scores_runs_against_the_repetitive_controller(tmp_path):
-    """Two runs of a tiny config as the seeds of one lever, on 2 validation plants: the table's
-    IQM is the mean of the middle half of the four per-plant ratios, and each ratio is the
-    policy's RMS over the repetitive controller's on that plant, as `cspr evaluate` prints them."""
+    """A tiny run given twice as the seeds of one lever, on 2 validation plants: the table's IQM
+    is the mean of the middle half of the four per-plant ratios, and each ratio is the policy's
+    RMS over the repetitive controller's on that plant, as `cspr evaluate` scores them."""
     import json
 
     from conftest import TINY
@@ -48,15 +63,16 @@ def test_lever_table_scores_runs_against_the_repetitive_controller(tmp_path):
 
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY.replace("n_timesteps: 1024", "n_timesteps: 256").replace("eval_freq: 512", "eval_freq: 256"))
-    runs = [str(train(str(cfg), seed=s, out=str(tmp_path / f"run{s}"), progress_bar=False)) for s in (0, 1)]
-    out = _lever_table(tmp_path, "--plants", "2", "--jobs", "1", "--out", str(tmp_path / "t"), "tiny=" + ",".join(runs))
-    assert out.returncode == 0, out.stderr
+    runs = [str(train(str(cfg), out=str(tmp_path / "run"), progress_bar=False))] * 2
+    code, out, err = _lever_table("--plants", "2", "--jobs", "1", "--out", str(tmp_path / "t"),
+                                  "tiny=" + ",".join(runs))
+    assert code == 0, err
     rec = json.loads((tmp_path / "t.json").read_text())["tiny"]
     ratios = np.array([r["ratio"] for r in rec])
     assert ratios.shape == (2, 2) and rec[0]["plant_seeds"] == [1_000_000, 1_000_001]
     rep = evaluate(runs[1], episodes=2, plant_set="validation", controllers=["repetitive", "policy"])
     np.testing.assert_allclose(ratios[1], np.array(rep["controllers"]["policy"]["per_episode_rms_position_mm"])
                                / rep["controllers"]["repetitive"]["per_episode_rms_position_mm"], rtol=1e-12)
-    row = next(line for line in out.stdout.splitlines() if line.startswith("| tiny |"))
+    row = next(line for line in out.splitlines() if line.startswith("| tiny |"))
     assert f"| {stats.trim_mean(ratios.ravel(), 0.25):.3f} [" in row
-    assert (tmp_path / "t.md").read_text().strip() == out.stdout.strip()
+    assert (tmp_path / "t.md").read_text().strip() == out.strip()

@@ -75,7 +75,7 @@ def first_seed(levers) -> int:
 def parse_lever(text: str) -> tuple[str, list[str]]:
     """LABEL=RUN[,RUN...] from the command line."""
     if "=" not in text:
-        raise SystemExit(f"lever_table.py: error: a lever is LABEL=RUN[,RUN...]; got {text!r}")
+        raise ValueError(f"a lever is LABEL=RUN[,RUN...]; got {text!r}")
     label, runs = text.split("=", 1)
     return label, [r for r in runs.split(",") if r]
 
@@ -90,17 +90,20 @@ def main(argv=None) -> int:
     try:
         check_int("--plants", args.plants, low=2, high=1000)
         check_int("--jobs", args.jobs, low=1, high=64)
+        spec = dict(parse_lever(t) for t in args.levers) if args.levers else LEVERS
     except ValueError as e:
         ap.error(str(e))
-    spec = dict(parse_lever(t) for t in args.levers) if args.levers else LEVERS
     missing = [r for runs in spec.values() for r in runs if not (pathlib.Path(r) / "agent.json").is_file()]
     if missing:
         ap.error(f"no finished run at {missing}: remake it with the sweep command of docs/training.md")
     if any(not runs for runs in spec.values()):
         ap.error("every lever needs at least one run")
     jobs = [(k, r) for k, runs in spec.items() for r in runs]
-    with ProcessPoolExecutor(args.jobs) as pool:  # each evaluation on one core
-        done = list(pool.map(score, [r for _, r in jobs], [args.plants] * len(jobs)))
+    if args.jobs == 1:
+        done = [score(r, args.plants) for _, r in jobs]
+    else:
+        with ProcessPoolExecutor(args.jobs) as pool:  # each evaluation on one core
+            done = list(pool.map(score, [r for _, r in jobs], [args.plants] * len(jobs)))
     scored = {k: [s for (key, _), s in zip(jobs, done) if key == k] for k in spec}
     text = table(scored)
     print(text)
