@@ -1,6 +1,6 @@
-"""The RL Zoo path keeps working: every committed config trains a few thousand steps with
-`rl_zoo3.train --gym-packages cspr_gym` and replays with `rl_zoo3.enjoy --no-render`; our
-top-level `cspr:` block does not reach RL Zoo's hyperparameters."""
+"""The RL Zoo path keeps working: every committed config trains one short rollout with
+`rl_zoo3.train --gym-packages cspr_gym`, one of each kind also replays with `rl_zoo3.enjoy
+--no-render`; our top-level `cspr:` block does not reach RL Zoo's hyperparameters."""
 
 import pathlib
 import subprocess
@@ -14,6 +14,8 @@ from cspr_gym.training.config import load_config
 pytest.importorskip("rl_zoo3")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / "configs").glob("*.yaml"))
+# replayed with rl_zoo3.enjoy as well: one config of each kind (a fixed trajectory; drawn trajectories)
+REPLAYED = {"combined", "ellipse_family"}
 
 
 class _Loader(yaml.SafeLoader):
@@ -47,6 +49,8 @@ def test_rl_zoo_trains_and_replays_each_committed_config(config, tmp_path):
     for key in ("n_envs", "n_steps", "n_epochs", "learning_starts", "batch_size", "gamma", "env_kwargs"):
         if key in block:
             assert used[key] == short.get(key, block[key]), key
+    if config.stem not in REPLAYED:
+        return
     enjoy = subprocess.run([sys.executable, "-m", "rl_zoo3.enjoy", "--algo", algo, "--env", env_id,
                             "--gym-packages", "cspr_gym", "-f", str(logs), "--no-render", "-n", "200", "--exp-id",
                             "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600)

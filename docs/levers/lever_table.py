@@ -98,13 +98,14 @@ def main(argv=None) -> int:
         ap.error(f"no finished run at {missing}: remake it with the sweep command of docs/training.md")
     if any(not runs for runs in spec.values()):
         ap.error("every lever needs at least one run")
-    jobs = [(k, r) for k, runs in spec.items() for r in runs]
+    unique = list(dict.fromkeys(r for runs in spec.values() for r in runs))  # each run scored once
     if args.jobs == 1:
-        done = [score(r, args.plants) for _, r in jobs]
+        done = [score(r, args.plants) for r in unique]
     else:
         with ProcessPoolExecutor(args.jobs) as pool:  # each evaluation on one core
-            done = list(pool.map(score, [r for _, r in jobs], [args.plants] * len(jobs)))
-    scored = {k: [s for (key, _), s in zip(jobs, done) if key == k] for k in spec}
+            done = list(pool.map(score, unique, [args.plants] * len(unique)))
+    by_run = dict(zip(unique, done))
+    scored = {k: [by_run[r] for r in runs] for k, runs in spec.items()}
     text = table(scored)
     print(text)
     out = pathlib.Path(args.out)
