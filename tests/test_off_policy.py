@@ -70,7 +70,7 @@ def test_sac_run_checkpoints_its_replay_buffer_and_resumes_with_it(sac_run):
     assert sorted(p.name for p in (out / "checkpoint").glob("replay_buffer_*")) == ["replay_buffer_768.npz"]
 
 
-def test_a_replay_buffer_of_another_shape_is_refused_naming_the_file(sac_run, tmp_path):
+def test_a_replay_buffer_of_another_shape_or_position_is_refused_naming_the_file(sac_run, tmp_path):
     _, out = sac_run
     model, *_ = load_agent(out)
     bad = tmp_path / "replay_buffer_0.npz"
@@ -79,6 +79,10 @@ def test_a_replay_buffer_of_another_shape_is_refused_naming_the_file(sac_run, tm
     np.savez(bad, pos=0, full=False, **fields)
     with pytest.raises(ValueError, match=r"replay buffer '.*replay_buffer_0.npz' is damaged or not this run's: "
                                          r"observations has shape \(10, 2, 3\)"):
+        load_replay_buffer(model, bad)
+    fields = {k: getattr(model.replay_buffer, k) for k in fields}  # the right shapes, a position past the end
+    np.savez(bad, pos=5000, full=False, **fields)
+    with pytest.raises(ValueError, match=r"replay buffer '.*replay_buffer_0.npz': position 5000 is outside \[0, 1000\)"):
         load_replay_buffer(model, bad)
 
 
