@@ -68,18 +68,17 @@ def _gradient_steps(k, v):
 
 def _entropy_coefficient(k, v):
     """An off-policy learner's ent_coef: a number > 0, "auto" (learned) or "auto_x" (learned from x > 0)."""
-    if isinstance(v, str):
-        start = v[5:] if v.startswith("auto_") else None
-        if v == "auto":
-            return
-        try:
-            ok = start is not None and float(start) > 0 and math.isfinite(float(start))
-        except ValueError:
-            ok = False
-        if not ok:
-            raise ValueError(f"{k} must be a number > 0, 'auto' or 'auto_x' with x > 0; got {short_repr(v)}")
+    if not isinstance(v, str):
+        check_range(k, v, low=0.0, low_open=True)
         return
-    check_range(k, v, low=0.0, low_open=True)
+    if v == "auto":
+        return
+    try:
+        start = float(v[5:]) if v.startswith("auto_") else math.nan
+    except ValueError:
+        start = math.nan
+    if not (math.isfinite(start) and start > 0):
+        raise ValueError(f"{k} must be a number > 0, 'auto' or 'auto_x' with x > 0; got {short_repr(v)}")
 
 
 def _target_entropy(k, v):

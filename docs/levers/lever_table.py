@@ -64,12 +64,9 @@ def table(levers: dict[str, list[dict]]) -> str:
         rows.append(f"| {k} | {len(runs)} | {steps} ({rate}) | {iqm:.3f} [{lo:.3f}, {hi:.3f}] | "
                     f"{np.mean([r['rms_orientation_deg'] for r in runs]):.3f} | "
                     f"{np.mean([r['slack_time_s'] for r in runs]):.3f} |")
-    return (f"{n} validation plants (seeds {first_seed(levers)}..{first_seed(levers) + n - 1}), the same for every "
-            f"run and the repetitive controller; each run's model at the end of its budget\n\n" + "\n".join(rows))
-
-
-def first_seed(levers) -> int:
-    return int(next(iter(levers.values()))[0]["plant_seeds"][0])
+    seeds = next(iter(levers.values()))[0]["plant_seeds"]
+    return (f"{n} validation plants (seeds {seeds[0]}..{seeds[-1]}), the same for every run and the repetitive "
+            f"controller; each run's model at the end of its budget\n\n" + "\n".join(rows))
 
 
 def parse_lever(text: str) -> tuple[str, list[str]]:
