@@ -8,7 +8,7 @@ import signal
 import sys
 
 from cspr_gym import env_id
-from cspr_gym.control.classical import CONTROLLERS
+from cspr_gym.control.controllers import CONTROLLERS
 from cspr_gym.core.errors import InfeasibleTrajectoryError
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.values import parse_sets
@@ -209,6 +209,8 @@ def _print_board(rep: dict, what: str) -> None:
     print(f"{rep['env_id']}: {what} on {rep['episodes']} held-out {rep['plant_set']} plants "
           f"(seeds {rep['plant_seeds'][0]}..{rep['plant_seeds'][-1]}), same plants and noise for every controller")
     print(format_table(rep))
+    for name, why in rep.get("skipped_controllers", {}).items():
+        print(f"{name} left out: {why}")
 
 
 def cmd_evaluate(args) -> int:
@@ -300,6 +302,51 @@ def cmd_tune(args) -> int:
     if args.json:
         print(json.dumps(rep, indent=2))
     return 0
+
+
+def cmd_learn_ilc(args) -> int:
+    """`cspr learn-ilc`: learn an ILC table across trials on training plants."""
+    from cspr_gym.training.ilc import IlcSettings, learn
+
+    settings = IlcSettings(law=args.law, iterations=args.iterations, batch=args.batch, gain=args.gain,
+                           lead=args.lead, smoothing=args.smoothing, weight=args.weight, taps=args.taps,
+                           identify_plants=args.identify_plants, excitation=args.excitation,
+                           validation_plants=args.validation_plants, validate_every=args.validate_every,
+                           seed=args.seed)
+    rep = learn(env_id(args.name), parse_sets(args.set), settings, out=args.out, force=args.force,
+                workers=args.workers)
+    if args.json:
+        print(json.dumps({k: v for k, v in rep.items() if k != "table"}, indent=2))
+    return 0
+
+
+def add_learn_ilc(sub) -> None:
+    """The `cspr learn-ilc` sub-command and its arguments."""
+    from cspr_gym.training.ilc import LAWS, IlcSettings
+
+    d = IlcSettings()
+    p = sub.add_parser("learn-ilc", help="learn an ILC feedforward table across trials on training plants "
+                       "(controller ilc; prints the learning curve)")
+    p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
+    p.add_argument("--out", metavar="FILE.json", help="write the table (default: print the curve only)")
+    p.add_argument("--force", action="store_true", help="replace an existing ILC table at --out")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword, e.g. action_scale_mm=20")
+    p.add_argument("--law", choices=LAWS, default=d.law, help=f"learning law (default {d.law})")
+    for flag, kind, what in (("iterations", int, "trials of a batch"), ("batch", int, "training plants per trial"),
+                             ("gain", float, "learning gain"), ("lead", int, "p_type: lead [steps]"),
+                             ("smoothing", float, "Q filter's sigma [steps]"),
+                             ("weight", float, "norm_optimal: robustness weight"),
+                             ("taps", int, "norm_optimal: FIR taps"),
+                             ("identify_plants", int, "norm_optimal: plants of the identification"),
+                             ("excitation", float, "norm_optimal: identifying change, fraction of the bound"),
+                             ("validation_plants", int, "validation plants scored along the way"),
+                             ("validate_every", int, "iterations between validation scores"),
+                             ("seed", int, "which training plants and noise")):
+        p.add_argument("--" + flag.replace("_", "-"), dest=flag, type=kind, default=getattr(d, flag),
+                       help=f"{what} (default {getattr(d, flag)})")
+    p.add_argument("--workers", type=int, help="processes for the episodes (default: 2 or the cores there are)")
+    p.add_argument("--json", action="store_true", help="also print the record as JSON")
+    p.set_defaults(func=cmd_learn_ilc)
 
 
 def cmd_render(args) -> int:
@@ -478,6 +525,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword")
     p.add_argument("--json", action="store_true", help="also print every candidate as JSON")
     p.set_defaults(func=cmd_tune)
+
+    add_learn_ilc(sub)
 
     p = sub.add_parser("render", help="picture or video of an episode (headless: MUJOCO_GL=egl)")
     p.add_argument("env_id", nargs="?", default="cspr_gym/Combined-v0", metavar="ENV_ID|AGENT",

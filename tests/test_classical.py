@@ -113,7 +113,7 @@ def test_feedforward_observation_is_unchanged_and_base_envs_are_deterministic():
 
 @pytest.mark.parametrize("kwargs, msg", [
     (dict(base_controller="mpc"), r"unknown base_controller 'mpc'; choose one of \['feedforward', 'task_pi', "
-                                  r"'repetitive'\]"),
+                                  r"'repetitive', 'ilc'\]"),
     (dict(base_controller="task_pi", base_controller_kwargs={"kp": -1.0}), r"kp must be in \[0, inf\); got -1"),
     (dict(base_controller="task_pi", base_controller_kwargs={"ki": "fast"}), "ki must be a number; got 'fast'"),
     (dict(base_controller="task_pi", base_controller_kwargs={"gain": 0.5}),
@@ -176,20 +176,20 @@ def test_cspr_compare_prints_a_column_per_controller(capsys):
     assert main(["compare", "ellipse", "--episodes", "2", "--set", "periods=1"]) == 0
     out = capsys.readouterr().out
     header = out.splitlines()[1].split()
-    assert header == ["feedforward", "task_pi", "repetitive"]
+    assert header == ["feedforward", "task_pi", "repetitive", "ilc"]
     assert "task_pi_vs_feedforward: RMS ratio" in out and "repetitive_vs_feedforward" in out
     assert main(["compare", "spiral"]) == 2
     assert "NAME must be a trajectory" in capsys.readouterr().err
     assert main(["compare", "ellipse", "--controllers", "pid"]) == 2
-    assert "--controllers must name some of ['feedforward', 'task_pi', 'repetitive']; got ['pid']" in \
+    assert "--controllers must name some of ['feedforward', 'task_pi', 'repetitive', 'ilc']; got ['pid']" in \
         capsys.readouterr().err
 
 
 def test_cspr_evaluate_scores_the_policy_against_every_controller(capsys):
     assert main(["evaluate", "agents/ellipse", "--episodes", "2", "--seed", "3"]) == 0
     out = capsys.readouterr().out
-    assert out.splitlines()[1].split() == ["feedforward", "task_pi", "repetitive", "policy"]
-    for other in ("feedforward", "task_pi", "repetitive"):
+    assert out.splitlines()[1].split() == ["feedforward", "task_pi", "repetitive", "ilc", "policy"]
+    for other in ("feedforward", "task_pi", "repetitive", "ilc"):
         assert f"policy_vs_{other}: RMS ratio" in out
     assert main(["evaluate", "agents/ellipse", "--controllers", "task_pi"]) == 2
     assert "--controllers must include 'policy'" in capsys.readouterr().err
@@ -203,6 +203,6 @@ def test_error_budget_of_every_controller(capsys):
     assert main(["baseline", "ellipse", "--periods", "1", "--controllers", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)["controllers"]
     assert set(rep) == {"ideal", "sources_off", "elasticity", "pulleys", "spools", "all"}
-    for name in ("feedforward", "task_pi", "repetitive"):
+    for name in ("feedforward", "task_pi", "repetitive", "ilc"):
         assert rep["ideal"][name]["rms_position_mm"] < 1.0
     assert rep["spools"]["task_pi"]["rms_position_mm"] < 0.7 * rep["spools"]["feedforward"]["rms_position_mm"]

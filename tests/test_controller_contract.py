@@ -1,24 +1,21 @@
 """What every entry of CONTROLLERS must do: a new controller gets these checks by its entry alone."""
 
-import inspect
-
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import cspr_gym  # noqa: F401
 from cspr_gym.cli import make_parser
-from cspr_gym.control.classical import CONTROLLERS, make_controller
+from cspr_gym.control.controllers import CONTROLLERS, make_controller
 
-SHORT = {"transition_periods": 3, "periods": 1}
+SHORT = {"periods": 1}  # the default transition: the shipped ILC table fits it
 
 
 @pytest.mark.parametrize("name", list(CONTROLLERS))
 def test_controller_contract(name):
     cls = CONTROLLERS[name]
     assert cls.name == name and cls.__doc__
-    gains = set(inspect.signature(cls.__init__).parameters) - {"self", "context"}
-    assert set(cls.tuning_grid) <= gains  # cspr tune searches gains the class takes
+    assert set(cls.tuning_grid) <= set(cls.gain_names)  # cspr tune searches gains the class takes
     env = gym.make("cspr_gym/Ellipse-v0", **SHORT).unwrapped
     ctrl = make_controller(name, env.control_context())
     runs = []

@@ -58,6 +58,7 @@ def test_rows_share_plants_and_noise_so_a_neutral_row_repeats_the_nominal():
     assert ea1["controllers"] == nominal["controllers"] and nodelay["controllers"] == nominal["controllers"]
     assert soft["controllers"]["policy"] != nominal["controllers"]["policy"]
     assert set(nominal["controllers"]) == {"feedforward", "task_pi", "repetitive", "policy"}
+    assert "no shipped ILC table" in nominal["skipped_controllers"]["ilc"]  # transition_periods 3: none learned
     best = nominal["best_classical"]
     assert best in ("task_pi", "repetitive") and best not in nominal["vs_best_classical"]
     assert verdict(nominal) in ("ahead", "behind", "level")

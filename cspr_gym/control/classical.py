@@ -40,6 +40,8 @@ class ControlContext:
     period_s: float  # period of the periodic motion [s]
     action_scale_m: float  # cable-length correction per unit action [m]
     drive_kp: float  # the drives' PD stiffness [N/m]: 1 m of length correction is drive_kp newtons of command
+    # the env setting a learned controller's table belongs to (cspr_gym.control.ilc.SETTING_KEYS)
+    setting: dict | None = None
 
 
 def pose_jacobian(robot: Robot, p: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -75,6 +77,8 @@ class TaskSpacePI:
     limits each cable's pay-out to what its analytic feedforward tension allows above it."""
 
     name = "task_pi"
+    color = "tab:orange"  # in every plot
+    gain_names = ("kp", "ki", "kd", "tension_floor_N", "rate_filter")  # make_controller's keywords
     tuning_grid = {"kp": [0.1, 0.2, 0.3], "ki": [4.0, 5.0, 6.0], "tension_floor_N": [None, 0.05]}  # cspr tune
 
     def __init__(self, context: ControlContext, kp: float = 0.3, ki: float = 4.0, kd: float = 0.0,
@@ -146,6 +150,8 @@ class RepetitiveControl(TaskSpacePI):
     correction. During the blend from rest it neither learns nor acts: the PI alone."""
 
     name = "repetitive"
+    color = "tab:green"
+    gain_names = TaskSpacePI.gain_names + ("gain", "forget", "lead_steps")
     tuning_grid = {"gain": [0.1, 0.2], "lead_steps": [3, 5], "forget": [0.95, 1.0]}  # on the tuned PI's gains
 
     def __init__(self, context: ControlContext, kp: float = 0.3, ki: float = 4.0, kd: float = 0.0,
@@ -182,41 +188,3 @@ class RepetitiveControl(TaskSpacePI):
         u = self.pi_correction(dl, dl_rate, upper=self.upper_bound(obs), extra=rc)
         self.k += 1
         return np.clip(u / self.bound, -1.0, 1.0)
-
-
-# every classical controller by name: the CLI's choices, `cspr tune`'s grids (each class's
-# tuning_grid), the scoreboard's columns and the plots' colours follow from this one table
-CONTROLLERS = {cls.name: cls for cls in (TaskSpacePI, RepetitiveControl)}
-
-# Gains chosen by `cspr tune CONTROLLER TRAJECTORY` on training plants only (never validation or
-# test plants); the command prints every candidate it tried. Trajectories not listed use the
-# class defaults.
-TUNED_GAINS = {
-    ("task_pi", "ellipse"): {"kp": 0.2, "ki": 6.0, "tension_floor_N": 0.05},  # docs/tuning/task_pi_ellipse.txt
-    ("task_pi", "combined"): {"kp": 0.3, "ki": 5.0, "tension_floor_N": None},  # docs/tuning/task_pi_combined.txt
-    ("repetitive", "ellipse"): {"kp": 0.2, "ki": 6.0, "tension_floor_N": 0.05, "gain": 0.1, "lead_steps": 3,
-                                "forget": 1.0},  # docs/tuning/repetitive_ellipse.txt
-    ("repetitive", "combined"): {"kp": 0.3, "ki": 5.0, "tension_floor_N": None, "gain": 0.2, "lead_steps": 5,
-                                 "forget": 0.95},  # docs/tuning/repetitive_combined.txt
-}
-
-
-def default_gains(name: str, trajectory: str) -> dict:
-    """The tuned gains of controller `name` for a trajectory family ({} where none were tuned)."""
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
-    return dict(TUNED_GAINS.get((name, trajectory), {}))
-
-
-def make_controller(name: str, context: ControlContext, **gains):
-    """A classical controller by name ("task_pi" or "repetitive") with its gain keywords."""
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; choose one of {sorted(CONTROLLERS)}")
-    import inspect
-
-    cls = CONTROLLERS[name]
-    allowed = sorted(set(inspect.signature(cls.__init__).parameters) - {"self", "context"})
-    unknown = sorted(set(gains) - set(allowed))
-    if unknown:
-        raise ValueError(f"unknown gain(s) {unknown} for controller {name!r}; allowed: {allowed}")
-    return cls(context, **gains)

@@ -19,7 +19,8 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
-from cspr_gym.control.classical import CONTROLLERS, ControlContext, default_gains, make_controller
+from cspr_gym.control.classical import ControlContext
+from cspr_gym.control.controllers import CONTROLLERS, default_gains, make_controller
 from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, observation_bound: the env's public names)
     BASE_CORRECTION_ENTRY,
     OBS_BOUND,
@@ -340,6 +341,9 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self.base = None
         self._base_gains = {}
         if base_controller != "feedforward":
+            if self.distribution is not None and getattr(CONTROLLERS[base_controller], "one_trajectory", False):
+                raise ValueError(f"base_controller {base_controller!r} plays back a table learned on one trajectory; "
+                                 "this env draws its trajectory per episode (trajectory_distribution)")
             self._base_gains = {**default_gains(base_controller, trajectory), **(base_controller_kwargs or {})}
             self.base = make_controller(base_controller, self.control_context(), **self._base_gains)
         n_drawn = 0 if self.distribution is None else len(self.distribution.names)
@@ -359,7 +363,10 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         return ControlContext(robot=self.reference.robot, p_ref=t.p[k], Q_ref=t.Q[k], phase=t.phase[k],
                               periodic=t.t[k] >= self.reference.duration, dt=self.dt,
                               period_s=self.reference.trajectory.period, action_scale_m=self.action_scale,
-                              drive_kp=self.setpoints.kp)
+                              drive_kp=self.setpoints.kp,
+                              setting={"trajectory": self.reference.trajectory.name, "control_dt": self.dt,
+                                       "drive_dt": self.plant.control_dt, "physics_dt": float(self.model.opt.timestep),
+                                       "action_scale_m": self.action_scale})
 
     # ------------------------------------------------------------------ gym API
 
@@ -422,7 +429,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if self.base is not None:
             self.base.reset()
         obs = self._observation()
-        return obs, {"plant_seed": self.plant_seed, **traj_info}
+        return obs, {"plant_seed": self.plant_seed, "base_controller": self.base_controller_name, **traj_info}
 
     def step(self, action):
         """Apply the residual action for one control step; observation, reward, termination, truncation, info."""

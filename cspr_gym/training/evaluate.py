@@ -11,12 +11,13 @@ import pathlib
 import gymnasium as gym
 import numpy as np
 
-from cspr_gym.control.classical import CONTROLLERS
 from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.scoreboard import (
     CLASSICAL,
     FEEDFORWARD,
     METRIC_KEYS,
+    POLICY,
+    column_color,
     format_scoreboard,
     held_out_plant_seeds,
     held_out_trajectory_pairs,
@@ -24,7 +25,6 @@ from cspr_gym.training.scoreboard import (
     scoreboard,
 )
 
-POLICY = "policy"
 ALL_CONTROLLERS = (FEEDFORWARD, *CLASSICAL, POLICY)
 
 __all__ = ["evaluate", "compare_controllers", "format_table", "write_report", "held_out_plant_seeds", "METRIC_KEYS"]
@@ -85,8 +85,11 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     env = gym.make(cfg["env_id"], **env_kwargs).unwrapped
 
     policy = deterministic_policy(model, vecnorm)
+    skipped = {} if controllers is None else None  # the default columns leave out what cannot run here
     runs, transition_s = run_controllers(cfg["env_id"], env_kwargs, [n for n in names if n != POLICY], seeds, noise,
-                                         extra={POLICY: (env, policy)}, trajectory_seeds=trajectories)
+                                         extra={POLICY: (env, policy)}, trajectory_seeds=trajectories,
+                                         skipped=skipped)
+    names = [n for n in names if n not in (skipped or {})]
     if against is not None:
         shared = {k: v for k, v in overrides.items() if not k.startswith("trajectory_")}  # periods, noise, ...
         runs[AGAINST] = _against_runs(against, cfg["env_id"], env, plant_set, seeds, noise, shared)
@@ -99,7 +102,7 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     report["policy"] = report["controllers"][POLICY]
     report.update(env_id=cfg["env_id"], plant_set=plant_set, env_overrides=overrides, transition_s=transition_s,
                   plant_seeds=seeds, episodes=episodes, trajectory_seeds=trajectories,
-                  base_controller=env.base_controller_name)
+                  base_controller=env.base_controller_name, skipped_controllers=skipped or {})
     report["agent"] = {k: meta.get(k) for k in ("num_timesteps", "wall_time_s", "env_steps_per_s", "machine", "seed",
                                                 "num_timesteps_including_init",
                                                 "wall_time_to_this_model_including_init_s") if k in meta}
@@ -144,11 +147,12 @@ def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: i
     kwargs = dict(env_kwargs or {})
     _check_overrides(kwargs)
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
+    skipped = {} if controllers is None else None
     runs, transition_s = run_controllers(env_id, {**kwargs, "plant_seeds": plant_set}, names, seeds,
-                                         [1000 * seed + i for i in range(episodes)])
+                                         [1000 * seed + i for i in range(episodes)], skipped=skipped)
     report = scoreboard(runs, transition_s, seed=seed)
     report.update(env_id=env_id, plant_set=plant_set, env_overrides=kwargs, transition_s=transition_s,
-                  plant_seeds=seeds, episodes=episodes)
+                  plant_seeds=seeds, episodes=episodes, skipped_controllers=skipped or {})
     if plot_dir:
         plot_comparison(runs, pathlib.Path(plot_dir), env_id, seeds[0])
     return report
@@ -161,13 +165,11 @@ def plot_comparison(runs: dict, folder: pathlib.Path, title: str, plant_seed: in
     from cspr_gym.plotting import save_figure
 
     folder.mkdir(parents=True, exist_ok=True)
-    palette = ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
-    colors = {"feedforward": "tab:gray", "policy": "tab:blue", **dict(zip(CONTROLLERS, palette))}
     fig = Figure(figsize=(10, 4))
     ax = fig.subplots()
     for name, eps in runs.items():
         e = eps[0]
-        ax.plot(e["t"], e["position_error_mm"], color=colors.get(name), lw=1, label=name)
+        ax.plot(e["t"], e["position_error_mm"], color=column_color(name), lw=1, label=name)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("position error [mm]")
     ax.set_title(f"{title}: tracking error, test plant {plant_seed}")

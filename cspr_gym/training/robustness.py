@@ -23,6 +23,8 @@ from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.scoreboard import (
     CLASSICAL,
     FEEDFORWARD,
+    POLICY,
+    column_color,
     compare,
     held_out_plant_seeds,
     held_out_trajectory_pairs,
@@ -30,7 +32,6 @@ from cspr_gym.training.scoreboard import (
     summary,
 )
 
-POLICY = "policy"
 NOISE_KEYWORDS = ("position_noise_mm", "orientation_noise_deg", "velocity_noise", "length_noise_mm")
 LOOP_KEYWORDS = ("kp", "kd", "action_delay_steps", *NOISE_KEYWORDS)  # env keywords a row may set
 NOISE_SCALE = "noise_scale"
@@ -135,14 +136,16 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
         kwargs, trajectories = held_out_trajectory_pairs({**base_kwargs, **overrides, "plant_seeds": plant_set},
                                                          episodes, seed, plant_set)
         env = gym.make(cfg["env_id"], **kwargs).unwrapped
+        skipped = {}
         runs, transition_s = run_controllers(cfg["env_id"], kwargs, (FEEDFORWARD, *CLASSICAL), seeds, noise,
-                                             extra={POLICY: (env, policy)}, trajectory_seeds=trajectories)
+                                             extra={POLICY: (env, policy)}, trajectory_seeds=trajectories,
+                                             skipped=skipped)
         env.close()
         metrics = {n: summary(eps, transition_s) for n, eps in runs.items()}
-        best = min(CLASSICAL, key=lambda n: metrics[n]["rms_position_mm"])
+        best = min((n for n in CLASSICAL if n in runs), key=lambda n: metrics[n]["rms_position_mm"])
         out.append({
             "parameter": name, "value": value, "label": "nominal" if value is None else label(name, value),
-            "env_overrides": overrides, "best_classical": best,
+            "env_overrides": overrides, "best_classical": best, "skipped_controllers": skipped,
             "controllers": {n: {k: metrics[n][k] for k in (*ROW_KEYS, "terminated_episodes")} for n in runs},
             "vs_best_classical": {n: compare(runs[n], runs[best], seed) for n in runs if n != best},
         })
@@ -199,8 +202,6 @@ def plot_robustness(report: dict, path: str) -> None:
     if not params:
         raise ValueError("the report has no varied parameter to plot")
     names = list(report["rows"][0]["controllers"])
-    colors = {"feedforward": "tab:gray", POLICY: "tab:blue", **dict(zip(CLASSICAL, ("tab:orange", "tab:green",
-                                                                                    "tab:red", "tab:purple")))}
     fig = Figure(figsize=(3.2 * len(ROW_KEYS), 2.6 * len(params)))
     axes = fig.subplots(len(params), len(ROW_KEYS), squeeze=False)
     nominal = report["rows"][0]["controllers"]
@@ -210,8 +211,8 @@ def plot_robustness(report: dict, path: str) -> None:
         for j, key in enumerate(ROW_KEYS):
             ax = axes[i][j]
             for n in names:
-                ax.plot(x, [r["controllers"][n][key] for r in rows], "o-", color=colors.get(n), lw=1, ms=3, label=n)
-                ax.axhline(nominal[n][key], color=colors.get(n), lw=0.6, ls="--")
+                ax.plot(x, [r["controllers"][n][key] for r in rows], "o-", color=column_color(n), lw=1, ms=3, label=n)
+                ax.axhline(nominal[n][key], color=column_color(n), lw=0.6, ls="--")
             ax.set_xticks(x, [r["label"] for r in rows], fontsize=7)
             ax.set_title(f"{key} vs {p}", fontsize=8)
     axes[0][0].legend(fontsize=6)

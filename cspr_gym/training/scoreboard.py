@@ -16,14 +16,24 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from cspr_gym.control.classical import CONTROLLERS, default_gains, make_controller
+from cspr_gym.control.controllers import CONTROLLERS, default_gains, make_controller, unavailable
 from cspr_gym.control.rollout import tracking_metrics
 from cspr_gym.core.errors import check_int
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.plant.config import CONDITIONS, condition_flags
 
 FEEDFORWARD = "feedforward"
+POLICY = "policy"
 CLASSICAL = tuple(CONTROLLERS)
+# each column's colour in every plot: the baseline, each entry of CONTROLLERS (its class's `color`), the policy
+_COLORS = {FEEDFORWARD: "tab:gray", POLICY: "tab:blue", "against": "tab:cyan"}
+
+
+def column_color(name: str) -> str | None:
+    """The plot colour of a scoreboard column (None: matplotlib's next)."""
+    cls = CONTROLLERS.get(name)
+    return _COLORS.get(name) if cls is None else getattr(cls, "color", None)
+
 METRIC_KEYS = ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N", "tension_max_N",
                "slack_time_s", "slack_time_transition_s", "control_effort_N")
 _RECORD = ("t", "position_error_mm", "orientation_error_deg", "tension_min_N", "tension_max_N", "slack_time_s",
@@ -173,10 +183,12 @@ def feedforward_env_kwargs(env_kwargs: dict) -> dict:
 
 
 def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_seeds, extra=None,
-                    trajectory_seeds=None) -> tuple:
+                    trajectory_seeds=None, skipped: dict | None = None) -> tuple:
     """Episodes of the feedforward baseline and of the classical controllers `names`, plus any
     `extra` {name: (env, policy)}, on the same plants, noise (and drawn trajectories, one per
-    plant, for an env with a trajectory distribution); returns (runs, transition_s)."""
+    plant, for an env with a trajectory distribution); returns (runs, transition_s). A
+    controller that cannot run on this env (an ILC without a table for it) is refused, or, with
+    a `skipped` dict given, left out with its reason recorded there."""
     import cspr_gym  # noqa: F401
 
     env = gym.make(env_id, **feedforward_env_kwargs(env_kwargs)).unwrapped
@@ -186,7 +198,13 @@ def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_see
         if name == FEEDFORWARD:
             policies[name] = (env, lambda obs: zero)
         elif name in CONTROLLERS:
-            policies[name] = (env, classical_policy(name, env))
+            why = unavailable(name, env)
+            if why is None:
+                policies[name] = (env, classical_policy(name, env))
+            elif skipped is None:
+                raise ValueError(f"controller {name!r} cannot run on this env: {why}")
+            else:
+                skipped[name] = why
         else:
             raise ValueError(f"unknown controller {name!r}; choose from {[FEEDFORWARD, *CLASSICAL]}")
     policies.update(extra or {})
@@ -249,7 +267,7 @@ def controller_budget(trajectory: str, trajectory_params: dict | None, transitio
         elif not fixed:
             kwargs["plant_seeds"] = [seed]
         runs, transition_s = run_controllers("cspr_gym/Tracking-v0", kwargs, (FEEDFORWARD, *CLASSICAL),
-                                             [None if fixed else seed], [0])
+                                             [None if fixed else seed], [0], skipped={})
         out[cond] = {name: {k: m[k] for k in ("rms_position_mm", "rms_orientation_deg", "slack_time_s")}
                      for name, m in ((n, summary(e, transition_s)) for n, e in runs.items())}
     return out

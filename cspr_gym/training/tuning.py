@@ -18,7 +18,7 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from cspr_gym.control.classical import CONTROLLERS, default_gains
+from cspr_gym.control.controllers import CONTROLLERS, default_gains
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.training.scoreboard import classical_policy, run_episode, summary
 
@@ -48,6 +48,9 @@ def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float =
     RMS ratio and slack time against the feedforward baseline."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose one of {sorted(CONTROLLERS)}")
+    if not GRIDS[controller]:
+        raise ValueError(f"controller {controller!r} has no gains to grid-search: it is learned across trials "
+                         f"(`cspr learn-ilc TRAJECTORY --out FILE.json`)")
     if not (isinstance(max_slack_ratio, (int, float)) and math.isfinite(max_slack_ratio) and max_slack_ratio > 0):
         raise ValueError(f"--max-slack-ratio must be a number > 0; got {max_slack_ratio!r}")
     import cspr_gym  # noqa: F401

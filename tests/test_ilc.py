@@ -1,0 +1,266 @@
+"""Iterative learning control: the laws against hand computations and a synthetic linear plant,
+the controller against the PI plus its table by hand, the table files and their refusals, the
+env's ILC base, and `cspr learn-ilc` end to end."""
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cspr_gym  # noqa: F401
+from cspr_gym.cli import main
+from cspr_gym.control.classical import TaskSpacePI
+from cspr_gym.control.controllers import make_controller
+from cspr_gym.control.ilc import (
+    SHIPPED,
+    NormOptimalLaw,
+    extend_by_period,
+    fit_fir,
+    lifted,
+    p_type_update,
+    read_table,
+    save_table,
+)
+from cspr_gym.training import ilc as learner
+
+
+def test_p_type_update_by_hand():
+    rng = np.random.default_rng(0)
+    u, e = rng.normal(size=(10, 6)) * 1e-3, rng.normal(size=(11, 6)) * 1e-3
+    out = p_type_update(u, e, gain=0.5, lead=3, smoothing=0.0, bound=2e-3)
+    for k in range(10):
+        want = np.clip(u[k] - 0.5 * e[min(k + 3, 10)], -2e-3, 2e-3)
+        np.testing.assert_allclose(out[k], want, rtol=0, atol=1e-15)
+
+
+def _convolve_by_hand(H, du):
+    """de(k) = sum_i H_i du(k - 1 - i), k = 0..steps (a loop over every term)."""
+    steps = len(du)
+    de = np.zeros((steps + 1, 6))
+    for k in range(steps + 1):
+        for i in range(len(H)):
+            if 0 <= k - 1 - i < steps:
+                de[k] += H[i] @ du[k - 1 - i]
+    return de
+
+
+def test_fir_fit_recovers_a_known_model_and_its_lifted_matrix_is_the_convolution():
+    rng = np.random.default_rng(1)
+    H = rng.normal(size=(5, 6, 6)) * np.array([1.0, 0.6, 0.3, 0.1, 0.05])[:, None, None]
+    du = rng.normal(size=(3, 80, 6))
+    de = np.array([_convolve_by_hand(H, d) for d in du])
+    np.testing.assert_allclose(fit_fir(du, de, taps=5, ridge=0.0), H, atol=1e-9)
+    G = lifted(H, 80)
+    np.testing.assert_allclose((G @ du[0].reshape(-1)).reshape(80, 6), de[0][1:], atol=1e-12)
+
+
+def test_norm_optimal_law_lowers_the_error_of_a_linear_plant_every_trial():
+    """On e = e0 + G u (G the lifted model itself) the norm-optimal update is monotone: |e| falls
+    from every trial to the next, and ends well below where it began."""
+    rng = np.random.default_rng(2)
+    steps = 60
+    H = np.stack([np.eye(6) * g for g in (0.1, 0.5, 0.3, 0.1)]) + 0.02 * rng.normal(size=(4, 6, 6))
+    e0 = np.vstack([np.zeros((1, 6)), np.cumsum(rng.normal(size=(steps, 6)), 0) * 1e-4])
+    law = NormOptimalLaw(H, steps, weight=0.05, gain=0.8, smoothing=0.0)
+    u, norms = np.zeros((steps, 6)), []
+    for _ in range(12):
+        e = e0 + _convolve_by_hand(H, u)
+        norms.append(np.linalg.norm(e))
+        u = law.update(u, e, bound=1.0)
+    assert all(b < a for a, b in zip(norms, norms[1:])), norms
+    assert norms[-1] < 0.2 * norms[0]
+
+
+def test_extend_by_period_repeats_the_last_period():
+    table = np.arange(30 * 6, dtype=float).reshape(30, 6)
+    out = extend_by_period(table, 50, period_steps=10.4)
+    np.testing.assert_array_equal(out[:30], table)
+    for k in range(30, 50):
+        m = math.ceil((k - 29) / 10.4)
+        np.testing.assert_array_equal(out[k], table[round(k - m * 10.4)])
+    np.testing.assert_array_equal(extend_by_period(table, 12, 10.4), table[:12])
+
+
+SHORT = {"periods": 1}
+
+
+def _env(**kw):
+    return gym.make("cspr_gym/Ellipse-v0", **{**SHORT, **kw}).unwrapped
+
+
+def test_ilc_acts_as_the_pi_plus_its_table(tmp_path):
+    """Its action is the tuned PI's (a separate TaskSpacePI on the same observations) plus the
+    table's entry of the step, clipped: checked step by step."""
+    env = _env()
+    ctx = env.control_context()
+    rng = np.random.default_rng(3)
+    table = rng.normal(size=(env.n_steps, 6)) * 2e-3
+    gains = {"kp": 0.2, "ki": 6.0, "tension_floor_N": 0.05}
+    ilc = make_controller("ilc", ctx, correction_m=table, **gains)
+    pi = TaskSpacePI(ctx, **gains)
+    obs, _ = env.reset(seed=0, options={"plant_seed": 4})
+    ilc.reset()
+    pi.reset()
+    for k in range(80):
+        a = ilc(obs)
+        dl, dl_rate = pi.cable_errors(obs)
+        u = pi.pi_correction(dl, dl_rate, upper=pi.upper_bound(obs), extra=table[k])
+        pi.k += 1
+        np.testing.assert_allclose(a, np.clip(u / ctx.action_scale_m, -1, 1), atol=1e-12)
+        obs = env.step(a.astype(np.float32))[0]
+
+
+def _table(tmp_path, env, name="t.json", gains=None):
+    path = tmp_path / name
+    save_table(path, np.full((env.n_steps, 6), 1e-4), env.control_context(), gains or {"kp": 0.2, "ki": 6.0},
+               {"how": "test"})
+    return path
+
+
+def test_a_table_file_round_trips_and_refuses_another_setting(tmp_path):
+    env = _env()
+    path = _table(tmp_path, env)
+    t = read_table(path)
+    assert t["correction_m"].shape == (env.n_steps, 6) and t["gains"] == {"kp": 0.2, "ki": 6.0}
+    ctrl = make_controller("ilc", env.control_context(), table=str(path))
+    assert ctrl.kp == 0.2 and ctrl.table_path == str(path)
+    for kw, msg in (({"action_scale_mm": 20.0}, "learned for action_scale_m=0.01; this env has action_scale_m=0.02"),
+                    ({"control_rate_hz": 25.0}, "learned for control_dt=0.02; this env has control_dt=0.04"),
+                    ({"physics_dt": 0.001}, "learned for physics_dt=0.0005"),
+                    ({"transition_periods": 3}, "learned on another reference than this env's")):
+        with pytest.raises(ValueError, match=msg):
+            make_controller("ilc", _env(**kw).control_context(), table=str(path))
+    other = gym.make("cspr_gym/Combined-v0", **SHORT).unwrapped
+    with pytest.raises(ValueError, match="learned for trajectory='ellipse'; this env has trajectory='combined'"):
+        make_controller("ilc", other.control_context(), table=str(path))
+    with pytest.raises(ValueError, match=r"learned with the PI gains .* the gains given differ: \{'kp': \(0.3, 0.2\)"):
+        make_controller("ilc", env.control_context(), table=str(path), kp=0.3)
+    with pytest.raises(ValueError, match="unknown gain"):
+        make_controller("ilc", env.control_context(), table=str(path), gain=0.3)
+
+
+def test_damaged_tampered_or_missing_tables_are_refused_by_name(tmp_path):
+    env = _env()
+    ctx = env.control_context()
+    path = _table(tmp_path, env)
+    doc = json.loads(path.read_text())
+    cases = {
+        "edited": ({**doc, "correction_m": [[0.0] * 6] + doc["correction_m"][1:]}, "do not match its sha256"),
+        "nan": ({**doc, "correction_m": [[float("nan")] * 6] + doc["correction_m"][1:]}, "non-finite"),
+        "strings": ({**doc, "correction_m": [["a"] * 6] * len(doc["correction_m"])}, "numbers only"),
+        "short_ref": ({**doc, "reference_m": doc["reference_m"][:3]}, "do not agree"),
+        "format": ({**doc, "format": "x"}, "not a cspr_gym ILC table"),
+        "setting": ({**doc, "setting": {"trajectory": "ellipse"}}, "setting must have the keys"),
+    }
+    for name, (bad, msg) in cases.items():
+        p = tmp_path / f"{name}.json"
+        p.write_text(json.dumps(bad))
+        with pytest.raises(ValueError, match=msg):
+            make_controller("ilc", ctx, table=str(p))
+    (tmp_path / "garbage.json").write_text("{not json")
+    with pytest.raises(ValueError, match="is not valid JSON"):
+        make_controller("ilc", ctx, table=str(tmp_path / "garbage.json"))
+    (tmp_path / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ValueError, match="is not valid JSON|not a cspr_gym ILC table"):
+        make_controller("ilc", ctx, table=str(tmp_path / "deep.json"))
+    with pytest.raises(FileNotFoundError, match="make one with `cspr learn-ilc"):
+        make_controller("ilc", ctx, table=str(tmp_path / "none.json"))
+    with pytest.raises(ValueError, match="table must be the path"):
+        make_controller("ilc", ctx, table=3)
+
+
+def test_without_a_fitting_shipped_table_ilc_names_the_command_and_columns_leave_it_out():
+    env = _env(action_scale_mm=13.0)
+    with pytest.raises(ValueError, match="no shipped ILC table .* action_scale_mm 13; learn one with `cspr learn-ilc"):
+        make_controller("ilc", env.control_context())
+    from cspr_gym.control.controllers import unavailable
+
+    assert "no shipped ILC table" in unavailable("ilc", env)
+    with pytest.raises(ValueError, match="plays back a table learned on one trajectory"):
+        gym.make("cspr_gym/Ellipse-v0", base_controller="ilc", trajectory_distribution={"a": [0.25, 0.3]})
+
+
+@pytest.mark.parametrize("env_id", ["cspr_gym/Ellipse-v0", "cspr_gym/Combined-v0"])
+def test_shipped_tables_fit_their_envs_and_an_ilc_base_with_a_zero_residual_is_the_ilc(env_id):
+    """The shipped table loads for the env's defaults; base_controller='ilc' with a zero residual
+    runs exactly the ILC as a policy on the feedforward env (same plant, same noise)."""
+    plain = gym.make(env_id, **SHORT).unwrapped
+    ilc = make_controller("ilc", plain.control_context())
+    assert ilc.table_path.startswith(str(SHIPPED))
+    based = gym.make(env_id, base_controller="ilc", **SHORT).unwrapped
+    o1, _ = plain.reset(seed=1, options={"plant_seed": 9})
+    o2, info = based.reset(seed=1, options={"plant_seed": 9})
+    assert info["base_controller"] == "ilc"
+    ilc.reset()
+    for _ in range(60):
+        o1, r1, *_ = plain.step(ilc(o1).astype(np.float32))
+        o2, r2, *_ = based.step(np.zeros(6, np.float32))
+        np.testing.assert_array_equal(o1, o2[:len(o1)])
+        assert r1 == r2
+
+
+def test_learn_writes_a_loadable_table_and_refuses_to_overwrite_what_is_not_a_table(tmp_path):
+    settings = learner.IlcSettings(iterations=2, batch=1, validation_plants=1, validate_every=1)
+    out = tmp_path / "table.json"
+    rep = learner.learn("cspr_gym/Ellipse-v0", SHORT, settings, out=out, workers=1, log=lambda *_: None)
+    assert [r["iteration"] for r in rep["curve"]] == [0, 1, 2] and rep["training_episodes"] == 2
+    assert {"validation", "training"} <= set(rep["curve"][0])
+    t = read_table(out)
+    np.testing.assert_array_equal(t["correction_m"], rep["table"])
+    make_controller("ilc", _env().control_context(), table=str(out))
+    with pytest.raises(FileExistsError, match="exists; pass --force"):
+        learner.learn("cspr_gym/Ellipse-v0", SHORT, settings, out=out, workers=1, log=lambda *_: None)
+    mine = tmp_path / "mine.json"
+    mine.write_text('{"my": "notes"}')
+    with pytest.raises(FileExistsError, match="is not an ILC table; --force replaces only those"):
+        learner.learn("cspr_gym/Ellipse-v0", SHORT, settings, out=mine, force=True, workers=1, log=lambda *_: None)
+    assert mine.read_text() == '{"my": "notes"}'
+
+
+def test_a_run_killed_midway_leaves_no_table(tmp_path, monkeypatch):
+    calls = []
+
+    def dying(task):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(task)
+
+    real = learner._episode
+    monkeypatch.setattr(learner, "_episode", dying)
+    out = tmp_path / "table.json"
+    with pytest.raises(KeyboardInterrupt):
+        learner.learn("cspr_gym/Ellipse-v0", SHORT, learner.IlcSettings(iterations=3, batch=1, validation_plants=1),
+                      out=out, workers=1, log=lambda *_: None)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--law", "pid"], "invalid choice: 'pid'"),
+    (["--gain", "0"], "--gain must be in"),
+    (["--iterations", "0"], "--iterations must be"),
+    (["--batch", "64", "--iterations", "1000"], "at most 5000"),
+    (["--out", "x.txt"], "--out must name a .json file"),
+    (["--set", "base_controller=task_pi"], "base_controller cannot be set for learning"),
+    (["--set", "action_scale_mm=-1"], "action_scale_mm"),
+])
+def test_learn_ilc_refuses_bad_input_by_name(args, msg, capsys):
+    with pytest.raises(SystemExit) if "invalid choice" in msg else _no_raise():
+        code = main(["learn-ilc", "ellipse", *args])
+        assert code == 2
+    assert msg in capsys.readouterr().err
+
+
+class _no_raise:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_tune_points_ilc_to_its_learner(capsys):
+    assert main(["tune", "ilc", "ellipse"]) == 2
+    assert "learned across trials (`cspr learn-ilc" in capsys.readouterr().err
