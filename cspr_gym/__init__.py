@@ -17,6 +17,10 @@ __version__ = "0.1.0"
 GENERAL_ENV_ID = "cspr_gym/Tracking-v0"
 ENTRY_POINT = "cspr_gym.envs.tracking:CsprTrackingEnv"
 VECTOR_ENTRY_POINT = "cspr_gym.envs.vector:CsprVectorEnv"
+# Later versions of an id: the same family with a default that changes results moved (the -v0
+# id keeps its defaults and reproduces the old tables). Combined-v1: the corrections' bound
+# measured, 20 mm in place of 10 (docs/ilc.md, "Authority").
+ENV_VERSIONS = {"cspr_gym/Combined-v1": ("combined", {"action_scale_mm": 20.0})}
 
 
 def __getattr__(name: str):
@@ -35,10 +39,10 @@ def env_id(name: str) -> str:
     by_family = {traj: i for i, traj in ids.items()}
     if name in by_family:
         return by_family[name]
-    if name in ids or name == GENERAL_ENV_ID:
+    if name in ids or name in ENV_VERSIONS or name == GENERAL_ENV_ID:
         return name
     raise ValueError(f"NAME must be a trajectory ({', '.join(by_family)}) or an env id "
-                     f"({', '.join([*ids, GENERAL_ENV_ID])}); got {name!r}")
+                     f"({', '.join([*ids, *ENV_VERSIONS, GENERAL_ENV_ID])}); got {name!r}")
 
 
 def register_envs() -> None:
@@ -49,6 +53,10 @@ def register_envs() -> None:
         if env_id not in registry:
             register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
                      kwargs={"trajectory": trajectory}, max_episode_steps=None)
+    for env_id, (trajectory, defaults) in ENV_VERSIONS.items():
+        if env_id not in registry:
+            register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
+                     kwargs={"trajectory": trajectory, **defaults}, max_episode_steps=None)
     if GENERAL_ENV_ID not in registry:
         register(id=GENERAL_ENV_ID, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT)
 

@@ -6,6 +6,7 @@ import argparse
 import json
 import signal
 import sys
+import warnings
 
 from cspr_gym import env_id
 from cspr_gym.control.controllers import CONTROLLERS
@@ -310,7 +311,7 @@ def cmd_learn_ilc(args) -> int:
 
     settings = IlcSettings(law=args.law, iterations=args.iterations, batch=args.batch, gain=args.gain,
                            lead=args.lead, smoothing=args.smoothing, weight=args.weight, taps=args.taps,
-                           identify_plants=args.identify_plants, excitation=args.excitation,
+                           identify_plants=args.identify_plants, excitation=args.excitation, average=args.average,
                            validation_plants=args.validation_plants, validate_every=args.validate_every,
                            seed=args.seed)
     rep = learn(env_id(args.name), parse_sets(args.set), settings, out=args.out, force=args.force,
@@ -339,6 +340,7 @@ def add_learn_ilc(sub) -> None:
                              ("taps", int, "norm_optimal: FIR taps"),
                              ("identify_plants", int, "norm_optimal: plants of the identification"),
                              ("excitation", float, "norm_optimal: identifying change, fraction of the bound"),
+                             ("average", int, "the table written: mean of the last N iterations' tables"),
                              ("validation_plants", int, "validation plants scored along the way"),
                              ("validate_every", int, "iterations between validation scores"),
                              ("seed", int, "which training plants and noise")):
@@ -552,6 +554,9 @@ def main(argv: list[str] | None = None) -> int:
     """Run a `cspr` command; bad input prints `cspr CMD: error: ...` and returns 2."""
     parser = make_parser()
     args = parser.parse_args(argv)
+    # an agent's or table's config names the id it was made on (Combined-v0 beside -v1) on purpose
+    warnings.filterwarnings("ignore", message=".*is out of date. You should consider upgrading",
+                            category=DeprecationWarning)
     try:
         return args.func(args)
     except (ValueError, InfeasibleTrajectoryError, FileNotFoundError, FileExistsError, IsADirectoryError,

@@ -173,13 +173,14 @@ def test_damaged_tampered_or_missing_tables_are_refused_by_name(tmp_path):
 
 def test_without_a_fitting_shipped_table_ilc_names_the_command_and_columns_leave_it_out():
     env = _env(action_scale_mm=13.0)
-    with pytest.raises(ValueError, match="no shipped ILC table .* action_scale_mm 13; learn one with `cspr learn-ilc"):
+    with pytest.raises(ValueError, match="no shipped ILC table for trajectory 'ellipse' at action_scale_mm 13, .*; learn one "
+                       "with `cspr learn-ilc"):
         make_controller("ilc", env.control_context())
     from cspr_gym.control.controllers import unavailable
 
     assert "no shipped ILC table" in unavailable("ilc", env)
     with pytest.raises(ValueError, match="plays back a table learned on one trajectory"):
-        gym.make("cspr_gym/Ellipse-v0", base_controller="ilc", trajectory_distribution={"a": [0.25, 0.3]})
+        gym.make("cspr_gym/Ellipse-v0", base_controller="ilc", trajectory_distribution={"mu1": [0.6, 1.2]})
 
 
 @pytest.mark.parametrize("env_id", ["cspr_gym/Ellipse-v0", "cspr_gym/Combined-v0"])
@@ -195,10 +196,12 @@ def test_shipped_tables_fit_their_envs_and_an_ilc_base_with_a_zero_residual_is_t
     assert info["base_controller"] == "ilc"
     ilc.reset()
     for _ in range(60):
-        o1, r1, *_ = plain.step(ilc(o1).astype(np.float32))
-        o2, r2, *_ = based.step(np.zeros(6, np.float32))
-        np.testing.assert_array_equal(o1, o2[:len(o1)])
-        assert r1 == r2
+        action = ilc(o1)
+        np.testing.assert_array_equal(o2[39:45], action.astype(np.float32))  # the base's correction, observed
+        o1, _, _, _, i1 = plain.step(action)  # float64, as the base's action reaches the drives
+        o2, _, _, _, i2 = based.step(np.zeros(6, np.float32))
+        np.testing.assert_array_equal(o1[:33], o2[:33])  # previous_action differs: the policy's own
+        assert i1["position_error_mm"] == i2["position_error_mm"]
 
 
 def test_learn_writes_a_loadable_table_and_refuses_to_overwrite_what_is_not_a_table(tmp_path):
@@ -264,3 +267,42 @@ class _no_raise:
 def test_tune_points_ilc_to_its_learner(capsys):
     assert main(["tune", "ilc", "ellipse"]) == 2
     assert "learned across trials (`cspr learn-ilc" in capsys.readouterr().err
+
+
+def test_combined_v1_is_combined_v0_with_a_20_mm_bound_and_v0_keeps_10():
+    import cspr_gym as pkg
+
+    v0 = gym.make("cspr_gym/Combined-v0").unwrapped
+    v1 = gym.make("cspr_gym/Combined-v1").unwrapped
+    assert v0.action_scale == 0.01 and v1.action_scale == 0.02
+    assert gym.spec("cspr_gym/Combined-v1").kwargs == {"trajectory": "combined", "action_scale_mm": 20.0}
+    assert pkg.env_id("combined") == "cspr_gym/Combined-v0"
+    same = gym.make("cspr_gym/Combined-v0", action_scale_mm=20.0).unwrapped
+    np.testing.assert_array_equal(same.reset(seed=3)[0], v1.reset(seed=3)[0])
+    a = np.full(6, 0.5, np.float32)
+    np.testing.assert_array_equal(same.step(a)[0], v1.step(a)[0])
+
+
+def test_compare_leaves_out_an_ilc_without_a_table_and_says_why(capsys):
+    assert main(["compare", "ellipse", "--episodes", "1", "--set", "periods=1", "--set", "transition_periods=3"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[1].split() == ["feedforward", "task_pi", "repetitive"]
+    assert "ilc left out: no shipped ILC table for trajectory 'ellipse'" in out
+    assert main(["compare", "ellipse", "--episodes", "1", "--set", "transition_periods=3", "--controllers", "ilc"]) == 2
+    assert "controller 'ilc' cannot run on this env: no shipped ILC table" in capsys.readouterr().err
+
+
+def test_average_writes_the_mean_of_the_last_tables(tmp_path, monkeypatch):
+    made = []
+    real = learner.p_type_update
+
+    def recording(*args, **kw):
+        made.append(real(*args, **kw))
+        return made[-1]
+
+    monkeypatch.setattr(learner, "p_type_update", recording)
+    rep = learner.learn("cspr_gym/Ellipse-v0", SHORT, learner.IlcSettings(iterations=3, batch=1, average=2,
+                                                                          validation_plants=0),
+                        workers=1, log=lambda *_: None)
+    assert len(made) == 3
+    np.testing.assert_array_equal(rep["table"], (made[1] + made[2]) / 2)

@@ -198,7 +198,7 @@ def test_shipped_agents_meet_the_target_and_their_report(name):
     assert rep["policy"]["tension_max_N"] < TORQUE_LIMIT_N
     saved = json.loads((ROOT / "agents" / name / "report.json").read_text())
     assert saved["episodes"] == 50 and saved["plant_seeds"][:10] == rep["plant_seeds"]
-    assert set(saved["controllers"]) == {"feedforward", "task_pi", "repetitive", "policy"}
+    assert set(saved["controllers"]) == {"feedforward", "task_pi", "repetitive", "ilc", "policy"}
     for side in ("feedforward", "repetitive", "policy"):
         for key in ("per_episode_rms_position_mm", "per_episode_slack_time_s"):
             np.testing.assert_allclose(rep["controllers"][side][key], saved["controllers"][side][key][:10],

@@ -140,11 +140,13 @@ def shipped_table_for(context: ControlContext) -> pathlib.Path:
     command that makes one where none does."""
     reasons = []
     for path in sorted(SHIPPED.glob("*.json")):
+        table = read_table(path)
         try:
-            check_table_for(read_table(path), context)
+            check_table_for(table, context)
             return path
         except ValueError as e:
-            reasons.append(str(e))
+            if table["setting"]["trajectory"] == (context.setting or {}).get("trajectory"):
+                reasons.append(str(e))  # the near misses: this trajectory's tables
     s = context.setting or {}
     raise ValueError(f"no shipped ILC table for trajectory {s.get('trajectory')!r} at action_scale_mm "
                      f"{1000 * s.get('action_scale_m', float('nan')):g}, control step {s.get('control_dt')!r} s, "

@@ -198,10 +198,12 @@ KEYWORDS: tuple[Keyword, ...] = (
             "`\"rgb_array\"` (headless with `MUJOCO_GL=egl`) or `\"human\"`; `camera` one of the model's (`front`, "
             "`oblique`, `top`)", (_render_mode, _whole(1, MAX_RENDER_SIZE), _whole(1, MAX_RENDER_SIZE), _camera_name)),
     Keyword(("base_controller", "base_controller_kwargs"), ('"feedforward"', "None"),
-            "`\"feedforward\"` or a classical controller; a dict of its gains or None",
-            "what the action is added to: the analytic baseline alone, or a classical controller (`\"task_pi\"`, "
-            "`\"repetitive\"`) with its gains (default: the tuned ones); the drives get the sum, clipped to [-1, 1] x "
-            "`action_scale_mm`, and the observation gains the base's correction; see docs/controllers.md",
+            "`\"feedforward\"` or a controller of `CONTROLLERS`; a dict of its gains or None",
+            "what the action is added to: the analytic baseline alone, or a controller that needs no reinforcement "
+            "learning (`\"task_pi\"`, `\"repetitive\"`, `\"ilc\"`: the PI plus a table learned across trials, the "
+            "shipped one for this env's setting or `{\"table\": FILE}`; docs/ilc.md) with its gains (default: the "
+            "tuned ones); the drives get the sum, clipped to [-1, 1] x `action_scale_mm`, and the observation gains "
+            "the base's correction; see docs/controllers.md",
             (None, _dict_or_none("gains"))),
 )
 

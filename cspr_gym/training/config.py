@@ -245,7 +245,7 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     env_id = env_ids[0]
     import cspr_gym
 
-    known_ids = set(cspr_gym.ENV_IDS) | {cspr_gym.GENERAL_ENV_ID}
+    known_ids = set(cspr_gym.ENV_IDS) | set(cspr_gym.ENV_VERSIONS) | {cspr_gym.GENERAL_ENV_ID}
     if env_id not in known_ids:
         raise ConfigError(f"config env id {short_repr(env_id)} is not a cspr_gym id; choose one of {sorted(known_ids)}")
     zoo = data[env_id]

@@ -38,15 +38,16 @@ class IlcSettings:
     """How a table is learned (every field a `cspr learn-ilc` option)."""
 
     law: str = "p_type"
-    iterations: int = 24
+    iterations: int = 48  # x batch: 192 training episodes (docs/ilc.md: chosen on training plants)
     batch: int = 4
     gain: float = 0.25  # p_type: L; norm_optimal: the step of the minimiser taken
     lead: int = 3  # p_type: steps between a change of the table and the error it shows in
-    smoothing: float = 3.0  # Q: sigma of the zero-phase Gaussian [steps]
+    smoothing: float = 6.0  # Q: sigma of the zero-phase Gaussian [steps] (3 diverges at 20 mm)
     weight: float = 0.1  # norm_optimal: robustness weight on |du|^2 (relative to the model's gain)
     taps: int = 40  # norm_optimal: FIR length [steps]
     identify_plants: int = 4  # norm_optimal: training plants whose responses identify the model
     excitation: float = 0.02  # norm_optimal: RMS of the identifying change, a fraction of the action bound (small: the response is linear only below about 0.3 mm)
+    average: int = 0  # the table written: the mean of the last `average` iterations' tables (0: the last one)
     validation_plants: int = 4
     validate_every: int = 4
     seed: int = 0
@@ -62,6 +63,7 @@ class IlcSettings:
         check_int("--taps", self.taps, low=1, high=200)
         check_int("--identify-plants", self.identify_plants, low=1, high=64)
         check_range("--excitation", self.excitation, low=0.0, low_open=True, high=1.0)
+        check_int("--average", self.average, low=0, high=self.iterations)
         check_int("--validation-plants", self.validation_plants, low=0, high=100)
         check_int("--validate-every", self.validate_every, low=1, high=1000)
         check_int("--seed", self.seed, low=0)
@@ -184,12 +186,14 @@ def learn(env_id: str, env_kwargs: dict | None = None, settings: IlcSettings | N
         f"plants, validation plants {val_plants[0] if val_plants else '-'}..{val_plants[-1] if val_plants else '-'}")
     t0 = time.perf_counter()
     runner = _Runner(env_id, kwargs, gains, workers)
-    table = np.zeros((steps, 6))
+    table = learned = np.zeros((steps, 6))
+    recent: list = []
     curve, episodes = [], 0
     try:
         law = None
         if s.law == "norm_optimal":
-            law, episodes = _identify(runner, s, rng, steps, bound, lo, hi, log)
+            # its own stream: the batches below are the same plants as for any other law of this seed
+            law, episodes = _identify(runner, s, np.random.default_rng([s.seed, 1]), steps, bound, lo, hi, log)
         for it in range(s.iterations + 1):
             row = {"iteration": it, "training_episodes": episodes}
             if val_plants and (it % s.validate_every == 0 or it == s.iterations):
@@ -201,8 +205,11 @@ def learn(env_id: str, env_kwargs: dict | None = None, settings: IlcSettings | N
                 episodes += s.batch
                 row["training"] = _summary(runs)
                 mean_e = np.mean([r["errors"] for r in runs], axis=0)
-                table = (p_type_update(table, mean_e, s.gain, s.lead, s.smoothing, bound) if law is None else
-                         law.update(table, mean_e, bound))
+                learned = (p_type_update(learned, mean_e, s.gain, s.lead, s.smoothing, bound) if law is None else
+                           law.update(learned, mean_e, bound))
+                recent = (recent + [learned])[-max(s.average, 1):]
+                # the batches' plants differ: averaging the last tables averages their plant-own parts out
+                table = learned if it + 1 < s.iterations or s.average < 2 else np.mean(recent, axis=0)
             row["table_at_bound"] = float(np.mean(np.abs(table) >= bound * (1 - 1e-9)))
             row["wall_time_s"] = time.perf_counter() - t0
             curve.append(row)

@@ -19,3 +19,11 @@ run combined_no_g1_w0.01_s6 combined --law norm_optimal --gain 1.0 --weight 0.01
 run combined20_p_g0.25_l3_s6 combined --set action_scale_mm=20 --gain 0.25 --lead 3 --smoothing 6
 run combined20_p_g0.25_l3_s10 combined --set action_scale_mm=20 --gain 0.25 --lead 3 --smoothing 10
 run combined20_p_g0.15_l3_s6 combined --set action_scale_mm=20 --gain 0.15 --lead 3 --smoothing 6
+# third round: the mean of the last 16 tables (the batches' plant-own parts averaged out)
+run combined_p_g0.25_l3_s6_avg16 combined --gain 0.25 --lead 3 --smoothing 6 --average 16
+run combined20_p_g0.25_l3_s6_avg16 combined --set action_scale_mm=20 --gain 0.25 --lead 3 --smoothing 6 --average 16
+run ellipse_p_g0.25_l3_s6 ellipse --gain 0.25 --lead 3 --smoothing 6
+run ellipse20_p_g0.25_l3_s6 ellipse --set action_scale_mm=20 --gain 0.25 --lead 3 --smoothing 6
+# fourth round: the norm-optimal law again, its identification plants drawn apart (the batches paired with p_type's)
+run combined_no_g1_w0.01_s6 combined --law norm_optimal --gain 1.0 --weight 0.01 --smoothing 6 --identify-plants 6
+run combined20_no_g1_w0.01_s6 combined --set action_scale_mm=20 --law norm_optimal --gain 1.0 --weight 0.01 --smoothing 6 --identify-plants 6

@@ -15,12 +15,10 @@ import pathlib
 import sys
 
 
-def record(path: pathlib.Path) -> dict:
+def record(path: pathlib.Path) -> dict | None:
     text = path.read_text()
     start = text.find("\n{")
-    if start < 0:
-        raise SystemExit(f"{path}: no JSON record (run `cspr learn-ilc ... --json`)")
-    return json.loads(text[start:])
+    return None if start < 0 else json.loads(text[start:])  # None: still running, or not run with --json
 
 
 def row(name: str, rec: dict) -> str:
@@ -43,7 +41,8 @@ def main(folder: str) -> int:
           "the choice) | validation RMS [mm], start -> end | validation slack [s] | table at bound | wall [s] |")
     print("|---|---|---|---|---|---|---|---|---|")
     for p in logs:
-        print(row(p.stem, record(p)))
+        rec = record(p)
+        print(row(p.stem, rec) if rec else f"| {p.stem} | (no record yet) |")
     return 0
 
 
