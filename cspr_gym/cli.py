@@ -247,7 +247,7 @@ def cmd_compare(args) -> int:
 
     rep = compare_controllers(env_id(args.name), parse_sets(args.set), episodes=args.episodes, seed=args.seed,
                               plant_set=args.plants, controllers=_controllers_arg(args.controllers),
-                              plot_dir=args.plot)
+                              plot_dir=args.plot, subject=args.subject)
     if args.json:
         print(json.dumps(rep, indent=2))
         return 0
@@ -501,6 +501,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword, e.g. periods=2")
     p.add_argument("--controllers", metavar="A,B", help=f"which classical controllers, of {', '.join(CONTROLLERS)} "
                    "(default all; the feedforward baseline always runs)")
+    p.add_argument("--subject", metavar="NAME", help="compare this controller with every other one (default: each "
+                   "with the feedforward baseline)")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("robustness", help="every controller with one plant or loop parameter moved past the "

@@ -306,3 +306,14 @@ def test_average_writes_the_mean_of_the_last_tables(tmp_path, monkeypatch):
                         workers=1, log=lambda *_: None)
     assert len(made) == 3
     np.testing.assert_array_equal(rep["table"], (made[1] + made[2]) / 2)
+
+
+def test_compare_subject_sets_one_controller_against_every_other(capsys):
+    assert main(["compare", "ellipse", "--episodes", "2", "--set", "periods=1", "--subject", "ilc"]) == 0
+    out = capsys.readouterr().out
+    for other in ("feedforward", "task_pi", "repetitive"):
+        assert f"ilc_vs_{other}: RMS ratio" in out
+    assert "task_pi_vs_feedforward" not in out
+    assert main(["compare", "ellipse", "--controllers", "task_pi", "--subject", "ilc"]) == 2
+    assert "--subject must be one of the controllers run ['feedforward', 'task_pi']; got 'ilc'" in \
+        capsys.readouterr().err

@@ -137,20 +137,25 @@ def _against_runs(agent_dir: str, env_id: str, env, plant_set: str, seeds: list,
 
 
 def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: int = 50, seed: int = 0,
-                        plant_set: str = "test", controllers=None, plot_dir: str | None = None) -> dict:
+                        plant_set: str = "test", controllers=None, plot_dir: str | None = None,
+                        subject: str | None = None) -> dict:
     """`cspr compare`: the feedforward baseline and the classical controllers, no agent; each
-    classical controller against the baseline."""
+    classical controller against the baseline, or `subject` against every other controller."""
     _check_count(episodes, seed)
     names = _controller_list(controllers, (FEEDFORWARD, *CLASSICAL))
     if FEEDFORWARD not in names:
         names = [FEEDFORWARD, *names]
+    if subject is not None and subject not in names:
+        raise ValueError(f"--subject must be one of the controllers run {names}; got {subject!r}")
     kwargs = dict(env_kwargs or {})
     _check_overrides(kwargs)
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
     skipped = {} if controllers is None else None
     runs, transition_s = run_controllers(env_id, {**kwargs, "plant_seeds": plant_set}, names, seeds,
                                          [1000 * seed + i for i in range(episodes)], skipped=skipped)
-    report = scoreboard(runs, transition_s, seed=seed)
+    if subject is not None and subject not in runs:
+        raise ValueError(f"--subject {subject!r} cannot run on this env: {skipped[subject]}")
+    report = scoreboard(runs, transition_s, subject=subject, seed=seed)
     report.update(env_id=env_id, plant_set=plant_set, env_overrides=kwargs, transition_s=transition_s,
                   plant_seeds=seeds, episodes=episodes, skipped_controllers=skipped or {})
     if plot_dir:
