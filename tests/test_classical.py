@@ -203,6 +203,11 @@ def test_error_budget_of_every_controller(capsys):
     assert main(["baseline", "ellipse", "--periods", "1", "--controllers", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)["controllers"]
     assert set(rep) == {"ideal", "sources_off", "elasticity", "pulleys", "spools", "all"}
-    for name in ("feedforward", "task_pi", "repetitive", "ilc"):
+    for name in ("feedforward", "task_pi", "repetitive"):
         assert rep["ideal"][name]["rms_position_mm"] < 1.0
     assert rep["spools"]["task_pi"]["rms_position_mm"] < 0.7 * rep["spools"]["feedforward"]["rms_position_mm"]
+    # the ILC's table corrects what the realistic plants share, mostly the drums' winding error: below the PI
+    # where that error is, and an error of its own (over 1 mm) on a plant that has none
+    for cond in ("spools", "all"):
+        assert rep[cond]["ilc"]["rms_position_mm"] < 0.8 * rep[cond]["task_pi"]["rms_position_mm"]
+    assert rep["ideal"]["ilc"]["rms_position_mm"] > 1.0

@@ -17,14 +17,16 @@ from cspr_gym.envs import PLANT_SEED_SETS
 from cspr_gym.plant.config import PlantConfig, randomize
 from cspr_gym.plant.plant import CablePlant
 
-ALL_IDS = list(cspr_gym.ENV_IDS) + [cspr_gym.GENERAL_ENV_ID]
+ALL_IDS = list(cspr_gym.ENV_IDS) + list(cspr_gym.ENV_VERSIONS) + [cspr_gym.GENERAL_ENV_ID]
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_checkers_pass_without_warnings(env_id):
+    with warnings.catch_warnings():  # Gymnasium's registry says Combined-v0 has a -v1: not the checkers' concern
+        warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
+        env = gym.make(env_id, periods=1)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        env = gym.make(env_id, periods=1)
         check_env(env.unwrapped, skip_render_check=True)  # "human" would abort a headless process
         sb3_check_env(env.unwrapped, warn=True)
         env.close()
