@@ -73,6 +73,11 @@ def test_norm_optimal_law_lowers_the_error_of_a_linear_plant_every_trial():
     assert norms[-1] < 0.2 * norms[0]
 
 
+def test_the_lifted_law_refuses_an_episode_too_long_before_allocating():
+    with pytest.raises(ValueError, match="lifts the episode's 5,000 control steps into a 30,000-square matrix"):
+        NormOptimalLaw(np.zeros((3, 6, 6)), 5000, weight=0.1, gain=0.5, smoothing=0.0)
+
+
 def test_extend_by_period_repeats_the_last_period():
     table = np.arange(30 * 6, dtype=float).reshape(30, 6)
     out = extend_by_period(table, 50, period_steps=10.4)

@@ -45,6 +45,7 @@ MAX_TABLE_STEPS = 200_000  # control steps of one table (about an hour at 50 Hz)
 SETTING_KEYS = ("trajectory", "control_dt", "drive_dt", "physics_dt", "action_scale_m")
 PI_GAINS = ("kp", "ki", "kd", "tension_floor_N", "rate_filter")
 REFERENCE_TOLERANCE_M = 1e-9
+MAX_LIFTED_STEPS = 2_000  # the norm-optimal law's lifted matrix is (6 steps)^2 float64s: 1.15 GB at this size
 SHIPPED = pathlib.Path(__file__).resolve().parent.parent / "data" / "agents" / "ilc"  # agents/ilc in the repo
 
 
@@ -310,6 +311,10 @@ class NormOptimalLaw:
         self.weight = check_range("weight", weight, low=0.0, low_open=True)
         self.gain = check_range("gain", gain, low=0.0, low_open=True, high=1.0)
         self.smoothing = check_range("smoothing", smoothing, low=0.0)
+        if steps > MAX_LIFTED_STEPS:  # refused before the matrix is allocated
+            raise ValueError(f"the norm-optimal law lifts the episode's {steps:,} control steps into a "
+                             f"{6 * steps:,}-square matrix; at most {MAX_LIFTED_STEPS:,} steps (use --law p_type, or "
+                             "fewer periods)")
         self.steps = steps
         G = lifted(H, steps)
         scale = float(np.mean(np.square(H).sum(axis=(1, 2))) * len(H)) or 1.0
