@@ -9,6 +9,7 @@ import pytest
 import cspr_gym  # noqa: F401
 from cspr_gym.cli import main
 from cspr_gym.control.classical import TaskSpacePI, pose_jacobian
+from cspr_gym.control.controllers import make_controller
 from cspr_gym.core.robot import Robot
 from cspr_gym.training.scoreboard import classical_policy, compare, run_episode
 
@@ -211,3 +212,45 @@ def test_error_budget_of_every_controller(capsys):
     for cond in ("spools", "all"):
         assert rep[cond]["ilc"]["rms_position_mm"] < 0.8 * rep[cond]["task_pi"]["rms_position_mm"]
     assert rep["ideal"]["ilc"]["rms_position_mm"] > 1.0
+
+
+def test_repetitive_q_filter_updates_a_bin_from_its_gaussian_neighbourhood_by_hand():
+    """smoothing S > 0: the bin the error updates becomes forget x sum_d w_d m[i + d] - gain dl, w a
+    Gaussian of S bins (cut at 3 S, normalised), indices around the period; no other bin moves."""
+    from cspr_gym.control.classical import RepetitiveControl
+
+    env = gym.make("cspr_gym/Ellipse-v0", periods=1).unwrapped
+    ctx = env.control_context()
+    c = RepetitiveControl(ctx, gain=0.3, forget=0.9, lead_steps=3, smoothing=2.0)
+    pi = TaskSpacePI(ctx)
+    k = int(np.argmax(ctx.periodic)) + 5
+    rng = np.random.default_rng(0)
+    c.memory[:] = rng.normal(size=c.memory.shape) * 1e-3
+    before = c.memory.copy()
+    obs = rng.normal(size=env.observation_space.shape).astype(np.float32)
+    c.k = pi.k = k
+    c(obs)
+    dl, _ = pi.cable_errors(obs)
+    i = c.bin[k - 3]
+    d = np.arange(-6, 7)
+    w = np.exp(-d**2 / 8.0)
+    w /= w.sum()
+    want = 0.9 * sum(wd * before[(i + dd) % c.bins] for wd, dd in zip(w, d)) - 0.3 * dl
+    np.testing.assert_allclose(c.memory[i], want, rtol=0, atol=1e-15)
+    others = np.arange(c.bins) != i
+    np.testing.assert_array_equal(c.memory[others], before[others])
+    with pytest.raises(ValueError, match="smoothing must be in"):
+        RepetitiveControl(ctx, smoothing=-1.0)
+
+
+def test_a_repetitive_controller_with_a_q_filter_holds_over_20_periods():
+    """docs/ilc.md, "Long runs": gain 0.1, lead 3, no forgetting and a Q of 6 bins stays on the
+    combined motion for 20 periods on validation plants (the tuned gains diverge there)."""
+    env = gym.make("cspr_gym/Combined-v0", periods=20, plant_seeds="validation").unwrapped
+    gains = {"kp": 0.3, "ki": 5.0, "gain": 0.1, "lead_steps": 3, "forget": 1.0, "smoothing": 6.0}
+    ctrl = make_controller("repetitive", env.control_context(), **gains)
+    for plant in (1_000_000, 1_000_003):
+        ep = run_episode(env, ctrl, plant, 0)
+        assert ep["termination_reason"] is None
+        last = ep["position_error_mm"][-123:]
+        assert math.sqrt(np.mean(last**2)) < 10.0

@@ -146,17 +146,21 @@ class RepetitiveControl(TaskSpacePI):
     the motion. On the periodic phase, the cable-length error observed at step k updates the bin
     `lead_steps` earlier (the drives and the platform answer a set-point change with a lag):
     m <- forget m - gain dl, spread over three neighbouring bins (weights 1/4, 1/2, 1/4, a
-    low-pass along the period). Its output is the memory at the current phase, added to the PI
-    correction. During the blend from rest it neither learns nor acts: the PI alone."""
+    low-pass along the period). With `smoothing` S > 0 bins instead (a prototype repetitive
+    controller's Q filter), the updated bin becomes forget x (a Gaussian of S bins over its
+    neighbours, along the period) - gain dl: each bin is low-passed once a period, as the ILC's
+    Q filter low-passes its table once a trial. Its output is the memory at the current phase,
+    added to the PI correction. During the blend from rest it neither learns nor acts: the PI
+    alone."""
 
     name = "repetitive"
     color = "tab:green"
-    gain_names = TaskSpacePI.gain_names + ("gain", "forget", "lead_steps")
+    gain_names = TaskSpacePI.gain_names + ("gain", "forget", "lead_steps", "smoothing")
     tuning_grid = {"gain": [0.1, 0.2], "lead_steps": [3, 5], "forget": [0.95, 1.0]}  # on the tuned PI's gains
 
     def __init__(self, context: ControlContext, kp: float = 0.3, ki: float = 4.0, kd: float = 0.0,
                  tension_floor_N: float | None = None, rate_filter: float = 0.0, gain: float = 0.5,
-                 forget: float = 0.98, lead_steps: int = 3):
+                 forget: float = 0.98, lead_steps: int = 3, smoothing: float = 0.0):
         super().__init__(context, kp=kp, ki=ki, kd=kd, tension_floor_N=tension_floor_N, rate_filter=rate_filter)
         self.gain = check_range("gain", gain, low=0.0, high=2.0)
         self.forget = check_range("forget", forget, low=0.0, high=1.0)
@@ -166,6 +170,11 @@ class RepetitiveControl(TaskSpacePI):
         self.bins = max(3, int(round(context.period_s / context.dt)))
         self.bin = np.floor(context.phase / (2 * math.pi) * self.bins).astype(np.int64) % self.bins
         self.memory = np.zeros((self.bins, 6))
+        self.smoothing = check_range("smoothing", smoothing, low=0.0, high=self.bins / 6)
+        half = int(math.ceil(3 * self.smoothing))
+        offsets = np.arange(-half, half + 1)
+        w = np.exp(-0.5 * (offsets / self.smoothing) ** 2) if self.smoothing > 0 else np.ones(1)
+        self._q_offsets, self._q_weights = offsets, w / w.sum()
 
     def reset(self) -> None:
         """Forget the integral and the learned period memory (a new episode)."""
@@ -179,10 +188,14 @@ class RepetitiveControl(TaskSpacePI):
         if ctx.periodic[k]:
             if k >= self.lead_steps and ctx.periodic[k - self.lead_steps]:
                 i = self.bin[k - self.lead_steps]
-                for di, w in ((-1, 0.25), (0, 0.5), (1, 0.25)):
-                    m = self.memory[(i + di) % self.bins]
-                    m *= self.forget ** w
-                    m -= w * self.gain * dl
+                if self.smoothing > 0:
+                    near = self.memory[(i + self._q_offsets) % self.bins]
+                    self.memory[i] = self.forget * (self._q_weights @ near) - self.gain * dl
+                else:
+                    for di, w in ((-1, 0.25), (0, 0.5), (1, 0.25)):
+                        m = self.memory[(i + di) % self.bins]
+                        m *= self.forget ** w
+                        m -= w * self.gain * dl
                 np.clip(self.memory, -self.bound, self.bound, out=self.memory)
             rc = self.memory[self.bin[k]]
         u = self.pi_correction(dl, dl_rate, upper=self.upper_bound(obs), extra=rc)
