@@ -178,8 +178,8 @@ def test_damaged_tampered_or_missing_tables_are_refused_by_name(tmp_path):
 
 def test_without_a_fitting_shipped_table_ilc_names_the_command_and_columns_leave_it_out():
     env = _env(action_scale_mm=13.0)
-    with pytest.raises(ValueError, match="no shipped ILC table for trajectory 'ellipse' at action_scale_mm 13, .*; learn one "
-                       "with `cspr learn-ilc"):
+    with pytest.raises(ValueError, match="no shipped ILC table for trajectory 'ellipse' at action_scale_mm 13, "
+                       ".*; learn one with `cspr learn-ilc"):
         make_controller("ilc", env.control_context())
     from cspr_gym.control.controllers import unavailable
 

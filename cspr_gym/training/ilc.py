@@ -46,7 +46,9 @@ class IlcSettings:
     weight: float = 0.1  # norm_optimal: robustness weight on |du|^2 (relative to the model's gain)
     taps: int = 40  # norm_optimal: FIR length [steps]
     identify_plants: int = 4  # norm_optimal: training plants whose responses identify the model
-    excitation: float = 0.02  # norm_optimal: RMS of the identifying change, a fraction of the action bound (small: the response is linear only below about 0.3 mm)
+    # norm_optimal: RMS of the identifying change, a fraction of the action bound (small: the
+    # response departs from linear by 12-17% at 0.2-0.5 mm and by 131% at 2 mm, docs/ilc/linearity.py)
+    excitation: float = 0.02
     average: int = 0  # the table written: the mean of the last `average` iterations' tables (0: the last one)
     validation_plants: int = 4
     validate_every: int = 4
