@@ -136,15 +136,15 @@ def check_table_for(table: dict, context: ControlContext) -> None:
                          f"mm apart): another trajectory_params or transition_periods")
 
 
-def shipped_table_for(context: ControlContext) -> pathlib.Path:
-    """The shipped table that matches `context`'s env setting and reference; refused naming the
-    command that makes one where none does."""
+def shipped_table_for(context: ControlContext) -> dict:
+    """The shipped table (read_table's contents) that matches `context`'s env setting and
+    reference; refused naming the command that makes one where none does."""
     reasons = []
     for path in sorted(SHIPPED.glob("*.json")):
         table = read_table(path)
         try:
             check_table_for(table, context)
-            return path
+            return table
         except ValueError as e:
             if table["setting"]["trajectory"] == (context.setting or {}).get("trajectory"):
                 reasons.append(str(e))  # the near misses: this trajectory's tables
@@ -191,9 +191,12 @@ class IterativeLearningControl(TaskSpacePI):
         if correction_m is None:
             if table is not None and not isinstance(table, (str, os.PathLike)):
                 raise ValueError(f"table must be the path of an ILC table file (JSON) or None; got {table!r}")
-            path = shipped_table_for(context) if table is None else table
-            loaded = read_table(path)
-            check_table_for(loaded, context)
+            if table is None:
+                loaded = shipped_table_for(context)
+            else:
+                loaded = read_table(table)
+                check_table_for(loaded, context)
+            path = loaded["path"]
             clash = {k: (v, loaded["gains"].get(k)) for k, v in gains.items() if loaded["gains"].get(k) != v}
             if clash:
                 raise ValueError(f"ILC table {str(path)!r} was learned with the PI gains {loaded['gains']}; the gains "
