@@ -322,3 +322,23 @@ def test_compare_subject_sets_one_controller_against_every_other(capsys):
     assert main(["compare", "ellipse", "--controllers", "task_pi", "--subject", "ilc"]) == 2
     assert "--subject must be one of the controllers run ['feedforward', 'task_pi']; got 'ilc'" in \
         capsys.readouterr().err
+
+
+def test_the_authority_study_writes_only_into_a_folder_it_made(tmp_path):
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "docs" / "ilc" / "authority.py"
+    spec = importlib.util.spec_from_file_location("authority", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    with pytest.raises(SystemExit, match="exists and is not a folder this script made"):
+        mod.out_folder(str(mine))
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    made = mod.out_folder(str(tmp_path / "study"))
+    assert mod.out_folder(str(made)) == made  # its own folder again: accepted
+    with pytest.raises(SystemExit, match="--scales must be action scales in"):
+        mod.main(["--out", str(tmp_path / "x"), "--scales", "0"])

@@ -20,7 +20,7 @@ import gymnasium as gym
 import yaml
 
 import cspr_gym  # noqa: F401
-from cspr_gym.control.ilc import SHIPPED
+from cspr_gym.control.ilc import SHIPPED, read_table
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 AGENTS = ("ellipse", "combined")
@@ -29,7 +29,7 @@ AGENTS = ("ellipse", "combined")
 def ilc_curves() -> dict:
     out = {}
     for path in sorted(SHIPPED.glob("*.json")):
-        rec = json.loads(path.read_text())["record"]
+        rec = read_table(path)["record"]  # checked as any table is
         pts = [(r["training_episodes"], r["validation"]["rms_position_mm"]) for r in rec["curve"] if "validation" in r]
         out[f"ilc {path.stem}"] = {"env_id": rec["env_id"], "points": pts, "wall_time_s": rec["wall_time_s"],
                                    "plants": len(rec["validation_plants"])}
