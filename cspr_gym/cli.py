@@ -11,6 +11,7 @@ import warnings
 from cspr_gym import env_id
 from cspr_gym.control.controllers import CONTROLLERS
 from cspr_gym.core.errors import InfeasibleTrajectoryError
+from cspr_gym.core.outputs import check_output_file, check_output_folder, json_with
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.values import parse_sets
 
@@ -36,6 +37,8 @@ def cmd_trajectory(args) -> int:
     """`cspr trajectory`: feasibility, tensions and static workspace of a trajectory."""
     from cspr_gym.core.report import trajectory_report
 
+    if args.plot:
+        check_output_file(args.plot, "--plot", suffixes=(".png",))
     ref = build_reference(args.name, args.set, args.transition_periods)
     rep = trajectory_report(ref, allow_infeasible=args.allow_infeasible)
     if args.plot:
@@ -75,8 +78,9 @@ def cmd_trajectory(args) -> int:
 
 def cmd_export(args) -> int:
     """`cspr export`: the set-points (pose, cable lengths, tensions) as CSV."""
-    from cspr_gym.core.report import export_csv
+    from cspr_gym.core.report import CSV_HEADER, export_csv
 
+    check_output_file(args.out, "--out", own=lambda p: _starts(p, CSV_HEADER.encode()), suffixes=(".csv",))
     ref = build_reference(args.name, args.set, args.transition_periods)
     from cspr_gym.core.feasibility import assert_feasible
 
@@ -169,6 +173,7 @@ def cmd_learning_curve(args) -> int:
     if not csv.is_file():
         raise FileNotFoundError(f"agent folder {str(folder)!r} has no learning_curve.csv")
     out = pathlib.Path(args.out) if args.out else folder / "plots" / "learning_curve.png"
+    check_output_file(out, "--out", suffixes=(".png",))
     plot_learning_curve(str(csv), str(out), f"{args.agent}: validation during training")
     print(f"wrote {out}")
     return 0
@@ -227,6 +232,8 @@ def cmd_evaluate(args) -> int:
         raise ValueError("--write-report records the agent's own scoreboard; got --against " + args.against)
     if args.write_report and args.controllers:
         raise ValueError("--write-report records every controller; got --controllers " + args.controllers)
+    if args.plot:
+        check_output_folder(args.plot, "--plot", ("tracking_error.png", "tensions.png"))
     rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot, plant_set=args.plants,
                    env_overrides=parse_sets(args.set), controllers=_controllers_arg(args.controllers),
                    against=args.against)
@@ -245,6 +252,8 @@ def cmd_compare(args) -> int:
     """`cspr compare`: the baseline and the classical controllers, no agent."""
     from cspr_gym.training.evaluate import compare_controllers
 
+    if args.plot:
+        check_output_folder(args.plot, "--plot", ("tracking_error.png", "tensions.png"))
     rep = compare_controllers(env_id(args.name), parse_sets(args.set), episodes=args.episodes, seed=args.seed,
                               plant_set=args.plants, controllers=_controllers_arg(args.controllers),
                               plot_dir=args.plot, subject=args.subject)
@@ -263,9 +272,11 @@ def cmd_robustness(args) -> int:
 
     agent = args.agent or default_agent()
     vary = parse_vary(args.vary)  # refused before anything runs
-    for path, kind in ((args.out, "--out"), (args.plot, "--plot")):
-        if path is not None:
-            _check_output_file(kind, path)
+    if args.out is not None:
+        _check_output_file("--out", args.out, own=lambda p: json_with(p, ("env_id", "rows", "plant_seeds")),
+                           suffixes=(".json",))
+    if args.plot is not None:
+        _check_output_file("--plot", args.plot, suffixes=(".png",))
     rep = robustness(agent, vary, episodes=args.episodes, seed=args.seed, plant_set=args.plants,
                      env_overrides=parse_sets(args.set))
     if args.out:
@@ -283,13 +294,18 @@ def cmd_robustness(args) -> int:
     return 0
 
 
-def _check_output_file(option: str, path: str) -> None:
-    """An output file's folder must exist and the path must not be a folder (checked before the run)."""
+def _starts(path, head: bytes) -> bool:
+    """Whether the file at path begins with head (a CSV this command writes begins with its header)."""
+    with open(path, "rb") as f:
+        return f.read(len(head)) == head
+
+
+def _check_output_file(option: str, path: str, own=None, suffixes=None) -> None:
+    """An output file this command may write (the writing rule, core/outputs.py) whose folder
+    exists, checked before the run."""
     import pathlib
 
-    p = pathlib.Path(path)
-    if p.is_dir():
-        raise IsADirectoryError(f"{option} {path!r} is a folder; give a file name")
+    p = check_output_file(path, option, own=own, suffixes=suffixes)
     if not p.parent.is_dir():
         raise FileNotFoundError(f"{option} {path!r}: folder {str(p.parent)!r} does not exist")
 
@@ -366,6 +382,7 @@ def cmd_render(args) -> int:
                          camera=args.camera, seconds=args.seconds, every=args.every)
         print(f"wrote {n} frames ({n * args.every / 50:.2f} s of episode) of {args.env_id} to {args.video}")
         return 0
+    check_output_file(args.out, "--out", suffixes=(".png",))
     if not 1 <= args.frames <= MAX_FRAMES:
         raise ValueError(f"--frames must be a whole number in [1, {MAX_FRAMES}] (the frames sit side by side in one "
                          f"picture); got {args.frames}")

@@ -22,8 +22,26 @@ class _NoAliasLoader(yaml.SafeLoader):
         return super().compose_node(parent, index)
 
 
+MAX_YAML_DEPTH = 32  # nesting of a config (the project's own go 4 deep)
+
+
+def check_yaml_depth(text: str, max_depth: int = MAX_YAML_DEPTH) -> None:
+    """Refuse YAML nested deeper than max_depth, from its event stream: PyYAML's parser keeps
+    its own stack, while its composer recurses, so a deep document would end in a RecursionError."""
+    depth = 0
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+            depth += 1
+            if depth > max_depth:
+                raise yaml.YAMLError(f"nested more than {max_depth} levels deep (line {event.start_mark.line + 1})")
+        elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+            depth -= 1
+
+
 def read_yaml(text: str):
-    """A config's YAML, as yaml.safe_load reads it but refusing aliases."""
+    """A config's YAML, as yaml.safe_load reads it but refusing aliases and nesting deeper than
+    MAX_YAML_DEPTH."""
+    check_yaml_depth(text)
     return yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 (a SafeLoader)
 
 

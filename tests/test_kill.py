@@ -89,7 +89,7 @@ def test_sigkill_at_several_moments_and_resume(tmp_path):
     curve = (run / "learning_curve.csv").read_text().splitlines()
     assert len(curve) == 1 + len(record["timesteps"])
     for path in run.rglob("*"):  # nothing unreadable, no temporary file left
-        assert not path.name.startswith((".tmp-", ".staged-")), path
+        assert not path.name.startswith(".cspr-tmp-"), path
         if path.suffix == ".json":
             json.loads(path.read_text())
         elif path.suffix == ".npz":

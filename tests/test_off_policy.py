@@ -56,7 +56,7 @@ def test_sac_run_checkpoints_its_replay_buffer_and_resumes_with_it(sac_run):
     assert not saved["observations"][256:].any()
     # a resume goes on with the buffer (the same arrays at the checkpoint's position), then adds to it
     model, _, loaded_cfg, _ = load_agent(out)
-    load_replay_buffer(model, out / "checkpoint" / state["replay_buffer"])
+    load_replay_buffer(model, out / "checkpoint" / state["replay_buffer"], state["num_timesteps"])
     np.testing.assert_array_equal(model.replay_buffer.observations, saved["observations"])
     np.testing.assert_array_equal(model.replay_buffer.actions, saved["actions"])
     assert model.replay_buffer.pos == 256
@@ -77,13 +77,71 @@ def test_a_replay_buffer_of_another_shape_or_position_is_refused_naming_the_file
     fields = {k: np.zeros((10, 2, 3)) for k in ("observations", "next_observations", "actions", "rewards", "dones",
                                                  "timeouts")}
     np.savez(bad, pos=0, full=False, **fields)
-    with pytest.raises(ValueError, match=r"replay buffer '.*replay_buffer_0.npz' is damaged or not this run's: "
-                                         r"observations has shape \(10, 2, 3\)"):
-        load_replay_buffer(model, bad)
+    with pytest.raises(ValueError, match=r"replay buffer '.*replay_buffer_0.npz': array 'observations' has shape "
+                                         r"\(10, 2, 3\)"):
+        load_replay_buffer(model, bad, 0)
     fields = {k: getattr(model.replay_buffer, k) for k in fields}  # the right shapes, a position past the end
     np.savez(bad, pos=5000, full=False, **fields)
     with pytest.raises(ValueError, match=r"replay buffer '.*replay_buffer_0.npz': position 5000 is outside \[0, 1000\)"):
-        load_replay_buffer(model, bad)
+        load_replay_buffer(model, bad, 0)
+    np.savez(bad, pos=np.array([1, 2]), full=False, **fields)  # a position of the wrong shape: no traceback
+    with pytest.raises(ValueError, match=r"array 'pos' has shape \(2,\) .* expected shape \(\)"):
+        load_replay_buffer(model, bad, 0)
+    np.savez(bad, pos=10, full=False, **fields)  # 20 transitions of 2 envs, for a checkpoint at step 512
+    with pytest.raises(ValueError, match=r"holds 20 transitions \(position 10 of 2 env\(s\)\); its checkpoint is at "
+                                         r"step 512: the buffer is not this checkpoint's"):
+        load_replay_buffer(model, bad, 512)
+
+
+def test_a_replay_buffer_whose_header_declares_a_huge_array_is_refused_before_allocating(sac_run, tmp_path):
+    """A 2 kB npz whose .npy header declares 1.6 TiB: refused from the header, nothing allocated."""
+    import zipfile
+
+    _, out = sac_run
+    model, *_ = load_agent(out)
+    bad = tmp_path / "replay_buffer_0.npz"
+    header = {"descr": "<f4", "fortran_order": False, "shape": (400_000_000_000, 2, 1)}
+    with zipfile.ZipFile(bad, "w") as z:
+        with z.open("observations.npy", "w") as f:
+            np.lib.format.write_array_header_1_0(f, header)
+            f.write(b"\0" * 64)
+    assert bad.stat().st_size < 2048
+    with pytest.raises(ValueError, match=r"arrays declare more than 8,589,934,592 bytes \(array 'observations'"):
+        load_replay_buffer(model, bad, 0)
+
+
+def test_checkpoints_during_training_hold_exactly_the_transitions_of_their_step_count(tmp_path, monkeypatch):
+    """SB3 calls on_step before storing the step's transition: a checkpoint waits for the rollout's
+    end, so each one's buffer holds one transition per env and step, as its state says."""
+    import cspr_gym.training.callbacks as callbacks
+
+    seen = []
+    real = callbacks.save_checkpoint
+
+    def spy(model, vecnorm, folder, total, wall):
+        seen.append((int(model.num_timesteps), int(model.replay_buffer.pos) * model.replay_buffer.n_envs))
+        real(model, vecnorm, folder, total, wall)
+
+    monkeypatch.setattr(callbacks, "save_checkpoint", spy)
+    cfg = tmp_path / "sac.yaml"
+    cfg.write_text(SAC.replace("n_timesteps: 512", "n_timesteps: 192").replace("checkpoint_freq: 256",
+                                                                                "checkpoint_freq: 64")
+                   .replace("eval_freq: 256", "eval_freq: 1000"))
+    train(str(cfg), out=str(tmp_path / "run"), progress_bar=False)
+    assert [s for s, _ in seen] == [64, 128, 192] and all(steps == held for steps, held in seen), seen
+
+
+def test_a_resume_refuses_a_checkpoint_whose_replay_buffer_was_dropped(sac_run, tmp_path):
+    import shutil
+
+    cfg, out = sac_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    state_path = run / "checkpoint" / "state.json"
+    state = json.loads(state_path.read_text())
+    state_path.write_text(json.dumps({**state, "replay_buffer": None}))
+    with pytest.raises(ValueError, match=r"names no replay buffer, and this run's learner is off-policy"):
+        train(str(run / "config.yaml"), resume=str(run), progress_bar=False)
 
 
 def _sac_by_hand(model, stats, obs):

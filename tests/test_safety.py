@@ -240,9 +240,9 @@ def test_a_kill_between_the_renames_of_best_is_recovered(tiny_run, tmp_path):
     for complete_new in (True, False):
         copy = tmp_path / f"run{complete_new}"
         shutil.copytree(run, copy)
-        old = copy / ".old-best-x1"
+        old = copy / ".cspr-old-best-x1"
         (copy / "best").rename(old)
-        new = copy / ".tmp-best-x2"
+        new = copy / ".cspr-tmp-best-x2"
         shutil.copytree(old, new)
         meta = json.loads((new / MANIFEST).read_text())
         meta["num_timesteps"] = 777

@@ -214,7 +214,7 @@ def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
     assert meta["num_timesteps"] <= meta["run_num_timesteps"] and meta["machine"]
     assert (agent / "learning_curve.csv").read_text().startswith("timesteps,segment,wall_time_s,validation_mean_reward")
     assert (agent / "plots" / "learning_curve.png").stat().st_size > 10_000
-    assert not any(p.name.startswith(".tmp-") for p in agent.parent.iterdir())
+    assert not any(p.name.startswith(".cspr-tmp-") for p in agent.parent.iterdir())
     load_agent(agent)
     with pytest.raises(FileNotFoundError, match="not a finished run"):
         ship_agent(tmp_path, tmp_path / "x")
@@ -284,7 +284,7 @@ def test_ship_refuses_a_damaged_run_and_writes_nothing(tiny_run, tmp_path):
     (run / "eval" / "evaluations.npz").write_bytes(b"not an npz")
     with pytest.raises(ValueError, match="validation record .*evaluations.npz' is damaged"):
         ship_agent(run, tmp_path / "agent")
-    assert not (tmp_path / "agent").exists() and not list(tmp_path.glob(".tmp-*"))
+    assert not (tmp_path / "agent").exists() and not list(tmp_path.glob(".cspr-tmp-*"))
 
 
 def test_a_resumed_run_keeps_the_seed_it_was_started_with(tmp_path):

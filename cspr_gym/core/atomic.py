@@ -5,6 +5,12 @@ from __future__ import annotations
 import os
 import tempfile
 
+# every temporary file or folder cspr_gym makes starts with TEMP_PREFIX (a folder being replaced
+# is set aside under OLD_PREFIX): a name the project owns, so a resumed run or the next ship
+# removes what a kill left behind and never a file of the user's (docs/safety.md)
+TEMP_PREFIX = ".cspr-tmp-"
+OLD_PREFIX = ".cspr-old-"
+
 
 def atomic_write(path: str, write, binary: bool = False) -> None:
     """Call write(f) on a temporary file in path's folder, fsync, then rename it onto path."""
@@ -13,7 +19,7 @@ def atomic_write(path: str, write, binary: bool = False) -> None:
     folder = os.path.dirname(os.path.abspath(path))
     try:
         os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.basename(path))
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=TEMP_PREFIX, suffix="-" + os.path.basename(path))
     except OSError as e:
         raise PermissionError(f"cannot write {path!r}: {e.strerror or e}") from None
     umask = os.umask(0)

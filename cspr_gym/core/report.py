@@ -80,13 +80,14 @@ def setpoints(reference: TransitionFromRest, rate_hz: float, periods: int):
     return s, ff
 
 
+CSV_HEADER = ",".join(["t", "x", "y", "z", "qw", "qx", "qy", "qz"] + [f"l{j}" for j in range(1, 7)]
+                      + [f"f{j}" for j in range(1, 7)])  # the first line of `cspr export`'s CSV
+
+
 def export_csv(path: str, reference: TransitionFromRest, rate_hz: float, periods: int) -> int:
     """Write t,x,y,z,qw,qx,qy,qz,l1..l6,f1..f6 (12 significant digits) atomically; return rows."""
     s, ff = setpoints(reference, rate_hz, periods)
-    header = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] + [f"l{j}" for j in range(1, 7)] + [
-        f"f{j}" for j in range(1, 7)]
     data = np.column_stack([s.t, s.p, s.quat, ff.cable_length, ff.tension])
-    atomic_write(path, lambda f: np.savetxt(f, data, delimiter=",", fmt="%.12g",
-                                                 header=",".join(header), comments=""))
+    atomic_write(path, lambda f: np.savetxt(f, data, delimiter=",", fmt="%.12g", header=CSV_HEADER, comments=""))
     return len(data)
 

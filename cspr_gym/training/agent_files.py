@@ -25,10 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.atomic import OLD_PREFIX, TEMP_PREFIX, atomic_write
 from cspr_gym.core.errors import short_repr
+from cspr_gym.core.files import check_bare_name, check_regular_file, load_npz, read_json, zip_declared_bytes
 
 MANIFEST = "agent.json"
+MAX_OBS_DIM = 100_000  # entries of an observation (the envs' have 45 to 250)
+MAX_JSON_SETTINGS = 16 << 20  # the JSON settings inside SB3's archive
+MAX_MODEL_BYTES = 2 << 30  # SB3's archive, uncompressed (the shipped ones are under 1 MB)
 AGENT_FILES = {"model": "model.zip", "vecnormalize": "vecnormalize.npz", "config": "config.yaml"}
 
 
@@ -93,18 +97,26 @@ class NormStats:
         atomic_write(str(path), write, binary=True)
 
     @classmethod
-    def load(cls, path: pathlib.Path) -> NormStats:
-        """From an npz written by save(); a damaged file is refused, naming it."""
+    def load(cls, path: pathlib.Path, obs_dim: int | None = None) -> NormStats:
+        """From an npz written by save(), its arrays checked from their headers (names, shapes,
+        dtypes; obs_dim, where given, the observation's length) before any is read; a damaged
+        file is refused, naming it."""
+        scalar = ((), "bfiu")
+        vector = ((obs_dim if obs_dim is not None else "n",), "fiu")
+        spec = {k: scalar for k in ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon",
+                                    "obs_count", "ret_mean", "ret_var", "ret_count")}
+        spec.update(obs_mean=vector, obs_var=vector)
         try:
-            with np.load(path, allow_pickle=False) as d:
-                v = {k: d[k] for k in d.files}
-            return cls(norm_obs=bool(v["norm_obs"]), norm_reward=bool(v["norm_reward"]),
-                       clip_obs=float(v["clip_obs"]), clip_reward=float(v["clip_reward"]), gamma=float(v["gamma"]),
-                       epsilon=float(v["epsilon"]), obs_mean=np.array(v["obs_mean"], float),
-                       obs_var=np.array(v["obs_var"], float), obs_count=float(v["obs_count"]),
-                       ret_mean=float(v["ret_mean"]), ret_var=float(v["ret_var"]), ret_count=float(v["ret_count"]))
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
-            raise ValueError(f"normalisation file {str(path)!r} is damaged or not one of cspr_gym's: {e}") from None
+            v = load_npz(path, "normalisation file", spec, max_dim=MAX_OBS_DIM)
+        except FileNotFoundError:
+            raise
+        except ValueError as e:
+            raise ValueError(f"{e} (not one of cspr_gym's normalisation files, or damaged)") from None
+        return cls(norm_obs=bool(v["norm_obs"]), norm_reward=bool(v["norm_reward"]),
+                   clip_obs=float(v["clip_obs"]), clip_reward=float(v["clip_reward"]), gamma=float(v["gamma"]),
+                   epsilon=float(v["epsilon"]), obs_mean=np.array(v["obs_mean"], float),
+                   obs_var=np.array(v["obs_var"], float), obs_count=float(v["obs_count"]),
+                   ret_mean=float(v["ret_mean"]), ret_var=float(v["ret_var"]), ret_count=float(v["ret_count"]))
 
 
 def sha256(path: pathlib.Path) -> str:
@@ -133,7 +145,7 @@ def save_agent(model, stats: NormStats, folder: pathlib.Path, config_text: str, 
     the manifest with their SHA-256: a save that fails leaves the previous agent as it was (a
     kill between the renames leaves files the manifest's hashes refuse, never a silent mix)."""
     folder.mkdir(parents=True, exist_ok=True)
-    staged = {name: folder / f".staged-{name}" for name in AGENT_FILES.values()}
+    staged = {name: folder / f"{TEMP_PREFIX}staged-{name}" for name in AGENT_FILES.values()}
     try:
         save_model(model, staged[AGENT_FILES["model"]])
         stats.save(staged[AGENT_FILES["vecnormalize"]])
@@ -148,18 +160,19 @@ def save_agent(model, stats: NormStats, folder: pathlib.Path, config_text: str, 
 
 
 def staging_folder(dest: pathlib.Path) -> pathlib.Path:
-    """A new, empty folder beside dest to build its replacement in (a name of its own, so no
-    folder of the user's is ever reused or removed)."""
+    """A new, empty folder beside dest to build its replacement in (a name of its own, made
+    here, so no folder of the user's is ever reused or removed)."""
     dest.parent.mkdir(parents=True, exist_ok=True)
-    return pathlib.Path(tempfile.mkdtemp(prefix=f".tmp-{dest.name}-", dir=dest.parent))
+    return pathlib.Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{dest.name}-", dir=dest.parent))
 
 
 def replace_folder(staged: pathlib.Path, dest: pathlib.Path) -> None:
-    """Put the complete folder `staged` at dest: dest (if any) is renamed aside to .old-NAME-*,
-    staged renamed into place, the old one removed. A kill between the two renames leaves no
-    dest and both beside it: recover_folder(dest) then keeps the newer if it is complete."""
+    """Put the complete folder `staged` at dest: dest (if any) is renamed aside to
+    .cspr-old-NAME-*, staged renamed into place, the old one removed. A kill between the two
+    renames leaves no dest and both beside it: recover_folder(dest) then keeps the newer if it
+    is complete."""
     if dest.exists():
-        old = pathlib.Path(tempfile.mkdtemp(prefix=f".old-{dest.name}-", dir=dest.parent))
+        old = pathlib.Path(tempfile.mkdtemp(prefix=f"{OLD_PREFIX}{dest.name}-", dir=dest.parent))
         old.rmdir()
         dest.rename(old)
         staged.rename(dest)
@@ -168,11 +181,19 @@ def replace_folder(staged: pathlib.Path, dest: pathlib.Path) -> None:
         staged.rename(dest)
 
 
+def _own_leftovers(dest: pathlib.Path, prefix: str) -> list[pathlib.Path]:
+    """The folders beside dest that replace_folder or staging_folder made for dest (their own
+    prefix and dest's name, real folders, not links), oldest name first."""
+    if not dest.parent.is_dir():
+        return []
+    return sorted(p for p in dest.parent.glob(f"{prefix}{dest.name}-*") if p.is_dir() and not p.is_symlink())
+
+
 def recover_folder(dest: pathlib.Path) -> None:
     """Finish or undo a replace_folder a kill cut short: with dest missing, the staged folder if
-    its manifest verifies, else the old one, goes back to dest; the other leftovers are removed."""
-    staged = sorted(dest.parent.glob(f".tmp-{dest.name}-*"))
-    old = sorted(dest.parent.glob(f".old-{dest.name}-*"))
+    its manifest verifies, else the old one, goes back to dest; the other leftovers (only the
+    folders made for dest, by their own names) are removed."""
+    staged, old = _own_leftovers(dest, TEMP_PREFIX), _own_leftovers(dest, OLD_PREFIX)
     if not dest.exists():
         for candidate in staged + old:
             try:
@@ -194,13 +215,14 @@ def write_manifest(folder: pathlib.Path, info: dict) -> None:
 
 def check_file_name(folder: pathlib.Path, key: str, name: str) -> None:
     """An agent folder names its own files, never a path: no folder part, no '..', no absolute
-    path, no link (a manifest pointing elsewhere would load a file the folder does not hold)."""
-    if name in ("", ".", "..") or pathlib.PurePosixPath(name).name != name or "\\" in name or "\0" in name:
-        raise ValueError(f"{str(folder / MANIFEST)!r}: {key!r} is {short_repr(name)}; an agent folder names its "
-                         "own files (a plain file name such as " + repr(AGENT_FILES[key]) + "), never a path")
+    path, no link, a regular file (a manifest pointing elsewhere would load a file the folder
+    does not hold; a FIFO would block)."""
+    where = f"{str(folder / MANIFEST)!r}: {key!r}"
+    check_bare_name(name, where, AGENT_FILES[key])
     if (folder / name).is_symlink():
-        raise ValueError(f"{str(folder / MANIFEST)!r}: {key!r} names {name!r}, a link; an agent folder holds its "
-                         "own files, not links to others")
+        raise ValueError(f"{where} names {name!r}, a link; an agent folder holds its own files, not links to others")
+    if (folder / name).exists():
+        check_regular_file(folder / name, f"{where} names")
 
 
 def read_manifest(folder: pathlib.Path) -> dict:
@@ -211,10 +233,7 @@ def read_manifest(folder: pathlib.Path) -> dict:
     if not manifest.is_file():
         raise FileNotFoundError(f"agent folder {str(folder)!r} has no {MANIFEST} (not an agent, or its save was cut "
                                 "short)")
-    try:
-        meta = json.loads(manifest.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{str(manifest)!r} is not valid JSON: {e}") from None
+    meta = read_json(manifest, "agent manifest", allow_link=False)
     if not isinstance(meta, dict):
         raise ValueError(f"{str(manifest)!r} must hold a JSON object; got {type(meta).__name__}")
     if str(meta.get("vecnormalize", "")).endswith(".pkl"):
@@ -240,11 +259,17 @@ def read_manifest(folder: pathlib.Path) -> dict:
 
 def archive_settings(path: pathlib.Path) -> dict:
     """The JSON settings in SB3's archive, as stored (cloudpickled entries left as they are)."""
+    zip_declared_bytes(path, "model file", MAX_MODEL_BYTES)
     try:
         with zipfile.ZipFile(path) as z:
-            return json.loads(z.read("data"))
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+            if z.getinfo("data").file_size > MAX_JSON_SETTINGS:
+                raise ValueError(f"its settings declare {z.getinfo('data').file_size:,} bytes")
+            settings = json.loads(z.read("data"))
+    except (OSError, KeyError, ValueError, RecursionError, zipfile.BadZipFile) as e:
         raise ValueError(f"model file {str(path)!r} is damaged or not an SB3 archive: {e}") from None
+    if not isinstance(settings, dict):
+        raise ValueError(f"model file {str(path)!r}: its settings are not a JSON object")
+    return settings
 
 
 def _target_entropy(value, action_space) -> float:
@@ -282,5 +307,7 @@ def load_model(path: pathlib.Path, observation_space, action_space, cfg: dict, e
             custom[key] = supplied.get(key)  # None for state that learn() rebuilds (_last_obs, buffers)
     try:
         return algo.load(str(path), env=env, device="cpu", custom_objects=custom)
-    except (ValueError, KeyError, RuntimeError, zipfile.BadZipFile) as e:
-        raise ValueError(f"model file {str(path)!r} cannot be loaded for this config: {e}") from None
+    except Exception as e:  # noqa: BLE001 (an UnpicklingError of weights_only, a torch error: all a refusal)
+        kind = "holds a pickle that weights_only refuses to run" if type(e).__name__ == "UnpicklingError" else \
+            "cannot be loaded for this config"
+        raise ValueError(f"model file {str(path)!r} {kind}: {type(e).__name__}: {str(e)[:300]}") from None

@@ -28,6 +28,7 @@ from cspr_gym.training.config import load_config
 from cspr_gym.training.runs import is_run_folder, read_evaluations, write_learning_curve
 
 AGENT_ENTRIES = {*AGENT_FILES.values(), MANIFEST, "learning_curve.csv", "report.json", "plots"}  # an agent folder
+AGENT_PLOTS = {"learning_curve.png", "tracking_error.png", "tensions.png"}  # what ship and evaluate put in its plots/
 
 
 def observation_space_for(zoo: dict):
@@ -66,8 +67,8 @@ def load_agent(agent_dir: str | pathlib.Path):
     folder = resolve_agent_dir(agent_dir)
     meta = read_manifest(folder)
     cfg = load_config(folder / meta["config"])
-    stats = NormStats.load(folder / meta["vecnormalize"])
     obs_space, act_space = observation_space_for(cfg["zoo"])
+    stats = NormStats.load(folder / meta["vecnormalize"], obs_dim=None)  # its length is compared below, by name
     data_space = _archived_shape(folder / meta["model"])
     if data_space is not None and tuple(data_space) != obs_space.shape:
         base = (cfg["zoo"].get("env_kwargs") or {}).get("base_controller", "feedforward")
@@ -107,6 +108,10 @@ def _check_ship_target(run: pathlib.Path, out: pathlib.Path, force: bool) -> Non
     if o in r.parents:
         raise ValueError(f"the agent folder {str(out)!r} holds the run {str(run)!r}; writing it would "
                          "delete the run: give another folder")
+    inside = next((p for p in o.parents if is_run_folder(p)), None)
+    if inside is not None:
+        raise ValueError(f"the agent folder {str(out)!r} lies inside the training run {str(inside)!r}; shipping "
+                         "there would replace that run's files (its best/ included): give a folder outside it")
     if not o.exists():
         return
     if not o.is_dir():
@@ -120,7 +125,14 @@ def _check_ship_target(run: pathlib.Path, out: pathlib.Path, force: bool) -> Non
     if not (o / MANIFEST).is_file():
         raise FileExistsError(f"{str(out)!r} is a folder of other files ({', '.join(entries[:5])}"
                               f"{', ...' if len(entries) > 5 else ''}), not an agent folder; give a new folder")
-    foreign = [e for e in entries if e not in AGENT_ENTRIES]
+    foreign = [e for e in entries if e not in AGENT_ENTRIES or (o / e).is_symlink()
+               or (e != "plots" and not (o / e).is_file())]
+    plots = o / "plots"
+    if plots.is_dir() and not plots.is_symlink():  # only the plots this project writes there
+        foreign += [f"plots/{p.name}" for p in sorted(plots.iterdir())
+                    if p.name not in AGENT_PLOTS or p.is_symlink() or not p.is_file()]
+    elif plots.exists() or plots.is_symlink():
+        foreign.append("plots")
     if foreign:
         raise FileExistsError(f"the agent folder {str(out)!r} also holds {', '.join(foreign[:5])}, which "
                               "ship did not write and would delete; move them, or give a new folder")
@@ -139,6 +151,7 @@ def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path, force
     best = run / "best"
     if not (run / MANIFEST).is_file():
         raise FileNotFoundError(f"{str(run)!r} has no {MANIFEST}: not a finished run with a best model")
+    recover_folder(out)  # an earlier ship of this agent that a kill cut short: only its own folders
     _check_ship_target(run, out, force)
     recover_folder(best)
     if not (best / MANIFEST).is_file():

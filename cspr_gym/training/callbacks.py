@@ -138,17 +138,33 @@ class Validation(BaseCallback):
 
 
 class Checkpoint(BaseCallback):
-    """A resumable checkpoint every `every` calls (checkpoint_freq env steps over the envs)."""
+    """A resumable checkpoint every `every` calls (checkpoint_freq env steps over the envs).
+
+    An off-policy learner calls on_step after counting a step and before storing its transition
+    in the replay buffer (SB3's collect_rollouts), so its checkpoint waits for the end of that
+    rollout: the buffer it saves then holds exactly the transitions of its step count."""
 
     def __init__(self, every: int, folder: pathlib.Path, total_timesteps: int, clock):
         super().__init__()
         self.every, self.folder, self.total_timesteps, self.clock = max(1, every), folder, total_timesteps, clock
+        self.due = False
+
+    def _save(self) -> None:
+        save_checkpoint(self.model, self.model.get_vec_normalize_env(), self.folder, self.total_timesteps,
+                        self.clock())
 
     def _on_step(self) -> bool:
         if self.n_calls % self.every == 0:
-            save_checkpoint(self.model, self.model.get_vec_normalize_env(), self.folder, self.total_timesteps,
-                            self.clock())
+            if getattr(self.model, "replay_buffer", None) is not None:
+                self.due = True
+            else:
+                self._save()
         return True
+
+    def _on_rollout_end(self) -> None:
+        if self.due:
+            self.due = False
+            self._save()
 
 
 class Progress(BaseCallback):

@@ -31,6 +31,7 @@ import pathlib
 import yaml
 
 from cspr_gym.core.errors import check_bool, check_choice, check_int, check_range, short_repr
+from cspr_gym.core.files import MAX_CONFIG_BYTES, read_bounded
 from cspr_gym.values import read_yaml
 
 ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "env_kwargs"}
@@ -227,12 +228,14 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     """Read and validate a config; return {"env_id", "zoo" (the env block), "cspr", "text"}.
     check_env: also build the env once with its env_kwargs, so bad values fail here."""
     path = pathlib.Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise ConfigError(f"config file {str(path)!r} does not exist")
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = read_bounded(path, "config file", MAX_CONFIG_BYTES, allow_link=True).decode("utf-8")
     except UnicodeDecodeError as e:
         raise ConfigError(f"config file {str(path)!r} is not UTF-8 text: {e}") from None
+    except ValueError as e:  # a FIFO, a link's target that is not a file, over 1 MB
+        raise ConfigError(str(e)) from None
     try:
         data = read_yaml(text)
     except yaml.YAMLError as e:

@@ -16,7 +16,8 @@ import warnings
 
 import numpy as np
 
-from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.atomic import TEMP_PREFIX, atomic_write
+from cspr_gym.core.outputs import check_output_file, json_with
 from cspr_gym.training.agent_files import sha256
 from cspr_gym.training.agents import load_agent, resolve_agent_dir
 from cspr_gym.training.algorithms import algorithm_of
@@ -98,8 +99,12 @@ def export_policy(agent_dir: str | pathlib.Path, out: str | pathlib.Path) -> tup
     out = pathlib.Path(out)
     if out.suffix != ".onnx":
         raise ValueError(f"--out must name an .onnx file; got {str(out)!r}")
-    if out.is_dir():
-        raise IsADirectoryError(f"--out {str(out)!r} is a folder; give a file name")
+    side = out.with_suffix(".json")
+    # an .onnx already there is replaced only if its sidecar records it (this command wrote both);
+    # the sidecar's name is never another command's file (--out AGENT/agent.onnx would name agent.json)
+    check_output_file(side, "--out's sidecar", own=lambda p: json_with(p, ("onnx_sha256", "observation_layout")))
+    check_output_file(out, "--out", own=lambda p: side.is_file() and json_with(side, ("onnx_sha256",))
+                      and json.loads(side.read_text())["onnx_sha256"] == sha256(p))
     folder = resolve_agent_dir(agent_dir)
     model, stats, cfg, meta = load_agent(folder)
     algo = algorithm_of(cfg)
@@ -112,7 +117,7 @@ def export_policy(agent_dir: str | pathlib.Path, out: str | pathlib.Path) -> tup
                          "supported")
     actor = _deterministic_actor(model, stats)
     example = torch.zeros(1, stats.obs_mean.shape[0])
-    tmp = out.with_name(f".tmp-{out.name}")
+    tmp = out.with_name(f"{TEMP_PREFIX}{out.name}")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the TorchScript exporter's deprecation notice
@@ -122,7 +127,6 @@ def export_policy(agent_dir: str | pathlib.Path, out: str | pathlib.Path) -> tup
         tmp.replace(out)
     finally:
         tmp.unlink(missing_ok=True)
-    side = out.with_suffix(".json")
     info = sidecar(folder, cfg, meta)
     info["onnx_sha256"] = sha256(out)
     atomic_write(str(side), lambda f: json.dump(info, f, indent=2))

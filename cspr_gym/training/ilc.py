@@ -14,6 +14,7 @@ norm-optimal update with a robustness weight). Episodes run on `workers` process
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import pathlib
@@ -27,6 +28,7 @@ import numpy as np
 from cspr_gym.control.controllers import default_gains, make_controller
 from cspr_gym.control.ilc import FORMAT, NormOptimalLaw, fit_fir, p_type_update, save_table
 from cspr_gym.core.errors import check_choice, check_int, check_range
+from cspr_gym.core.outputs import check_output_file, json_with
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 
 LAWS = ("p_type", "norm_optimal")
@@ -155,9 +157,10 @@ def check_output(out: str | os.PathLike, force: bool) -> pathlib.Path:
     if path.exists() or path.is_symlink():
         if not force:
             raise FileExistsError(f"--out {str(out)!r} exists; pass --force to replace an ILC table")
-        if path.is_symlink() or not path.is_file() or FORMAT not in path.read_text(errors="replace")[:200]:
+        if path.is_symlink() or not path.is_file() or not json_with(path, ("format",)) or \
+                json.loads(path.read_text())["format"] != FORMAT:
             raise FileExistsError(f"--out {str(out)!r} exists and is not an ILC table; --force replaces only those")
-    return path
+    return check_output_file(path, "--out", own=lambda p: True, suffixes=(".json",))  # no run's or agent's file
 
 
 def learn(env_id: str, env_kwargs: dict | None = None, settings: IlcSettings | None = None, out=None,

@@ -16,16 +16,17 @@ Run folder:
 
 from __future__ import annotations
 
+import math
 import os
 import pathlib
 import platform
 import time
-import zipfile
 
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.atomic import TEMP_PREFIX, atomic_write
+from cspr_gym.core.files import check_named_file, load_npz, read_json
 from cspr_gym.envs.vector import Stepper, default_threads
 from cspr_gym.training.agent_files import NormStats, atomic_json, save_model
 
@@ -84,23 +85,69 @@ def save_replay_buffer(buffer, path: pathlib.Path) -> None:
     atomic_write(str(path), lambda f: np.savez(f, **arrays), binary=True)
 
 
-def load_replay_buffer(model, path: pathlib.Path) -> None:
-    """A checkpoint's replay buffer into model.replay_buffer (made by the model for this config:
-    the same shapes, or the file is refused, naming it)."""
+def load_replay_buffer(model, path: pathlib.Path, num_timesteps: int) -> None:
+    """A checkpoint's replay buffer into model.replay_buffer (made by the model for this config):
+    each array's shape and dtype checked from its header before any is read, the position and
+    the full flag against the buffer and against the checkpoint's step count (a buffer holds
+    one transition per env and step); a file that does not fit is refused, naming it."""
     buffer = model.replay_buffer
-    try:
-        with np.load(path, allow_pickle=False) as d:
-            for name in REPLAY_BUFFER_FIELDS:
-                if d[name].shape != getattr(buffer, name).shape:
-                    raise ValueError(f"{name} has shape {d[name].shape}; this config's buffer holds "
-                                     f"{getattr(buffer, name).shape}")
-                getattr(buffer, name)[...] = d[name]
-            pos, full = int(d["pos"]), bool(d["full"])
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
-        raise ValueError(f"replay buffer {str(path)!r} is damaged or not this run's: {e}") from None
+    spec = {name: (getattr(buffer, name).shape, "fiub") for name in REPLAY_BUFFER_FIELDS}
+    spec.update(pos=((), "iu"), full=((), "b"))
+    d = load_npz(path, "replay buffer", spec)
+    pos, full = int(d["pos"]), bool(d["full"])
     if not 0 <= pos < buffer.buffer_size:
         raise ValueError(f"replay buffer {str(path)!r}: position {pos} is outside [0, {buffer.buffer_size})")
+    held = buffer.buffer_size if full else pos
+    if (full and num_timesteps < buffer.buffer_size * buffer.n_envs) or (not full and pos * buffer.n_envs
+                                                                         != num_timesteps):
+        raise ValueError(f"replay buffer {str(path)!r} holds {held * buffer.n_envs} transitions "
+                         f"({'full' if full else f'position {pos}'} of {buffer.n_envs} env(s)); its checkpoint is at "
+                         f"step {num_timesteps}: the buffer is not this checkpoint's")
+    for name in REPLAY_BUFFER_FIELDS:
+        getattr(buffer, name)[...] = d[name]
     buffer.pos, buffer.full = pos, full
+
+
+# what a checkpoint's state.json names, by step count: the one list of its files
+CHECKPOINT_FILES = {"model": "model_{steps}.zip", "vecnormalize": "vecnormalize_{steps}.npz",
+                    "replay_buffer": "replay_buffer_{steps}.npz"}
+
+
+def read_checkpoint_state(folder: pathlib.Path, off_policy: bool) -> dict | None:
+    """checkpoint/state.json, checked: a JSON object of whole step counts and a wall time, naming
+    the files of its step count (CHECKPOINT_FILES: bare names of regular files in the checkpoint
+    folder, never a path or a link), a replay buffer exactly for an off-policy learner. None
+    where there is no state.json (a run killed before its first checkpoint)."""
+    from cspr_gym.core.errors import short_repr
+
+    path = folder / "state.json"
+    if not os.path.lexists(path):
+        return None
+    state = read_json(path, "checkpoint state")
+    where = f"checkpoint state {str(path)!r}"
+    if not isinstance(state, dict):
+        raise ValueError(f"{where} must hold a JSON object; got {type(state).__name__}")
+    for key in ("num_timesteps", "total_timesteps"):
+        v = state.get(key)
+        if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= 10**12:
+            raise ValueError(f"{where}: {key!r} must be a whole number of steps; got {short_repr(v)}")
+    wall = state.get("wall_time_s")
+    if not isinstance(wall, (int, float)) or isinstance(wall, bool) or not math.isfinite(wall) or wall < 0:
+        raise ValueError(f"{where}: 'wall_time_s' must be a number of seconds >= 0; got {short_repr(wall)}")
+    keys = ["model", "vecnormalize"] + (["replay_buffer"] if off_policy else [])
+    if off_policy and not state.get("replay_buffer"):
+        raise ValueError(f"{where} names no replay buffer, and this run's learner is off-policy: resuming would "
+                         "start from an empty buffer; restore the checkpoint's replay_buffer_STEPS.npz (or start a "
+                         "new run)")
+    if not off_policy and state.get("replay_buffer") is not None:
+        raise ValueError(f"{where} names a replay buffer, and this run's learner (on-policy) keeps none")
+    for key in keys:
+        expected = CHECKPOINT_FILES[key].format(steps=state["num_timesteps"])
+        if state.get(key) != expected:
+            raise ValueError(f"{where}: {key!r} is {short_repr(state.get(key))}; a checkpoint at step "
+                             f"{state['num_timesteps']} names its own file {expected!r} (never a path)")
+        check_named_file(folder, expected, f"checkpoint file ({key})", expected)
+    return state
 
 
 def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, wall_time_s: float) -> None:
@@ -124,15 +171,14 @@ def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, 
 def read_evaluations(run: pathlib.Path) -> dict:
     """Every validation evaluation of a run so far, as arrays ({} before the first)."""
     path = run.joinpath(*EVALUATIONS)
-    if not path.is_file():
+    if not os.path.lexists(path):
         return {}
-    try:
-        with np.load(path, allow_pickle=False) as d:
-            record = {k: d[k] for k in d.files}
-    except (OSError, ValueError) as e:
-        raise ValueError(f"validation record {str(path)!r} is damaged: {e}") from None
-    if "timesteps" not in record or "results" not in record:
-        raise ValueError(f"validation record {str(path)!r} lacks timesteps or results")
+    row, per_episode = (("n",), "fiu"), (("n", "m"), "fiu")
+    spec = {"timesteps": row, "results": per_episode, "ep_lengths": per_episode, "segment": row,
+            "wall_time_s": row, "rms_position_mm": row, "ratio_rms_position": row,
+            "ratio_rms_position_episodes": per_episode, "successes": per_episode}
+    record = load_npz(path, "validation record", spec, optional=tuple(k for k in spec if k not in (
+        "timesteps", "results")), max_dim=10**6)
     n = len(record["timesteps"])
     # a record of an older cspr_gym (or SB3's EvalCallback) lacks these: one segment, unknown values
     record.setdefault("segment", np.zeros(n, np.int64))
@@ -156,6 +202,18 @@ def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None
                     f"{float(np.std(r)):.6g},{float(d['rms_position_mm'][i]):.6g},"
                     f"{float(d['ratio_rms_position'][i]):.6g}")
     atomic_write(str(pathlib.Path(agent_dir) / "learning_curve.csv"), lambda f: f.write("\n".join(rows) + "\n"))
+
+
+def remove_own_temporaries(run: pathlib.Path) -> None:
+    """Remove the temporary files a kill left in a run: only files whose name cspr_gym gives its
+    temporaries (TEMP_PREFIX), only in the folders the run writes files into (the run, checkpoint/,
+    eval/), never a link or a folder; a file of the user's anywhere else in the run stays."""
+    for folder in (run, run / "checkpoint", run.joinpath(*EVALUATIONS[:-1])):
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        for entry in folder.iterdir():
+            if entry.name.startswith(TEMP_PREFIX) and entry.is_file() and not entry.is_symlink():
+                entry.unlink(missing_ok=True)
 
 
 def is_run_folder(folder: pathlib.Path) -> bool:

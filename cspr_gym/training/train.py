@@ -14,12 +14,15 @@ the wall time of every earlier segment.
 from __future__ import annotations
 
 import json
+import math
+import os
 import pathlib
 import signal
 import time
 
 from cspr_gym.core.atomic import atomic_write
-from cspr_gym.core.errors import check_int
+from cspr_gym.core.errors import check_int, short_repr
+from cspr_gym.core.files import read_json
 from cspr_gym.training.agent_files import MANIFEST, NormStats, atomic_json, load_model, recover_folder, save_agent
 from cspr_gym.training.agents import load_agent, observation_space_for, resolve_agent_dir
 from cspr_gym.training.callbacks import Checkpoint, Progress, Validation, WallTimeLimit
@@ -31,6 +34,8 @@ from cspr_gym.training.runs import (
     Clock,
     is_run_folder,
     load_replay_buffer,
+    read_checkpoint_state,
+    remove_own_temporaries,
     machine,
     make_env,
     save_checkpoint,
@@ -90,13 +95,20 @@ def _resume_state(run: pathlib.Path, config_path: str | None, timesteps: int | N
         if (given["env_id"], given["zoo"], given["cspr"]) != (cfg["env_id"], cfg["zoo"], cfg["cspr"]):
             raise ValueError(f"--resume {str(run)!r} continues with the run's own config.yaml, and {config_path!r} "
                              "differs from it: pass the run's config (or the same settings), or start a new run")
-    state = json.loads(state_path.read_text()) if state_path.is_file() else None
+    from cspr_gym.training.algorithms import algorithm_of
+
+    state = read_checkpoint_state(state_path.parent, algorithm_of(cfg).off_policy)
     if state is not None and timesteps is not None and timesteps < state["num_timesteps"]:
         raise ValueError(f"--timesteps {timesteps} is below the {state['num_timesteps']} steps the run "
                          f"{str(run)!r} has done; give a total of at least that")
     before = float(state.get("wall_time_s", 0.0)) if state else 0.0
-    if (run / PROGRESS).is_file():
-        before = max(before, float(json.loads((run / PROGRESS).read_text()).get("wall_time_s", 0.0)))
+    if os.path.lexists(run / PROGRESS):
+        progress = read_json(run / PROGRESS, "run progress")
+        wall = progress.get("wall_time_s", 0.0) if isinstance(progress, dict) else None
+        if not isinstance(wall, (int, float)) or isinstance(wall, bool) or not math.isfinite(wall) or wall < 0:
+            raise ValueError(f"run progress {str(run / PROGRESS)!r} must hold a wall_time_s >= 0; got "
+                             f"{short_repr(wall)}")
+        before = max(before, float(wall))
     return cfg, state, before
 
 
@@ -115,8 +127,12 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
         cfg = load_config(config_path, check_env=True)
         state, wall_before = None, 0.0
     zoo, cs = cfg["zoo"], cfg["cspr"]
-    if resume is not None and (out_dir / RUN).is_file():
-        recorded = int(json.loads((out_dir / RUN).read_text())["seed"])  # a --seed of the first segment
+    if resume is not None and os.path.lexists(out_dir / RUN):
+        record = read_json(out_dir / RUN, "run record")  # a --seed of the first segment
+        recorded = record.get("seed") if isinstance(record, dict) else None
+        if not isinstance(recorded, int) or isinstance(recorded, bool) or not 0 <= recorded < 2**32:
+            raise ValueError(f"run record {str(out_dir / RUN)!r} must hold the run's seed, a whole number in "
+                             f"[0, 2**32); got {short_repr(recorded)}")
         if seed is not None and seed != recorded:
             raise ValueError(f"--seed {seed}: the run {str(out_dir)!r} was started with seed {recorded}; a resumed "
                              "run keeps its seed (leave --seed out)")
@@ -133,6 +149,11 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
         if (out_dir / "config.yaml").exists() or is_run_folder(out_dir) or (out_dir / MANIFEST).exists():
             raise FileExistsError(f"--out {str(out_dir)!r} already holds a run (or an agent); continue a run with "
                                   f"--resume {str(out_dir)!r}, or give another --out")
+        if out_dir.is_dir() and any(out_dir.iterdir()):
+            entries = sorted(p.name for p in out_dir.iterdir())
+            raise FileExistsError(f"--out {str(out_dir)!r} is a folder of other files ({', '.join(entries[:5])}"
+                                  f"{', ...' if len(entries) > 5 else ''}); a run writes only into a new or empty "
+                                  "folder: give another --out")
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write(str(out_dir / "config.yaml"), lambda f: f.write(cfg["text"]))
         atomic_json({"seed": seed, "total_timesteps": total}, out_dir / RUN)
@@ -140,9 +161,7 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
         print(f"resuming {out_dir} at step {state['num_timesteps'] if state else 0} of {total} "
               f"({wall_before:.1f} s of wall time before)", flush=True)
         recover_folder(out_dir / "best")  # a best/ whose replacement a kill cut short
-        for orphan in [*out_dir.rglob(".tmp-*"), *out_dir.rglob(".staged-*")]:  # writes a kill cut short
-            if orphan.is_file():
-                orphan.unlink(missing_ok=True)
+        remove_own_temporaries(out_dir)  # writes a kill cut short: only the names this run gives them
     return out_dir, cfg, state, wall_before, seed, total
 
 
@@ -160,10 +179,10 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
     obs_space, act_space = observation_space_for(zoo)
     if state is not None:
         ckpt = out_dir / "checkpoint"
-        venv = NormStats.load(ckpt / state["vecnormalize"]).wrap(venv, training=True)
+        venv = NormStats.load(ckpt / state["vecnormalize"], obs_dim=obs_space.shape[0]).wrap(venv, training=True)
         model = load_model(ckpt / state["model"], obs_space, act_space, cfg, env=venv)
         if state.get("replay_buffer"):
-            load_replay_buffer(model, ckpt / state["replay_buffer"])
+            load_replay_buffer(model, ckpt / state["replay_buffer"], int(state["num_timesteps"]))
         model.tensorboard_log = str(out_dir / "tb")
     else:
         init = init_from if init_from is not None else cs["init_from"]

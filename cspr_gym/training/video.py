@@ -11,6 +11,8 @@ import pathlib
 import gymnasium as gym
 import numpy as np
 
+from cspr_gym.core.atomic import TEMP_PREFIX
+from cspr_gym.core.outputs import check_output_file
 from cspr_gym.core.errors import check_int, check_range
 
 
@@ -31,9 +33,8 @@ def _frames(env_id: str, env_kwargs: dict, policy, plant_seed: int | None, n_fra
 
 
 def _check_writable(path: pathlib.Path) -> None:
-    """Refuse a video path that cannot be written, naming it."""
-    if path.is_dir():
-        raise IsADirectoryError(f"--video {str(path)!r} is a folder; give a file name")
+    """Refuse a video path that cannot be written, or would replace a file that is no video, naming it."""
+    check_output_file(path, "--video", suffixes=(".mp4", ".gif"))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -78,7 +79,7 @@ def render_video(target: str, out: str, plant_seed: int | None = None, width: in
     frames = frames[::every]
     fps = 50 / every
     path = pathlib.Path(out)
-    tmp = path.with_name(f".tmp-{path.name}")
+    tmp = path.with_name(f"{TEMP_PREFIX}{path.name}")
     try:
         if path.suffix == ".gif":
             imageio.mimsave(tmp, frames, format="GIF", duration=1000 / fps, loop=0)

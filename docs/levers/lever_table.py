@@ -20,6 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.outputs import check_output_file
 from cspr_gym.core.errors import check_int
 from cspr_gym.training.evaluate import evaluate
 from cspr_gym.training.sweep import interval_estimates
@@ -69,6 +70,16 @@ def table(levers: dict[str, list[dict]]) -> str:
             f"controller; each run's model at the end of its budget\n\n" + "\n".join(rows))
 
 
+def _is_lever_table(path: pathlib.Path) -> bool:
+    """Whether path holds a lever table's JSON (this script's: {label: [{"run": ..., ...}, ...]})."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(doc, dict) and bool(doc) and all(
+        isinstance(v, list) and v and all(isinstance(r, dict) and "run" in r for r in v) for v in doc.values())
+
+
 def parse_lever(text: str) -> tuple[str, list[str]]:
     """LABEL=RUN[,RUN...] from the command line."""
     if "=" not in text:
@@ -90,6 +101,15 @@ def main(argv=None) -> int:
         spec = dict(parse_lever(t) for t in args.levers) if args.levers else LEVERS
     except ValueError as e:
         ap.error(str(e))
+    out = pathlib.Path(args.out)
+    if out.suffix:
+        ap.error(f"--out is OUT, without a suffix (OUT.md and OUT.json are written); got {args.out!r}")
+    try:  # the writing rule: only over a table this script wrote, never an agent's or a run's file
+        check_output_file(out.with_suffix(".json"), "--out", own=_is_lever_table)
+        check_output_file(out.with_suffix(".md"), "--out", own=lambda p: p.read_text(errors="replace").endswith(
+            "|\n") and "validation plants (seeds" in p.read_text(errors="replace")[:300])
+    except (OSError, ValueError) as e:
+        ap.error(str(e))
     missing = [r for runs in spec.values() for r in runs if not (pathlib.Path(r) / "agent.json").is_file()]
     if missing:
         ap.error(f"no finished run at {missing}: remake it with the sweep command of docs/training.md")
@@ -105,7 +125,6 @@ def main(argv=None) -> int:
     scored = {k: [by_run[r] for r in runs] for k, runs in spec.items()}
     text = table(scored)
     print(text)
-    out = pathlib.Path(args.out)
     atomic_write(str(out.with_suffix(".md")), lambda f: f.write(text + "\n"))
     atomic_write(str(out.with_suffix(".json")), lambda f: json.dump(scored, f, indent=1))
     return 0
