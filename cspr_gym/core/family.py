@@ -156,10 +156,14 @@ def check_theta0(theta0: float) -> float:
                        low_open=True, high_open=True)
 
 
+OMEGA_RANGE = (1e-3, 1e3)  # rad/s: periods from 6.3 ms to 105 min, so an episode's length stays bounded
+
+
 def check_omega(omega_rad_s: float | None) -> None:
-    """An optional chosen frequency: None, or a number > 0 [rad/s]."""
+    """An optional chosen frequency: None, or a number in OMEGA_RANGE [rad/s] (a period from
+    6.3 ms to 105 min: the floor bounds an episode's length before any table is sized)."""
     if omega_rad_s is not None:
-        check_range("omega_rad_s", omega_rad_s, low=0.0, low_open=True)
+        check_range("omega_rad_s", omega_rad_s, low=OMEGA_RANGE[0], high=OMEGA_RANGE[1])
 
 
 def chosen_or_pendulum_omega(omega_rad_s: float | None, z_s: float, robot: Robot) -> float:

@@ -30,6 +30,15 @@ MAX_DEPTH = 32  # nesting of a JSON or YAML document (the project's own go 5 dee
 MAX_NPZ_BYTES = 8 << 30  # the arrays of one npz, as its headers declare them
 
 
+def physical_memory() -> int | None:
+    """The machine's memory in bytes (None where the system does not say): what a size that
+    depends on the machine (a batch of copies, a replay buffer) is checked against."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 def check_regular_file(path: str | os.PathLike, what: str, allow_link: bool = False) -> os.stat_result:
     """path is a regular file itself (not a link, a FIFO, a device or a folder); its lstat.
     allow_link: a path the user typed may be a link to a regular file (its stat)."""

@@ -162,9 +162,9 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword(("drive_rate_hz",), ("500",), f"{POSITIVE}, a whole multiple of `control_rate_hz`",
             "the drives' PD rate (a whole multiple of `control_rate_hz` and a whole fraction of the physics rate "
             "1 / `physics_dt`)", (_number(0.0, low_open=True),)),
-    Keyword(("physics_dt",), ("0.0005",), "in (0, 0.01]",
-            "MuJoCo's timestep [s], at most 0.01 (the study in models/cspr/README.md)",
-            (_number(0.0, 0.01, low_open=True),)),
+    Keyword(("physics_dt",), ("0.0005",), "in [1e-05, 0.01]",
+            "MuJoCo's timestep [s], from 1e-5 (so a step ends) to 0.01 (the study in models/cspr/README.md)",
+            (_number(1e-5, 0.01),)),
     Keyword(("transition_periods", "periods"), ("4", "3"), f"whole numbers in [0, {MAX_PERIODS}], [1, {MAX_PERIODS}]",
             "episode = blend from rest + periods (860 steps)", (_whole(0, MAX_PERIODS), _whole(1, MAX_PERIODS))),
     Keyword(("action_scale_mm",), ("10",), POSITIVE,

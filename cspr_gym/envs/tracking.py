@@ -49,6 +49,7 @@ from cspr_gym.plant.mjcf import TIMESTEP
 from cspr_gym.plant.plant import CablePlant, command_floor
 
 MAX_TABLE_ROWS = 2_000_000  # drive steps of an episode's reference table
+MAX_PHYSICS_STEPS = 10**8  # MuJoCo steps of one episode (minutes of this machine; the default episode has 34,400)
 
 # the kernel's offsets, from the layout (numba compiles module constants in)
 _P, _O, _V, _W = (OBS_OFFSET[k] for k in ("position_error", "orientation_error", "velocity_error",
@@ -302,13 +303,18 @@ class CsprTrackingEnv(gym.Env, EzPickle):
     def _tabulate_reference(self, periods: int, drive_dt: float, closed_form: bool, kp: float, kd: float) -> None:
         """The episode's reference and baseline set-points on the drive grid, and the reference
         entries of the observation at each control step."""
-        self.n_steps = self.reference.episode_steps(periods, self.dt)
-        self._period_steps = max(1, int(round(self.reference.trajectory.period / self.dt)))
-        self._history = np.zeros((self.n_steps + 1, len(_LAST_PERIOD_INDEX)), np.float32)  # for observe_last_period
-        n_drive = self.n_steps * self.drive_steps
-        if n_drive > MAX_TABLE_ROWS:  # refused before allocating: each row holds ~100 float64s
+        n_steps = self.reference.episode_steps(periods, self.dt)
+        n_drive = n_steps * self.drive_steps
+        if n_drive > MAX_TABLE_ROWS:  # refused before allocating anything of its size: each row holds ~100 float64s
             raise ValueError(f"periods={periods} and transition_periods={self.reference.n_periods} at drive_rate_hz="
                              f"{1 / drive_dt:g} make {n_drive:,} drive steps; at most {MAX_TABLE_ROWS:,} are allowed")
+        if n_drive * self.plant.n_substeps > MAX_PHYSICS_STEPS:  # bounded work: physics steps of one episode
+            raise ValueError(f"an episode of {n_drive:,} drive steps at physics_dt={self.model.opt.timestep:g} s is "
+                             f"{n_drive * self.plant.n_substeps:,} physics steps; at most {MAX_PHYSICS_STEPS:,} are "
+                             "allowed: raise physics_dt or lower periods")
+        self.n_steps = n_steps
+        self._period_steps = max(1, int(round(self.reference.trajectory.period / self.dt)))
+        self._history = np.zeros((self.n_steps + 1, len(_LAST_PERIOD_INDEX)), np.float32)  # for observe_last_period
         self.table = reference_table(self.reference, drive_dt, n_drive, closed_form=closed_form)
         self.setpoints = baseline_setpoints(self.table, self.base_config.nominal_EA,
                                             self.base_config.nominal_drum_mass, kp=kp, kd=kd)
@@ -378,15 +384,16 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         seeds = list(s)
         return int(seeds[int(self.np_random.integers(len(seeds)))])
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start an episode on a new plant (or options['plant_seed']) at the reference's first state."""
-        super().reset(seed=seed)
+    def check_reset_options(self, options) -> dict:
+        """reset's options, checked ({} for None): a dict of 'plant_seed' and 'trajectory_seed',
+        each a whole number >= 0 that this env can use."""
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"reset options must be a dict or None; got {options!r}")
         options = options or {}
         unknown = set(options) - {"plant_seed", "trajectory_seed"}
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: ['plant_seed', 'trajectory_seed']")
+            raise ValueError(f"unknown reset option(s) {sorted(map(str, unknown))}; allowed: ['plant_seed', "
+                             "'trajectory_seed']")
         if "trajectory_seed" in options:
             check_int("reset option trajectory_seed", options["trajectory_seed"], low=0)
             if self.distribution is None:
@@ -397,6 +404,12 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             if not self.randomize:
                 raise ValueError(f"reset option plant_seed={options['plant_seed']!r} picks a randomised plant, but "
                                  "this env's plant is fixed (randomize False or fidelity ideal)")
+        return options
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode on a new plant (or options['plant_seed']) at the reference's first state."""
+        options = self.check_reset_options(options)  # refused before anything changes
+        super().reset(seed=seed)
         if self.randomize:
             self.plant_seed = int(options["plant_seed"]) if "plant_seed" in options else self._draw_seed()
             self.plant.set_config(randomize(self.base_config, self.plant_seed, self.ranges))

@@ -52,6 +52,10 @@ def command_floor(name: str, value) -> float:
     return float(value)
 
 
+MIN_PHYSICS_DT = 1e-5  # s: MuJoCo's timestep floor (the model's is 5e-4), so a step always ends
+MAX_SUBSTEPS = 1000  # physics steps per drive step
+
+
 class CablePlant:
     """MuJoCo model of the CSPR at one fidelity, stepped at the control rate."""
 
@@ -64,12 +68,15 @@ class CablePlant:
         self.ideal = self.config.fidelity == "ideal"
         self.model = self._load(model_path)
         if physics_dt is not None:  # MuJoCo's timestep in place of the model's (models/cspr/README.md's study)
-            self.model.opt.timestep = check_range("physics_dt", physics_dt, low=0.0, high=0.01, low_open=True)
+            self.model.opt.timestep = check_range("physics_dt", physics_dt, low=MIN_PHYSICS_DT, high=0.01)
         self.data = mujoco.MjData(self.model)
         n_sub = control_dt / self.model.opt.timestep
         if abs(n_sub - round(n_sub)) > 1e-6 or round(n_sub) < 1:
             raise ValueError(f"control_dt must be a whole multiple of the physics timestep "
                              f"{self.model.opt.timestep:g} s (physics_dt); got {control_dt:g} s")
+        if round(n_sub) > MAX_SUBSTEPS:
+            raise ValueError(f"control_dt {control_dt:g} s is {round(n_sub):,} physics steps of "
+                             f"{self.model.opt.timestep:g} s; at most {MAX_SUBSTEPS:,} per drive step are allowed")
         self.n_substeps = int(round(n_sub))
         self.control_dt = float(control_dt)
         m = self.model

@@ -125,6 +125,77 @@ RULES = {
 }
 
 
+def _layers(key, v):
+    """A network's hidden layers: a list of 1 to 16 whole numbers in [1, 4096]."""
+    if not isinstance(v, (list, tuple)) or not 0 <= len(v) <= 16:
+        raise ValueError(f"{key} must be a list of at most 16 layer widths; got {short_repr(v)}")
+    for i, w in enumerate(v):
+        check_int(f"{key}[{i}]", w, low=1, high=4096)
+
+
+def _net_arch(key, v):
+    if isinstance(v, dict):
+        unknown = sorted(map(str, set(v) - {"pi", "vf", "qf"}))
+        if unknown:
+            raise ValueError(f"{key} as a dict takes pi, vf (and qf); got {short_repr(unknown)}")
+        for k, layers in v.items():
+            _layers(f"{key}[{k!r}]", layers)
+    else:
+        _layers(key, v)
+
+
+def _flag(key, v):
+    check_bool(key, v)
+
+
+# what a config's policy_kwargs may hold, each checked here (a bad value would otherwise end in a
+# torch traceback when the network is built); activations and optimisers are read_zoo_string's names
+POLICY_KWARGS = {
+    "net_arch": _net_arch,
+    "log_std_init": lambda k, v: check_range(k, v, low=-20.0, high=5.0),
+    "lstm_hidden_size": lambda k, v: check_int(k, v, low=1, high=4096),
+    "n_lstm_layers": lambda k, v: check_int(k, v, low=1, high=16),
+    "n_critics": lambda k, v: check_int(k, v, low=1, high=16),
+    "n_quantiles": lambda k, v: check_int(k, v, low=1, high=1000),
+    "activation_fn": lambda k, v: None, "optimizer_class": lambda k, v: None,
+    "optimizer_kwargs": lambda k, v: None if isinstance(v, dict) else check_bool(k, "a dict"),
+    **{k: _flag for k in ("ortho_init", "share_features_extractor", "squash_output", "use_expln", "full_std",
+                          "shared_lstm", "enable_critic_lstm", "normalize_images")},
+}
+
+
+def check_policy_kwargs(pk: dict) -> None:
+    """Every key of policy_kwargs known and its value allowed (POLICY_KWARGS)."""
+    unknown = sorted(map(str, set(pk) - set(POLICY_KWARGS)))
+    if unknown:
+        raise ValueError(f"unknown policy_kwargs key(s) {short_repr(unknown)}; allowed: {sorted(POLICY_KWARGS)}")
+    for key, value in pk.items():
+        POLICY_KWARGS[key](f"policy_kwargs {key}", value)
+
+
+MAX_BUFFER_SHARE = 0.25  # a replay buffer may take at most this share of the machine's memory
+
+
+def check_buffer_memory(zoo: dict) -> None:
+    """An off-policy learner's replay buffer against the machine's memory, before it is made:
+    observations and next observations (float32), actions, rewards, dones, timeouts."""
+    from cspr_gym.core.files import physical_memory
+    from cspr_gym.envs.tracking import observation_layout
+
+    kwargs = zoo.get("env_kwargs") or {}
+    size = int(zoo.get("buffer_size", 1_000_000))
+    layout = observation_layout(kwargs.get("base_controller", "feedforward"),
+                                len(kwargs.get("trajectory_distribution") or {}),
+                                bool(kwargs.get("observe_last_period", False)), kwargs.get("preview_steps"))
+    obs_dim = sum(n for _, n, *_ in layout)
+    need = size * (2 * obs_dim + 6 + 3) * 4
+    memory = physical_memory()
+    if memory is not None and need > MAX_BUFFER_SHARE * memory:
+        raise ValueError(f"buffer_size {size:,} of observations of {obs_dim} entries needs {need / 2**30:.1f} GiB "
+                         f"(and as much on disk at every checkpoint), over {MAX_BUFFER_SHARE:.0%} of this machine's "
+                         f"{memory / 2**30:.1f} GiB: give a smaller buffer_size")
+
+
 class ConfigError(ValueError):
     """A training config that is refused: names the file, the key and the value."""
     pass
@@ -307,6 +378,10 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     if "policy_kwargs" in zoo and not isinstance(zoo["policy_kwargs"], dict):
         raise ConfigError(f"config file {str(path)!r}: policy_kwargs must be a dict; got "
                           f"{short_repr(zoo['policy_kwargs'])}")
+    try:
+        check_policy_kwargs(zoo.get("policy_kwargs") or {})
+    except ValueError as e:
+        raise ConfigError(f"config file {str(path)!r}: {e}") from None
     norm = zoo.get("normalize", False)
     if isinstance(norm, dict):
         bad = sorted(map(str, set(norm) - NORMALIZE_KEYS))
@@ -317,6 +392,11 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
         raise ConfigError(f"config file {str(path)!r}: normalize must be true, false or dict(...); got "
                           f"{short_repr(norm)}")
     _check_env_kwargs(env_id, zoo.get("env_kwargs") or {}, f"config file {str(path)!r}", check_env)
+    if learner.off_policy:
+        try:
+            check_buffer_memory(zoo)
+        except ValueError as e:
+            raise ConfigError(f"config file {str(path)!r}: {e}") from None
     return {"env_id": env_id, "zoo": zoo, "cspr": cspr, "text": text}
 
 
