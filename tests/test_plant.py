@@ -225,7 +225,9 @@ def test_baseline_run_records_consistent_metrics():
 
 
 @pytest.mark.parametrize("kw, msg", [
-    (dict(EA=-5.0), r"EA must be in \(0, inf\); got -5"),
+    (dict(EA=-5.0), r"EA must be in \(0, 100000\]; got -5"),
+    (dict(EA=1e300), r"EA must be in \(0, 100000\]; got 1e\+300"),
+    (dict(drum_inertia=1.0), r"drum_inertia must be in \(0, 0.001\]; got 1"),
     (dict(pulley_radius=-0.01), r"pulley_radius must be in \[0, 0.1\]; got -0.01"),
     (dict(fidelity="perfect"), "fidelity must be 'ideal' or 'realistic'; got 'perfect'"),
     (dict(EA=(500.0, 500.0)), r"EA must be a number or 6 numbers \(one per cable\); got shape \(2,\)"),

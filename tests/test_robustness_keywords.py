@@ -73,7 +73,9 @@ def test_ranges_follow_the_error_sources():
 @pytest.mark.parametrize("spec, words", [
     ({"stiffness": [1, 2]}, ["unknown randomization parameter", "'stiffness'", "EA"]),
     ({"EA": [400, 300]}, ["randomization['EA'] high", "[400, inf)", "300"]),
-    ({"EA": [0, 100]}, ["randomization['EA']", "EA must be in (0, inf)"]),
+    ({"EA": [0, 100]}, ["randomization['EA']", "EA must be in (0, 100000]"]),
+    ({"EA": [1e300, 1e308]}, ["randomization['EA'] = [1e+300, 1e+308]", "EA must be in (0, 100000]"]),
+    ({"drum_friction": {"scale": 1e6}}, ["randomization['drum_friction']", "in [0, 0.1]"]),
     ({"winding_scale": {"scale": 30}}, ["randomization['winding_scale']", "[-0.2, 0.2]", "0.45"]),
     ({"EA": {"factor": 2}}, ["randomization['EA']", "'scale'", "'factor'"]),
     ({"EA": 5}, ["randomization['EA'] must be [low, high] or {'scale': s}", "5"]),

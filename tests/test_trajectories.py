@@ -93,7 +93,9 @@ def test_transition_starts_at_rest_and_joins_exactly(traj):
     ("combined", dict(theta0=math.pi / 2), r"theta0 must be in \(-1.5708, 1.5708\); got 1.5708"),
     ("combined", dict(theta0=-2.0), r"theta0 must be in \(-1.5708, 1.5708\); got -2"),
     ("natural-combined", dict(direction="up"), "direction must be 'ccw' or 'cw'; got 'up'"),
-    ("combined", dict(omega_rad_s=-1.0), r"omega_rad_s must be in \(0, inf\); got -1"),
+    ("combined", dict(omega_rad_s=-1.0), r"omega_rad_s must be in \[0.001, 1000\]; got -1"),
+    ("figure-eight", dict(omega_rad_s=1e-7), r"omega_rad_s must be in \[0.001, 1000\]; got 1e-07"),
+    ("figure-eight", dict(omega_rad_s=1e-300), r"omega_rad_s must be in \[0.001, 1000\]; got 1e-300"),
 ])
 def test_bad_parameters(name, kw, msg):
     with pytest.raises(ValueError, match=msg):

@@ -98,6 +98,12 @@ class PlantConfig:
         term of amplitude winding_amplitude [m of cable per revolution] and phase
         winding_phase [rad], which the encoder does not see. Off: nominal inertia, no friction,
         no torque limit, no winding error.
+
+    Every field has a finite allowed range, checked here, so no plant (nor a randomisation range,
+    whose ends must be valid plants) makes the simulation overflow: EA and EA_rigid in (0, 1e5] N,
+    the dampings in [0, 100] N s, pulley and drum radius at most 0.1 m, drum_inertia in
+    (0, 1e-3] kg m^2, drum_friction in [0, 0.1] N m s, torque_limit in (0, 1] N m, winding_scale
+    in [-0.2, 0.2], winding_amplitude in [0, 5e-3] m, winding_phase in [-100, 100] rad.
     """
 
     fidelity: str = "realistic"
@@ -125,18 +131,18 @@ class PlantConfig:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False; got {getattr(self, name)!r}")
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("EA", _six("EA", self.EA, low=0.0, low_open=True))
-        set_("EA_damping", _six("EA_damping", self.EA_damping, low=0.0))
+        set_("EA", _six("EA", self.EA, low=0.0, high=1e5, low_open=True))
+        set_("EA_damping", _six("EA_damping", self.EA_damping, low=0.0, high=100.0))
         set_("pulley_radius", _six("pulley_radius", self.pulley_radius, low=0.0, high=0.1))
-        set_("drum_inertia", _six("drum_inertia", self.drum_inertia, low=0.0, low_open=True))
-        set_("drum_friction", _six("drum_friction", self.drum_friction, low=0.0))
-        set_("torque_limit", _six("torque_limit", self.torque_limit, low=0.0, low_open=True))
+        set_("drum_inertia", _six("drum_inertia", self.drum_inertia, low=0.0, high=1e-3, low_open=True))
+        set_("drum_friction", _six("drum_friction", self.drum_friction, low=0.0, high=0.1))
+        set_("torque_limit", _six("torque_limit", self.torque_limit, low=0.0, high=1.0, low_open=True))
         set_("winding_scale", _six("winding_scale", self.winding_scale, low=-0.2, high=0.2))
         set_("winding_amplitude", _six("winding_amplitude", self.winding_amplitude, low=0.0, high=0.005))
-        set_("winding_phase", _six("winding_phase", self.winding_phase))
-        check_range("EA_rigid", self.EA_rigid, low=0.0, low_open=True)
-        check_range("EA_rigid_damping", self.EA_rigid_damping, low=0.0)
-        check_range("drum_radius", self.drum_radius, low=0.0, low_open=True)
+        set_("winding_phase", _six("winding_phase", self.winding_phase, low=-100.0, high=100.0))
+        check_range("EA_rigid", self.EA_rigid, low=0.0, high=1e5, low_open=True)
+        check_range("EA_rigid_damping", self.EA_rigid_damping, low=0.0, high=100.0)
+        check_range("drum_radius", self.drum_radius, low=0.0, high=0.1, low_open=True)
 
     @classmethod
     def condition(cls, name: str, **overrides) -> PlantConfig:

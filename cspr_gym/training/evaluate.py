@@ -85,14 +85,21 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     env = gym.make(cfg["env_id"], **env_kwargs).unwrapped
 
     policy = deterministic_policy(model, vecnorm)
+    other = None
+    if against is not None:  # the other agent checked before the first episode
+        shared = {k: v for k, v in overrides.items() if not k.startswith("trajectory_")}  # periods, noise, ...
+        other = _against_env(against, cfg["env_id"], env, plant_set, shared)
     skipped = {} if controllers is None else None  # the default columns leave out what cannot run here
     runs, transition_s = run_controllers(cfg["env_id"], env_kwargs, [n for n in names if n != POLICY], seeds, noise,
                                          extra={POLICY: (env, policy)}, trajectory_seeds=trajectories,
                                          skipped=skipped)
     names = [n for n in names if n not in (skipped or {})]
-    if against is not None:
-        shared = {k: v for k, v in overrides.items() if not k.startswith("trajectory_")}  # periods, noise, ...
-        runs[AGAINST] = _against_runs(against, cfg["env_id"], env, plant_set, seeds, noise, shared)
+    if other is not None:
+        from cspr_gym.training.scoreboard import run_episode
+
+        other_env, other_policy = other
+        runs[AGAINST] = [run_episode(other_env, other_policy, s, n) for s, n in zip(seeds, noise)]
+        other_env.close()
         names = [*names, AGAINST]
     runs = {n: runs[n] for n in names}
     report = scoreboard(runs, transition_s, subject=POLICY, seed=seed)
@@ -115,25 +122,24 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
 AGAINST = "against"
 
 
-def _against_runs(agent_dir: str, env_id: str, env, plant_set: str, seeds: list, noise: list,
-                  overrides: dict) -> list:
-    """The other agent's episodes on its own env (with the same env overrides), the same plants
-    and noise; refused unless its env tracks the same trajectory as `env` (the same reference on
-    the control grid)."""
-    from cspr_gym.training.scoreboard import run_episode
-
+def _against_env(agent_dir: str, env_id: str, env, plant_set: str, overrides: dict):
+    """(env, policy) of the other agent on its own env (with the same env overrides), refused
+    unless it tracks the same one trajectory as `env` (the same reference on the control grid)."""
     model, vecnorm, cfg, _ = load_agent(agent_dir)
     if cfg["env_id"] != env_id:
         raise ValueError(f"--against {agent_dir!r} was trained on {cfg['env_id']}, this agent on {env_id}")
-    other = gym.make(cfg["env_id"], **{**(cfg["zoo"].get("env_kwargs") or {}), **overrides,
-                                       "plant_seeds": plant_set}).unwrapped
+    other_kwargs, trajectories = held_out_trajectory_pairs({**(cfg["zoo"].get("env_kwargs") or {}), **overrides,
+                                                            "plant_seeds": plant_set}, 1, 0, plant_set)
+    if trajectories is not None:
+        raise ValueError(f"--against {agent_dir!r} draws its trajectory (a trajectory_distribution); an agent is "
+                         "compared with another on one trajectory: --set trajectory_nominal=true puts a generalist "
+                         "on its family's own")
+    other = gym.make(cfg["env_id"], **other_kwargs).unwrapped
     if other.table.p.shape != env.table.p.shape or not np.allclose(other.table.p, env.table.p, atol=1e-12):
+        other.close()
         raise ValueError(f"--against {agent_dir!r} tracks another trajectory than this agent's env (for a "
                          "generalist, --set trajectory_nominal=true puts it on its family's own trajectory)")
-    policy = deterministic_policy(model, vecnorm)
-    out = [run_episode(other, policy, s, n) for s, n in zip(seeds, noise)]
-    other.close()
-    return out
+    return other, deterministic_policy(model, vecnorm)
 
 
 def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: int = 50, seed: int = 0,
@@ -151,13 +157,18 @@ def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: i
     _check_overrides(kwargs)
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
     skipped = {} if controllers is None else None
-    runs, transition_s = run_controllers(env_id, {**kwargs, "plant_seeds": plant_set}, names, seeds,
-                                         [1000 * seed + i for i in range(episodes)], skipped=skipped)
+    # held out means held out: an env that draws its trajectory draws it from the same held-out set
+    run_kwargs, trajectories = held_out_trajectory_pairs({**kwargs, "plant_seeds": plant_set}, episodes, seed,
+                                                         plant_set)
+    runs, transition_s = run_controllers(env_id, run_kwargs, names, seeds,
+                                         [1000 * seed + i for i in range(episodes)], skipped=skipped,
+                                         trajectory_seeds=trajectories)
     if subject is not None and subject not in runs:
         raise ValueError(f"--subject {subject!r} cannot run on this env: {skipped[subject]}")
     report = scoreboard(runs, transition_s, subject=subject, seed=seed)
     report.update(env_id=env_id, plant_set=plant_set, env_overrides=kwargs, transition_s=transition_s,
-                  plant_seeds=seeds, episodes=episodes, skipped_controllers=skipped or {})
+                  plant_seeds=seeds, episodes=episodes, trajectory_seeds=trajectories,
+                  skipped_controllers=skipped or {})
     if plot_dir:
         plot_comparison(runs, pathlib.Path(plot_dir), env_id, seeds[0])
     return report

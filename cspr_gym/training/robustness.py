@@ -131,6 +131,11 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
                                       for v in values]
     import cspr_gym  # noqa: F401
 
+    for name, value, overrides in rows[1:]:  # every row's env checked before the first episode of any
+        try:
+            gym.make(cfg["env_id"], **{**base_kwargs, **overrides, "plant_seeds": plant_set}).close()
+        except ValueError as e:
+            raise ValueError(f"--vary {name}={label(name, value)}: {e}") from None
     out = []
     for name, value, overrides in rows:
         kwargs, trajectories = held_out_trajectory_pairs({**base_kwargs, **overrides, "plant_seeds": plant_set},

@@ -42,12 +42,15 @@ import yaml
 
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.core.errors import short_repr
+from cspr_gym.core.files import read_json
 from cspr_gym.training.agent_files import MANIFEST, atomic_json
 from cspr_gym.training.algorithms import LEARNER_KEYS
 from cspr_gym.training.config import CSPR_KEYS, ZOO_KEYS, ConfigError, load_config, zoo_names
 from cspr_gym.values import read_value
 
 SPEC = "sweep_spec.json"
+ADDRESS_TIMEOUT_S = 5.0  # for the Ray head to answer --address
+RAY_INIT_TIMEOUT_S = 120.0  # for ray.init to join (or start) a cluster
 TOKEN = ".sweep"  # written by the driver; a trial that cannot read it is on a node that cannot see the folder
 METRICS = (  # (column, heading, what it is)
     ("final_reward", "final reward", "the validation reward at the last evaluation"),
@@ -264,10 +267,42 @@ def check_address(address: str | None) -> None:
         raise SweepError(f"--address must be HOST:PORT, ray://HOST:PORT or auto; got {address!r}")
     host, port = m.group(1), int(m.group(2))
     try:
-        socket.create_connection((host, port), timeout=5).close()
+        with socket.create_connection((host, port), timeout=ADDRESS_TIMEOUT_S) as conn:
+            # Ray's head (its GCS, or the Ray Client server) speaks gRPC, so HTTP/2: sent HTTP/2's
+            # connection preface and an empty SETTINGS frame, it answers with a SETTINGS frame
+            conn.settimeout(ADDRESS_TIMEOUT_S)
+            conn.sendall(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00")
+            head = b""
+            while len(head) < 9:
+                chunk = conn.recv(9 - len(head))
+                if not chunk:
+                    break
+                head += chunk
     except OSError as e:
         raise SweepError(f"--address {address!r}: no Ray cluster answers at {host}:{port} ({e}); start one with "
                          "`ray start --head` there, or leave --address out for a local Ray") from None
+    if len(head) < 9 or head[3] != 0x04:
+        raise SweepError(f"--address {address!r}: something listens at {host}:{port}, but it is not a Ray head (it "
+                         f"does not answer as a gRPC server; it sent {head[:16]!r}); give the address `ray start --head` "
+                         "printed, or leave --address out for a local Ray")
+
+
+def check_sweep_folder(folder: pathlib.Path) -> None:
+    """A sweep writes only into a new or empty folder or into a sweep's own (it holds SPEC, which
+    _check_spec then reads); never into a run, an agent, a folder inside a run, or a folder of other files."""
+    from cspr_gym.training.runs import is_run_folder
+
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        raise SweepError(f"--out {str(folder)!r} is a file or a link; give a folder for the sweep")
+    inside = next((p for p in [folder, *folder.parents] if is_run_folder(p) or (p / MANIFEST).is_file()), None)
+    if inside is not None:
+        what = "a training run" if is_run_folder(inside) else "an agent"
+        raise SweepError(f"--out {str(folder)!r} {'is' if inside == folder else 'lies inside'} {what}'s folder "
+                         f"{str(inside)!r}; a sweep writes only into a folder of its own: give another --out")
+    if folder.is_dir() and any(folder.iterdir()) and not (folder / SPEC).is_file():
+        entries = sorted(p.name for p in folder.iterdir())
+        raise SweepError(f"--out {str(folder)!r} is a folder of other files ({', '.join(entries[:5])}"
+                         f"{', ...' if len(entries) > 5 else ''}), not a sweep's; give a new folder")
 
 
 # ---------------------------------------------------------------------------- trials
@@ -336,19 +371,38 @@ def run_trial(trial: dict, token: str) -> dict:
         return trial_state(d)
 
 
+def _old_spec(folder: pathlib.Path) -> dict | None:
+    """The sweep.json of a sweep already in folder (checked), or None."""
+    path = folder / SPEC
+    if not path.is_file():
+        return None
+    old = read_json(path, "sweep spec")
+    if not isinstance(old, dict) or not all(k in old for k in ("config_text", "grid", "timesteps", "seeds")) \
+            or not isinstance(old["seeds"], list):
+        raise SweepError(f"sweep spec {str(path)!r} is not a sweep's record (it lacks config_text, grid, timesteps "
+                         "or seeds)")
+    return old
+
+
+def _check_spec(folder: pathlib.Path, config: str, grid: list, timesteps: int | None) -> None:
+    """A sweep continued in its folder keeps its config, grid and step count (checked before writing)."""
+    old = _old_spec(folder)
+    if old is None:
+        return
+    spec = {"config_text": pathlib.Path(config).read_text(), "grid": {k: v for k, _, v in grid},
+            "timesteps": timesteps}
+    for key, what in (("config_text", "config"), ("grid", "--grid"), ("timesteps", "--timesteps")):
+        if old[key] != json.loads(json.dumps(spec[key])):
+            raise SweepError(f"--out {str(folder)!r} holds a sweep with another {what} "
+                             f"({json.dumps(old[key])[:200]}); rerun it with the same {what}; or another --out")
+
+
 def _write_spec(folder: pathlib.Path, config: str, seeds: list[int], grid: list, timesteps: int | None) -> None:
     text = pathlib.Path(config).read_text()
     spec = {"config": config, "config_text": text, "grid": {k: v for k, _, v in grid}, "timesteps": timesteps}
-    path = folder / SPEC
-    if path.is_file():
-        old = json.loads(path.read_text())
-        for key, what in (("config_text", "config"), ("grid", "--grid"), ("timesteps", "--timesteps")):
-            if old[key] != spec[key]:
-                raise SweepError(f"--out {str(folder)!r} holds a sweep with another {what} "
-                                 f"({json.dumps(old[key])[:200]}); rerun it with the same {what}; or another --out")
-        spec["seeds"] = sorted(set(old["seeds"]) | set(seeds))
-    else:
-        spec["seeds"] = sorted(seeds)
+    _check_spec(folder, config, grid, timesteps)
+    old = _old_spec(folder)
+    spec["seeds"] = sorted(set(old["seeds"]) | set(seeds)) if old else sorted(seeds)
     folder.mkdir(parents=True, exist_ok=True)
     atomic_json(spec, path)
     atomic_write(str(folder / TOKEN), lambda f: f.write("cspr sweep\n"))
@@ -370,21 +424,29 @@ def sweep(config: str, seeds: list[int], grid_items: list[str] | None = None, ad
     cfg = load_config(config)
     grid = parse_grid(grid_items, cfg["env_id"])
     folder = pathlib.Path(out) if out else pathlib.Path("sweeps") / pathlib.Path(config).stem
+    check_sweep_folder(folder)
     check_address(address)
     n_points = math.prod(len(g[2]) for g in grid)
     if n_points * len(seeds) > MAX_TRIALS:
         raise SweepError(f"--grid and --seeds make {n_points:,} grid points x {len(seeds)} seeds = "
                          f"{n_points * len(seeds):,} trials; a sweep takes at most {MAX_TRIALS}")
     trials = plan(config, seeds, grid, timesteps, folder)
-    _write_spec(folder, config, seeds, grid, timesteps)
-    for t in trials:
-        atomic_write(t["config"], lambda f, t=t: f.write(t["text"]))
+    _check_spec(folder, config, grid, timesteps)
     pending = [t for t in trials if trial_state(t["dir"])["status"] != "finished"]
+    ray = _connect_ray(address, cpus_per_trial, num_cpus) if pending else None  # before anything is written
+    try:
+        _write_spec(folder, config, seeds, grid, timesteps)
+        for t in trials:
+            atomic_write(t["config"], lambda f, t=t: f.write(t["text"]))
+    except BaseException:
+        if ray is not None:
+            ray.shutdown()
+        raise
     print(f"sweep {folder}: {len(trials)} trials ({len(trials) - len(pending)} finished before), "
           f"{len(pending)} to run", flush=True)
     failed = []
     if pending:
-        failed = _run_on_ray(pending, folder, address, cpus_per_trial, num_cpus)
+        failed = _run_on_ray(ray, pending, folder, cpus_per_trial)
     aggregate(folder, trials, reps=reps)
     if failed:
         raise SweepError(f"{len(failed)} trial(s) failed: " + "; ".join(failed) + " (rerun the same command to "
@@ -392,24 +454,45 @@ def sweep(config: str, seeds: list[int], grid_items: list[str] | None = None, ad
     return folder
 
 
-def _run_on_ray(pending: list[dict], folder: pathlib.Path, address: str | None, cpus_per_trial: int,
-                num_cpus: int | None) -> list[str]:
-    """The trials as Ray tasks; a driver's Ctrl-C or SIGTERM asks each to save a checkpoint first."""
+def _connect_ray(address: str | None, cpus_per_trial: int, num_cpus: int | None):
+    """Ray, joined (or started: "local", a Ray of this sweep's own, even where `ray start` left a
+    cluster running here) within RAY_INIT_TIMEOUT_S, with room for one trial at least."""
+    import threading
+
     try:
         import ray
     except ImportError:
         raise SweepError('cspr sweep needs Ray: pip install "cspr_gym[sweep]"') from None
-    try:
-        # "local": a Ray of this sweep's own, even where `ray start` left a cluster running here
-        ray.init(address=address or "local", num_cpus=None if address else (num_cpus or os.cpu_count()),
-                 include_dashboard=False, log_to_driver=False, configure_logging=False)
-    except ConnectionError as e:
-        raise SweepError(f"--address {address!r}: cannot join a Ray cluster there: {e}") from None
+    outcome: dict = {}
+
+    def init():
+        try:
+            ray.init(address=address or "local", num_cpus=None if address else (num_cpus or os.cpu_count()),
+                     include_dashboard=False, log_to_driver=False, configure_logging=False)
+            outcome["ok"] = True
+        except Exception as e:  # noqa: BLE001 (reported below, by name)
+            outcome["error"] = e
+
+    thread = threading.Thread(target=init, daemon=True, name="cspr-ray-init")
+    thread.start()
+    thread.join(RAY_INIT_TIMEOUT_S)
+    if thread.is_alive():
+        raise SweepError(f"--address {address!r}: Ray did not connect within {RAY_INIT_TIMEOUT_S:g} s; check that "
+                         "a Ray head of the same Ray version runs there (nothing was written)")
+    if "error" in outcome:
+        e = outcome["error"]
+        raise SweepError(f"--address {address!r}: cannot join a Ray cluster there: {type(e).__name__}: "
+                         f"{str(e)[:300]}") from None
     cpus = ray.cluster_resources().get("CPU", 0)
     if cpus_per_trial > cpus:
         ray.shutdown()
         raise SweepError(f"--cpus-per-trial {cpus_per_trial}: the Ray cluster has {cpus:g} CPUs, so no trial could "
                          "start; give at most that")
+    return ray
+
+
+def _run_on_ray(ray, pending: list[dict], folder: pathlib.Path, cpus_per_trial: int) -> list[str]:
+    """The trials as Ray tasks; a driver's Ctrl-C or SIGTERM asks each to save a checkpoint first."""
     # a worker lost with its node is run again, and resumes from the trial's checkpoint
     task = ray.remote(run_trial).options(num_cpus=cpus_per_trial, max_retries=3, retry_exceptions=False)
     token = str((folder / TOKEN).resolve())

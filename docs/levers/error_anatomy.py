@@ -104,6 +104,8 @@ def main():
         ap.error(f"--plants must be a whole number from 2 to 1000 (a split across plants needs two); got {args.plants}")
     model, stats, cfg, _ = load_agent(args.agent)
     kwargs = dict(cfg["zoo"].get("env_kwargs") or {})
+    if kwargs.get("trajectory_distribution") is not None:  # held out means held out: trajectories too
+        kwargs["trajectory_seeds"] = "validation"
     env = gym.make(cfg["env_id"], **kwargs, plant_seeds="validation").unwrapped
     rms, peak, std = initial_residual(cfg, env)
     print(f"{args.agent}: a fresh policy of its config starts with a mean correction of {rms:.3f} mm RMS "
