@@ -587,6 +587,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"cspr {args.command}: error: a value is too large to compute with ({e}); --set values: {sets}",
               file=sys.stderr)
         return 2
+    except Exception as e:
+        if type(e).__name__ != "FatalError" or "OpenGL" not in str(e):
+            raise
+        print(f"cspr {args.command}: error: rendering needs an OpenGL context, and MuJoCo found none ({e}); on a "
+              "machine without a display set MUJOCO_GL=egl (docs/environment.md)", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

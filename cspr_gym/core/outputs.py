@@ -20,11 +20,19 @@ SIGNATURES = {
     ".mp4": None,  # checked by its 'ftyp' box at byte 4
 }
 
-# files that belong to a run or an agent folder: only their own writers (train, ship, evaluate)
-# replace them, whatever kind of file another command would put there
-RESERVED = frozenset({"agent.json", "model.zip", "vecnormalize.npz", "config.yaml", "run.json", "progress.json",
-                      "state.json", "learning_curve.csv", "report.json", "init_from.json", "evaluations.npz",
-                      "sweep.json", "trials.json"})
+# what only a training run's folder holds (cspr_gym.training.runs), and an agent's manifest: a
+# folder holding one of them belongs to a run or an agent, whose own commands alone write into it
+RUN_MARKERS = ("run.json", "checkpoint", "eval", "tb", "progress.json")
+AGENT_MARKER = "agent.json"
+
+
+def owner_of(folder: pathlib.Path) -> str | None:
+    """'a training run' or 'an agent' where folder is one's, else None."""
+    if any((folder / m).exists() for m in RUN_MARKERS):
+        return "a training run"
+    if (folder / AGENT_MARKER).is_file():
+        return "an agent"
+    return None
 
 
 def _starts_with(path: pathlib.Path, n: int = 16) -> bytes:
@@ -54,12 +62,18 @@ def json_with(path: pathlib.Path, keys: tuple, max_bytes: int = 64 << 20) -> boo
     return isinstance(doc, dict) and all(k in doc for k in keys)
 
 
-def check_output_file(path: str | os.PathLike, option: str, own=None, suffixes: tuple | None = None) -> pathlib.Path:
-    """Refuse an output path this command must not write: a folder, a link, a file of a run or
-    an agent (RESERVED names), or a file already there that `own(path)` does not recognise as
-    this command's kind (by default: a file of the suffix's kind, SIGNATURES). suffixes: the
-    endings allowed. Returns the path."""
+def check_output_file(path: str | os.PathLike, option: str, own=None, suffixes: tuple | None = None,
+                      into_agent: bool = False) -> pathlib.Path:
+    """Refuse an output path this command must not write: a folder, a link, a file directly in a
+    run's or an agent's folder (into_agent: a command that writes an agent's own files, into an
+    agent folder), or a file already there
+    that `own(path)` does not recognise as this command's kind (by default: a file of the
+    suffix's kind, SIGNATURES). suffixes: the endings allowed. Returns the path."""
     p = pathlib.Path(path)
+    owner = owner_of(p.parent) if p.parent.is_dir() else None
+    if owner is not None and not (into_agent and owner == "an agent"):
+        raise FileExistsError(f"{option} {str(p)!r} lies in {owner}'s folder {str(p.parent)!r}, which only its own "
+                              "commands write into; give a path outside it")
     if p.is_dir() and not p.is_symlink():
         raise IsADirectoryError(f"{option} {str(p)!r} is a folder; give a file name")
     if suffixes is not None and p.suffix.lower() not in suffixes:
@@ -69,9 +83,6 @@ def check_output_file(path: str | os.PathLike, option: str, own=None, suffixes: 
                               "names: give the file's own path or a new name")
     if p.is_dir():
         raise IsADirectoryError(f"{option} {str(p)!r} is a folder; give a file name")
-    if p.name in RESERVED:
-        raise FileExistsError(f"{option} {str(p)!r}: {p.name!r} is a file of a run or an agent folder, which this "
-                              "command does not write; give another name")
     if p.exists():
         known = own(p) if own is not None else is_kind(p, p.suffix.lower())
         if not known:
@@ -86,6 +97,13 @@ def check_output_folder(path: str | os.PathLike, option: str, names: tuple) -> p
     p = pathlib.Path(path)
     if p.is_symlink():
         raise FileExistsError(f"{option} {str(p)!r} is a link; give the folder's own path")
+    if p.is_dir() and owner_of(p) is not None:
+        raise FileExistsError(f"{option} {str(p)!r} is {owner_of(p)}'s folder, which only its own commands write "
+                              "into; give another folder (an agent's plots/ takes its plots)")
+    run = next((f for f in p.parents if f.is_dir() and owner_of(f) == "a training run"), None)
+    if run is not None:
+        raise FileExistsError(f"{option} {str(p)!r} lies in the training run {str(run)!r}, which only its own "
+                              "commands write into; give a folder outside it")
     if p.exists() and not p.is_dir():
         raise FileExistsError(f"{option} {str(p)!r} is a file, not a folder")
     if p.is_dir():

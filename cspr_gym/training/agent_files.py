@@ -222,7 +222,10 @@ def check_file_name(folder: pathlib.Path, key: str, name: str) -> None:
     if (folder / name).is_symlink():
         raise ValueError(f"{where} names {name!r}, a link; an agent folder holds its own files, not links to others")
     if (folder / name).exists():
-        check_regular_file(folder / name, f"{where} names")
+        try:
+            check_regular_file(folder / name, "the file")
+        except ValueError as e:
+            raise ValueError(f"{where} names {name!r}, and {e}") from None
 
 
 def read_manifest(folder: pathlib.Path) -> dict:

@@ -27,6 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from cspr_gym.core.atomic import TEMP_PREFIX, atomic_write
 from cspr_gym.core.files import check_named_file, load_npz, read_json
+from cspr_gym.core.outputs import RUN_MARKERS
 from cspr_gym.envs.vector import Stepper, default_threads
 from cspr_gym.training.agent_files import NormStats, atomic_json, save_model
 
@@ -40,7 +41,7 @@ EVALUATIONS = ("eval", "evaluations.npz")
 VALIDATION_NOISE_SEED = 10_000  # the validation episodes' seed offset: the same plants at every evaluation
 
 
-RUN_MARKERS = ("run.json", "checkpoint", "eval", "tb", PROGRESS)  # what only a training run's folder holds
+# RUN_MARKERS (what only a training run's folder holds) is core/outputs.py's, the writing rule's
 
 
 def machine() -> str:
