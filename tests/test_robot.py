@@ -122,7 +122,7 @@ def test_unknown_robot_change():
 def test_analytic_core_imports_only_numpy_numba_and_stdlib():
     core = pathlib.Path(__file__).resolve().parents[1] / "cspr_gym" / "core"
     allowed = {"numpy", "numba", "math", "numbers", "dataclasses", "typing", "__future__", "os", "tempfile",
-               "reprlib", "cspr_gym"}
+               "reprlib", "cspr_gym", "json", "pathlib", "stat", "zipfile"}  # the last four: the file rules
     for f in core.glob("*.py"):
         for node in ast.walk(ast.parse(f.read_text())):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import)

@@ -51,6 +51,7 @@ from cspr_gym.values import read_value
 SPEC = "sweep_spec.json"
 ADDRESS_TIMEOUT_S = 5.0  # for the Ray head to answer --address
 RAY_INIT_TIMEOUT_S = 120.0  # for ray.init to join (or start) a cluster
+TRIAL_FILES = (".lock", "train.log")  # what a trial's folder holds before its run starts
 TOKEN = ".sweep"  # written by the driver; a trial that cannot read it is on a node that cannot see the folder
 METRICS = (  # (column, heading, what it is)
     ("final_reward", "final reward", "the validation reward at the last evaluation"),
@@ -331,7 +332,7 @@ def trial_state(trial_dir: str | pathlib.Path) -> dict:
 def _trial_lock(trial_dir: pathlib.Path):
     """One worker per trial folder: a worker of an earlier driver that is still dying holds it."""
     trial_dir.mkdir(parents=True, exist_ok=True)
-    with open(trial_dir / ".lock", "a+") as f:
+    with open(trial_dir / TRIAL_FILES[0], "a+") as f:
         deadline = time.time() + LOCK_WAIT_S
         while True:
             try:
@@ -361,13 +362,14 @@ def run_trial(trial: dict, token: str) -> dict:
         state = trial_state(d)
         if state["status"] == "finished":
             return state
-        with open(d / "train.log", "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        with open(d / TRIAL_FILES[1], "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
             print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} on {socket.gethostname()} pid {os.getpid()}: "
                   f"{state['status']} trial at step {state['num_timesteps']}", flush=True)
             if state["status"] == "resumable":
                 train(trial["config"], timesteps=trial["timesteps"], resume=str(d), progress_bar=False)
             else:
-                train(trial["config"], timesteps=trial["timesteps"], out=str(d), progress_bar=False)
+                train(trial["config"], timesteps=trial["timesteps"], out=str(d), progress_bar=False,
+                      own_files=TRIAL_FILES)
         return trial_state(d)
 
 
@@ -404,7 +406,7 @@ def _write_spec(folder: pathlib.Path, config: str, seeds: list[int], grid: list,
     old = _old_spec(folder)
     spec["seeds"] = sorted(set(old["seeds"]) | set(seeds)) if old else sorted(seeds)
     folder.mkdir(parents=True, exist_ok=True)
-    atomic_json(spec, path)
+    atomic_json(spec, folder / SPEC)
     atomic_write(str(folder / TOKEN), lambda f: f.write("cspr sweep\n"))
 
 
@@ -457,32 +459,31 @@ def sweep(config: str, seeds: list[int], grid_items: list[str] | None = None, ad
 def _connect_ray(address: str | None, cpus_per_trial: int, num_cpus: int | None):
     """Ray, joined (or started: "local", a Ray of this sweep's own, even where `ray start` left a
     cluster running here) within RAY_INIT_TIMEOUT_S, with room for one trial at least."""
-    import threading
-
     try:
         import ray
     except ImportError:
         raise SweepError('cspr sweep needs Ray: pip install "cspr_gym[sweep]"') from None
-    outcome: dict = {}
 
-    def init():
-        try:
-            ray.init(address=address or "local", num_cpus=None if address else (num_cpus or os.cpu_count()),
-                     include_dashboard=False, log_to_driver=False, configure_logging=False)
-            outcome["ok"] = True
-        except Exception as e:  # noqa: BLE001 (reported below, by name)
-            outcome["error"] = e
+    def _late(signum, frame):
+        raise TimeoutError
 
-    thread = threading.Thread(target=init, daemon=True, name="cspr-ray-init")
-    thread.start()
-    thread.join(RAY_INIT_TIMEOUT_S)
-    if thread.is_alive():
+    # ray.init sets signal handlers, so it runs in the main thread; a timer's signal bounds it
+    previous = signal.signal(signal.SIGALRM, _late)
+    signal.setitimer(signal.ITIMER_REAL, RAY_INIT_TIMEOUT_S)
+    try:
+        ray.init(address=address or "local", num_cpus=None if address else (num_cpus or os.cpu_count()),
+                 include_dashboard=False, log_to_driver=False, configure_logging=False)
+    except TimeoutError:
+        with contextlib.suppress(Exception):
+            ray.shutdown()
         raise SweepError(f"--address {address!r}: Ray did not connect within {RAY_INIT_TIMEOUT_S:g} s; check that "
-                         "a Ray head of the same Ray version runs there (nothing was written)")
-    if "error" in outcome:
-        e = outcome["error"]
+                         "a Ray head of the same Ray version runs there (nothing was written)") from None
+    except Exception as e:  # noqa: BLE001 (reported by name)
         raise SweepError(f"--address {address!r}: cannot join a Ray cluster there: {type(e).__name__}: "
                          f"{str(e)[:300]}") from None
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
     cpus = ray.cluster_resources().get("CPU", 0)
     if cpus_per_trial > cpus:
         ray.shutdown()

@@ -113,7 +113,7 @@ def _resume_state(run: pathlib.Path, config_path: str | None, timesteps: int | N
 
 
 def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None, out: str | None,
-                resume: str | None):
+                resume: str | None, own_files: tuple = ()):
     """The run's folder, config, checkpoint state, earlier wall time, seed and step total: a new
     run's folder made (config.yaml, run.json), or a resumed run's read and checked."""
     if seed is not None:
@@ -149,8 +149,8 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
         if (out_dir / "config.yaml").exists() or is_run_folder(out_dir) or (out_dir / MANIFEST).exists():
             raise FileExistsError(f"--out {str(out_dir)!r} already holds a run (or an agent); continue a run with "
                                   f"--resume {str(out_dir)!r}, or give another --out")
-        if out_dir.is_dir() and any(out_dir.iterdir()):
-            entries = sorted(p.name for p in out_dir.iterdir())
+        entries = sorted(p.name for p in out_dir.iterdir() if p.name not in own_files) if out_dir.is_dir() else []
+        if entries:
             raise FileExistsError(f"--out {str(out_dir)!r} is a folder of other files ({', '.join(entries[:5])}"
                                   f"{', ...' if len(entries) > 5 else ''}); a run writes only into a new or empty "
                                   "folder: give another --out")
@@ -224,14 +224,16 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
 
 
 def train(config_path: str | None, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
-          resume: str | None = None, progress_bar: bool = True, init_from: str | None = None) -> pathlib.Path:
+          resume: str | None = None, progress_bar: bool = True, init_from: str | None = None,
+          own_files: tuple = ()) -> pathlib.Path:
     """Train (or resume) a run; returns its folder. agent.json's "interrupted" names the signal
-    (SIGINT, SIGTERM) that stopped it early, else false."""
+    (SIGINT, SIGTERM) that stopped it early, else false. own_files: names a caller already put in
+    `out` (a sweep's trial folder holds its lock and log), which do not make it a folder of other files."""
     import torch
 
     if resume is not None and init_from is not None:
         raise ValueError("--init-from starts a new run from an agent; --resume continues a run: pass one of them")
-    out_dir, cfg, state, wall_before, seed, total = _set_up_run(config_path, timesteps, seed, out, resume)
+    out_dir, cfg, state, wall_before, seed, total = _set_up_run(config_path, timesteps, seed, out, resume, own_files)
     torch.set_num_threads(int(cfg["cspr"]["torch_threads"]))
     model, venv, eval_env = _build_model(cfg, out_dir, state, seed, init_from)
     clock = Clock(wall_before)
