@@ -303,7 +303,6 @@ def _starts(path, head: bytes) -> bool:
 def _check_output_file(option: str, path: str, own=None, suffixes=None) -> None:
     """An output file this command may write (the writing rule, core/outputs.py) whose folder
     exists, checked before the run."""
-    import pathlib
 
     p = check_output_file(path, option, own=own, suffixes=suffixes)
     if not p.parent.is_dir():

@@ -8,7 +8,6 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
-
 from conftest import train_config
 
 from cspr_gym.control.observation import OBS_DIM, observation_slice
@@ -82,7 +81,8 @@ def test_a_replay_buffer_of_another_shape_or_position_is_refused_naming_the_file
         load_replay_buffer(model, bad, 0)
     fields = {k: getattr(model.replay_buffer, k) for k in fields}  # the right shapes, a position past the end
     np.savez(bad, pos=5000, full=False, **fields)
-    with pytest.raises(ValueError, match=r"replay buffer '.*replay_buffer_0.npz': position 5000 is outside \[0, 1000\)"):
+    with pytest.raises(ValueError, match=r"replay buffer '.*replay_buffer_0.npz': position 5000 is outside "
+                                         r"\[0, 1000\)"):
         load_replay_buffer(model, bad, 0)
     np.savez(bad, pos=np.array([1, 2]), full=False, **fields)  # a position of the wrong shape: no traceback
     with pytest.raises(ValueError, match=r"array 'pos' has shape \(2,\) .* expected shape \(\)"):

@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from cspr_gym.core.atomic import OLD_PREFIX, TEMP_PREFIX, atomic_write
-from cspr_gym.core.errors import short_repr
 from cspr_gym.core.files import check_bare_name, check_regular_file, load_npz, read_json, zip_declared_bytes
 
 MANIFEST = "agent.json"

@@ -5,12 +5,12 @@ Evaluation, export and videos import this module, never the trainer."""
 
 from __future__ import annotations
 
-import json
 import pathlib
 import shutil
 
 import numpy as np
 
+from cspr_gym.core.files import read_json
 from cspr_gym.training.agent_files import (
     AGENT_FILES,
     MANIFEST,
@@ -215,7 +215,9 @@ def convert_pickle_agent(agent_dir: str | pathlib.Path) -> pathlib.Path:
     manifest = folder / MANIFEST
     if not manifest.is_file():
         raise FileNotFoundError(f"agent folder {str(folder)!r} has no {MANIFEST}")
-    meta = json.loads(manifest.read_text())
+    meta = read_json(manifest, "agent manifest")
+    if not isinstance(meta, dict):
+        raise ValueError(f"{str(manifest)!r} must hold a JSON object; got {type(meta).__name__}")
     name = str(meta.get("vecnormalize", "vecnormalize.pkl"))
     check_file_name(folder, "vecnormalize", name)
     pkl = folder / name

@@ -12,7 +12,6 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from cspr_gym.core.atomic import atomic_write
-from cspr_gym.training.algorithms import ActingPolicy
 from cspr_gym.training.agent_files import (
     NormStats,
     atomic_json,
@@ -21,6 +20,7 @@ from cspr_gym.training.agent_files import (
     save_agent,
     staging_folder,
 )
+from cspr_gym.training.algorithms import ActingPolicy
 from cspr_gym.training.runs import (
     EVALUATIONS,
     PROGRESS,

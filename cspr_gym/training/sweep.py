@@ -284,8 +284,8 @@ def check_address(address: str | None) -> None:
                          "`ray start --head` there, or leave --address out for a local Ray") from None
     if len(head) < 9 or head[3] != 0x04:
         raise SweepError(f"--address {address!r}: something listens at {host}:{port}, but it is not a Ray head (it "
-                         f"does not answer as a gRPC server; it sent {head[:16]!r}); give the address `ray start --head` "
-                         "printed, or leave --address out for a local Ray")
+                         f"does not answer as a gRPC server; it sent {head[:16]!r}); give the address "
+                         "`ray start --head` printed, or leave --address out for a local Ray")
 
 
 def check_sweep_folder(folder: pathlib.Path) -> None:
@@ -314,13 +314,20 @@ def trial_state(trial_dir: str | pathlib.Path) -> dict:
     a completed run), resumable (a run folder, not done) or new; with its steps and wall time."""
     d = pathlib.Path(trial_dir)
     state = {"status": "new", "num_timesteps": 0, "wall_time_s": 0.0}
+
+    def record(name: str, keys: tuple) -> dict:
+        doc = read_json(d / name, "trial record")
+        if not isinstance(doc, dict) or not all(isinstance(doc.get(k), (int, float)) for k in keys):
+            raise SweepError(f"trial record {str(d / name)!r} is damaged (it must hold {', '.join(keys)})")
+        return doc
+
     if (d / "progress.json").is_file():
-        p = json.loads((d / "progress.json").read_text())
+        p = record("progress.json", ("num_timesteps", "wall_time_s"))
         state.update(num_timesteps=int(p["num_timesteps"]), wall_time_s=float(p["wall_time_s"]))
     if (d / "config.yaml").is_file():
         state["status"] = "resumable"
     if (d / MANIFEST).is_file():
-        m = json.loads((d / MANIFEST).read_text())
+        m = record(MANIFEST, ("num_timesteps", "total_timesteps"))
         done = int(m["num_timesteps"]) >= int(m["total_timesteps"]) or m.get("stopped_by_wall_time_limit") is True
         if not m.get("interrupted") and done:
             state.update(status="finished", num_timesteps=int(m["num_timesteps"]),

@@ -34,10 +34,10 @@ from cspr_gym.training.runs import (
     Clock,
     is_run_folder,
     load_replay_buffer,
-    read_checkpoint_state,
-    remove_own_temporaries,
     machine,
     make_env,
+    read_checkpoint_state,
+    remove_own_temporaries,
     save_checkpoint,
     write_learning_curve,
 )

@@ -12,8 +12,8 @@ import gymnasium as gym
 import numpy as np
 
 from cspr_gym.core.atomic import TEMP_PREFIX
-from cspr_gym.core.outputs import check_output_file
 from cspr_gym.core.errors import check_int, check_range
+from cspr_gym.core.outputs import check_output_file
 
 
 def _frames(env_id: str, env_kwargs: dict, policy, plant_seed: int | None, n_frames: int):
