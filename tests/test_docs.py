@@ -36,6 +36,19 @@ def test_the_docstrings_keyword_list_is_the_env_signature():
         assert _value(text) == params[name], name
 
 
+def test_the_keyword_readers_agree_with_the_signature():
+    """defaults(), settable_keywords() and noise_keywords(), which config loading, sweeps, evaluate
+    and robustness ask instead of the signature, give the signature's own names and defaults."""
+    from cspr_gym.envs.keywords import NOT_SETTABLE, defaults, noise_keywords, settable_keywords
+
+    params = {k: p.default for k, p in inspect.signature(CsprTrackingEnv.__init__).parameters.items() if k != "self"}
+    d = defaults()
+    assert sorted(d) == sorted(params) and d.pop("trajectory") is None
+    assert all(d[k] == params[k] for k in d), [k for k in d if d[k] != params[k]]
+    assert settable_keywords() == set(params) - set(NOT_SETTABLE)
+    assert set(noise_keywords()) == {k for k in params if "noise" in k}
+
+
 def test_readme_keyword_table_is_made_from_the_docstring():
     assert readme_block(ENVIRONMENT) == markdown_table()
 

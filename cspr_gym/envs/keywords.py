@@ -47,6 +47,7 @@ class Keyword:
     allowed: str
     meaning: str
     checks: tuple[Callable | None, ...]
+    group: str = ""  # a family of keywords a reader asks for by name ("noise": noise_keywords())
 
     def __post_init__(self):
         for what in ("defaults", "checks"):
@@ -183,7 +184,8 @@ KEYWORDS: tuple[Keyword, ...] = (
             "max(0, 1 - lowest tension / margin))", (_number(0.0), _number(0.0, low_open=True))),
     Keyword(("position_noise_mm", "orientation_noise_deg", "velocity_noise", "length_noise_mm"),
             ("0.1", "0.05", "0.005", "0.01"), NONNEG,
-            "observation noise (std; `velocity_noise` in m/s and rad/s), from the env's np_random", (_number(0.0),)),
+            "observation noise (std; `velocity_noise` in m/s and rad/s), from the env's np_random", (_number(0.0),),
+            group="noise"),
     Keyword(("divergence_mm", "max_slack_s"), ("250", "0.5"), POSITIVE,
             "termination thresholds (position error; time a cable stays slack)", (_number(0.0, low_open=True),)),
     Keyword(("action_delay_steps",), ("0",), f"a whole number in [0, {MAX_ACTION_DELAY}]",
@@ -211,6 +213,38 @@ KEYWORDS: tuple[Keyword, ...] = (
 def _per_name(kw: Keyword, what: str) -> tuple:
     values = getattr(kw, what)
     return values * len(kw.names) if len(values) == 1 else values
+
+
+# keywords a config, --set or a sweep may not set: the seed set is the command's (train, validation
+# or test plants), the render mode the rendering command's
+NOT_SETTABLE = ("plant_seeds", "render_mode")
+
+
+def names() -> list[str]:
+    """Every keyword of the env, in the list's order."""
+    return [n for kw in KEYWORDS for n in kw.names]
+
+
+def settable_keywords() -> set[str]:
+    """The keywords a config's env_kwargs, `--set` or a sweep's grid may give."""
+    return set(names()) - set(NOT_SETTABLE)
+
+
+def defaults() -> dict:
+    """{keyword: default value}, read from the defaults as written in the list (the trajectory's,
+    "family of the id", is None: the env id's own)."""
+    import ast
+
+    out = {}
+    for kw in KEYWORDS:
+        for name, text in zip(kw.names, _per_name(kw, "defaults")):
+            out[name] = None if text == "family of the id" else ast.literal_eval(text)
+    return out
+
+
+def noise_keywords() -> tuple[str, ...]:
+    """The observation-noise keywords (the entry of group "noise")."""
+    return next(kw.names for kw in KEYWORDS if kw.group == "noise")
 
 
 def check_keywords(values: dict) -> None:

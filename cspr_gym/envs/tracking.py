@@ -31,7 +31,7 @@ from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, o
 )
 from cspr_gym.control.rollout import reset_plant_to_reference
 from cspr_gym.core.distributions import TRAJECTORY_SEED_SETS, TrajectoryDistribution, trajectory_seed
-from cspr_gym.core.errors import check_bool, check_int, check_range
+from cspr_gym.core.errors import check_int
 from cspr_gym.core.feasibility import assert_feasible
 from cspr_gym.core.orientation import relative_rotation_vector
 from cspr_gym.core.trajectories import TransitionFromRest, make_trajectory
@@ -213,8 +213,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         EzPickle.__init__(self, **kw)
         _check_keywords(**kw)
         self.preview_steps = None if preview_steps is None else tuple(int(h) for h in preview_steps)
-        self.dt = 1.0 / check_range("control_rate_hz", control_rate_hz, low=0.0, low_open=True)
-        drive_dt = 1.0 / check_range("drive_rate_hz", drive_rate_hz, low=0.0, low_open=True)
+        self.dt = 1.0 / float(control_rate_hz)  # every keyword was checked by its KEYWORDS entry above
+        drive_dt = 1.0 / float(drive_rate_hz)
         ratio = self.dt / drive_dt
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"drive_rate_hz ({drive_rate_hz:g}) must be a whole multiple of control_rate_hz "
@@ -259,7 +259,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                                          max_slack_s, drive_dt)
         self._noise_scale = np.repeat([position_noise_mm / 1000.0, math.radians(orientation_noise_deg), velocity_noise,
                                        velocity_noise, length_noise_mm / 1000.0], [3, 3, 3, 3, 6])
-        self.observe_last_period = check_bool("observe_last_period", observe_last_period)
+        self.observe_last_period = bool(observe_last_period)
         self._set_base_and_spaces(base_controller, base_controller_kwargs, trajectory)
         self.metadata = {**self.metadata, "render_fps": int(round(control_rate_hz))}
         self.render_mode = render_mode
@@ -278,7 +278,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         """The reference: the named trajectory, or for a trajectory distribution the draw of its
         first seed (or its nominal), which sizes the spaces; each reset draws again."""
         self.distribution = None
-        self.trajectory_nominal = check_bool("trajectory_nominal", trajectory_nominal)
+        self.trajectory_nominal = bool(trajectory_nominal)
         if trajectory_distribution is None:
             if trajectory_seeds != "train":
                 raise ValueError(f"trajectory_seeds={trajectory_seeds!r} picks drawn trajectories, but this env has "
@@ -330,15 +330,14 @@ class CsprTrackingEnv(gym.Env, EzPickle):
     def _set_reward_and_termination(self, w_position, w_orientation, w_action_rate, w_slack, w_tension_margin,
                                     tension_margin_N, position_scale_mm, orientation_scale_deg, divergence_mm,
                                     max_slack_s, drive_dt) -> None:
-        """The reward's weights and widths and the termination limits, checked."""
+        """The reward's weights and widths and the termination limits (checked by KEYWORDS)."""
         self.weights = dict(position=w_position, orientation=w_orientation, action_rate=w_action_rate,
                             slack=w_slack, tension_margin=w_tension_margin)
-        self.tension_margin = check_range("tension_margin_N", tension_margin_N, low=0.0, low_open=True)
-        self.position_scale = check_range("position_scale_mm", position_scale_mm, low=0.0, low_open=True)
-        self.orientation_scale = check_range("orientation_scale_deg", orientation_scale_deg, low=0.0, low_open=True)
-        self.divergence_mm = check_range("divergence_mm", divergence_mm, low=0.0, low_open=True)
-        self.max_slack_steps = int(math.ceil(check_range("max_slack_s", max_slack_s, low=0.0, low_open=True)
-                                             / drive_dt - 1e-9))
+        self.tension_margin = float(tension_margin_N)
+        self.position_scale = float(position_scale_mm)
+        self.orientation_scale = float(orientation_scale_deg)
+        self.divergence_mm = float(divergence_mm)
+        self.max_slack_steps = int(math.ceil(float(max_slack_s) / drive_dt - 1e-9))
 
     def _set_base_and_spaces(self, base_controller: str, base_controller_kwargs: dict | None, trajectory: str) -> None:
         """The base controller under the residual (None for the feedforward baseline alone), and

@@ -276,13 +276,11 @@ def read_zoo_string(key: str, value):
 
 
 def _check_env_kwargs(env_id: str, env_kwargs, where: str, build: bool) -> None:
-    import inspect
-
-    from cspr_gym.envs.tracking import CsprTrackingEnv
+    from cspr_gym.envs.keywords import settable_keywords
 
     if not isinstance(env_kwargs, dict):
         raise ConfigError(f"{where}: env_kwargs must be a mapping of env keywords; got {short_repr(env_kwargs)}")
-    allowed = set(inspect.signature(CsprTrackingEnv.__init__).parameters) - {"self", "plant_seeds", "render_mode"}
+    allowed = settable_keywords()
     unknown = sorted(map(str, set(env_kwargs) - allowed))
     if unknown:
         raise ConfigError(f"{where}: unknown env_kwargs key(s) {short_repr(unknown)}; allowed: {sorted(allowed)}")

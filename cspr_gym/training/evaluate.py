@@ -46,11 +46,9 @@ def _check_count(episodes, seed) -> None:
 
 
 def _check_overrides(overrides: dict) -> None:
-    import inspect
+    from cspr_gym.envs.keywords import settable_keywords
 
-    from cspr_gym.envs.tracking import CsprTrackingEnv
-
-    allowed = set(inspect.signature(CsprTrackingEnv.__init__).parameters) - {"self", "plant_seeds", "render_mode"}
+    allowed = settable_keywords()
     unknown = sorted(set(overrides) - allowed)
     if unknown:
         raise ValueError(f"env keyword(s) {unknown} cannot be set for an evaluation; allowed: {sorted(allowed)}")

@@ -11,13 +11,13 @@ classical controller (lowest RMS position error) by the paired bootstrap over pl
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 
 import gymnasium as gym
 
 from cspr_gym.core.errors import check_int, check_range, short_repr
+from cspr_gym.envs.keywords import defaults, noise_keywords
 from cspr_gym.plant.config import RANDOMIZATION_RANGES, randomization_ranges
 from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.scoreboard import (
@@ -32,7 +32,8 @@ from cspr_gym.training.scoreboard import (
     summary,
 )
 
-NOISE_KEYWORDS = ("position_noise_mm", "orientation_noise_deg", "velocity_noise", "length_noise_mm")
+NOISE_KEYWORDS = noise_keywords()
+DEFAULTS = defaults()
 LOOP_KEYWORDS = ("kp", "kd", "action_delay_steps", *NOISE_KEYWORDS)  # env keywords a row may set
 NOISE_SCALE = "noise_scale"
 PARAMETERS = (*RANDOMIZATION_RANGES, *LOOP_KEYWORDS, NOISE_SCALE)
@@ -98,10 +99,7 @@ def row_overrides(name: str, value, env_kwargs: dict) -> dict:
         spec[name] = value
         return {"randomization": spec}
     if name == NOISE_SCALE:
-        from cspr_gym.envs.tracking import CsprTrackingEnv
-
-        defaults = inspect.signature(CsprTrackingEnv.__init__).parameters
-        return {k: value * env_kwargs.get(k, defaults[k].default) for k in NOISE_KEYWORDS}
+        return {k: value * env_kwargs.get(k, DEFAULTS[k]) for k in NOISE_KEYWORDS}
     return {name: value}
 
 

@@ -118,11 +118,9 @@ def _split_values(text: str) -> list[str]:
 
 
 def _env_keywords() -> set[str]:
-    import inspect
+    from cspr_gym.envs.keywords import settable_keywords
 
-    from cspr_gym.envs.tracking import CsprTrackingEnv
-
-    return set(inspect.signature(CsprTrackingEnv.__init__).parameters) - {"self", "plant_seeds", "render_mode"}
+    return settable_keywords()
 
 
 def resolve_key(key: str, env_id: str) -> tuple[str, ...]:
