@@ -11,7 +11,7 @@ import time
 
 import torch
 
-from cspr_gym.training.evaluate import ALL_CONTROLLERS, evaluate
+from cspr_gym.training.evaluate import all_controllers, evaluate
 
 
 def main():
@@ -24,7 +24,7 @@ def main():
     torch.set_num_threads(1)
     evaluate(args.agent, episodes=1, seed=99)  # compile and load once, untimed
     per = {}
-    for name in ALL_CONTROLLERS:
+    for name in all_controllers():
         if name == "policy":
             continue
         t0 = time.perf_counter()

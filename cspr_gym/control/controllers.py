@@ -9,6 +9,13 @@ from cspr_gym.control.classical import ControlContext, RepetitiveControl, TaskSp
 from cspr_gym.control.ilc import IterativeLearningControl
 
 CONTROLLERS = {cls.name: cls for cls in (TaskSpacePI, RepetitiveControl, IterativeLearningControl)}
+FEEDFORWARD = "feedforward"  # the analytic baseline alone: no controller, the env's default base
+
+
+def base_controllers() -> tuple[str, ...]:
+    """What an env's base_controller may be: the baseline alone or any entry of CONTROLLERS (read
+    when asked, so a controller registered in-process is one too)."""
+    return (FEEDFORWARD, *CONTROLLERS)
 
 # Gains chosen by `cspr tune CONTROLLER TRAJECTORY` on training plants only (never validation or
 # test plants); the command prints every candidate it tried. Trajectories not listed use the

@@ -20,7 +20,7 @@ from gymnasium.utils import EzPickle
 
 from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
 from cspr_gym.control.classical import ControlContext
-from cspr_gym.control.controllers import CONTROLLERS, default_gains, make_controller
+from cspr_gym.control.controllers import CONTROLLERS, FEEDFORWARD, base_controllers, default_gains, make_controller
 from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, observation_bound: the env's public names)
     BASE_CORRECTION_ENTRY,
     OBS_BOUND,
@@ -57,7 +57,6 @@ _P, _O, _V, _W = (OBS_OFFSET[k] for k in ("position_error", "orientation_error",
 _PH, _TR, _FF, _L = (OBS_OFFSET[k] for k in ("phase", "transition", "feedforward_tension", "cable_length"))
 _LE, _PA = OBS_OFFSET["cable_length_error"], OBS_OFFSET["previous_action"]
 
-BASE_CONTROLLERS = ("feedforward",) + tuple(CONTROLLERS)
 
 
 def _check_human_render() -> None:
@@ -85,14 +84,14 @@ _LAST_PERIOD_INDEX = np.concatenate([np.arange(OBS_OFFSET[name], OBS_OFFSET[name
                                      for name, n, *_ in OBSERVATION_LAYOUT if name in LAST_PERIOD_ENTRIES])
 
 
-def observation_layout(base_controller: str = "feedforward", trajectory_parameters: int = 0,
+def observation_layout(base_controller: str = FEEDFORWARD, trajectory_parameters: int = 0,
                        last_period: bool = False, preview_steps=None) -> tuple:
     """The observation's entries for an env on this base: OBSERVATION_LAYOUT, plus the base's
     correction for a classical base, plus the same errors one period earlier for an env that
     observes its last period, plus the reference preview for an env with preview_steps, plus
     the drawn trajectory's parameters for an env with a trajectory_distribution (so the
     observation of the other envs never changes)."""
-    layout = OBSERVATION_LAYOUT if base_controller == "feedforward" else OBSERVATION_LAYOUT + (BASE_CORRECTION_ENTRY,)
+    layout = OBSERVATION_LAYOUT if base_controller == FEEDFORWARD else OBSERVATION_LAYOUT + (BASE_CORRECTION_ENTRY,)
     if last_period:
         layout += tuple((f"{name}_last_period", n, unit, bound, f"{name} one period earlier (0 in the first period)")
                         for name, n, unit, bound, _ in OBSERVATION_LAYOUT if name in LAST_PERIOD_ENTRIES)
@@ -169,9 +168,9 @@ def _check_keywords(**kw) -> None:
     cspr_gym.envs.keywords.KEYWORDS, then the checks that relate keywords to one another."""
     check_keywords(kw)
     base_controller, base_controller_kwargs = kw["base_controller"], kw["base_controller_kwargs"]
-    if base_controller not in BASE_CONTROLLERS:
-        raise ValueError(f"unknown base_controller {base_controller!r}; choose one of {list(BASE_CONTROLLERS)}")
-    if base_controller == "feedforward" and base_controller_kwargs:
+    if base_controller not in base_controllers():
+        raise ValueError(f"unknown base_controller {base_controller!r}; choose one of {list(base_controllers())}")
+    if base_controller == FEEDFORWARD and base_controller_kwargs:
         raise ValueError(f"base_controller 'feedforward' takes no gains; got base_controller_kwargs="
                          f"{base_controller_kwargs!r}")
     if kw["render_mode"] == "human":
@@ -345,7 +344,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self.base_controller_name = base_controller
         self.base = None
         self._base_gains = {}
-        if base_controller != "feedforward":
+        if base_controller != FEEDFORWARD:
             if self.distribution is not None and getattr(CONTROLLERS[base_controller], "one_trajectory", False):
                 raise ValueError(f"base_controller {base_controller!r} plays back a table learned on one trajectory; "
                                  "this env draws its trajectory per episode (trajectory_distribution)")

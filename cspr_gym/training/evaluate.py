@@ -13,10 +13,11 @@ import numpy as np
 
 from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.scoreboard import (
-    CLASSICAL,
+    AGAINST,
     FEEDFORWARD,
     METRIC_KEYS,
     POLICY,
+    classical,
     column_color,
     format_scoreboard,
     held_out_plant_seeds,
@@ -25,7 +26,10 @@ from cspr_gym.training.scoreboard import (
     scoreboard,
 )
 
-ALL_CONTROLLERS = (FEEDFORWARD, *CLASSICAL, POLICY)
+
+def all_controllers() -> tuple[str, ...]:
+    """The columns an agent's scoreboard runs by default: the baseline, every classical controller, the policy."""
+    return (FEEDFORWARD, *classical(), POLICY)
 
 __all__ = ["evaluate", "compare_controllers", "format_table", "write_report", "held_out_plant_seeds", "METRIC_KEYS"]
 
@@ -64,7 +68,7 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     against: another agent, run on its own env with the same plants and noise (a generalist
     against a specialist: both envs must track the same trajectory), compared with the policy."""
     _check_count(episodes, seed)
-    names = _controller_list(controllers, ALL_CONTROLLERS)
+    names = _controller_list(controllers, all_controllers())
     if POLICY not in names:
         raise ValueError(f"--controllers must include 'policy' to evaluate an agent; got {names!r} "
                          "(cspr compare runs the controllers without one)")
@@ -117,7 +121,6 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     return report
 
 
-AGAINST = "against"
 
 
 def _against_env(agent_dir: str, env_id: str, env, plant_set: str, overrides: dict):
@@ -146,7 +149,7 @@ def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: i
     """`cspr compare`: the feedforward baseline and the classical controllers, no agent; each
     classical controller against the baseline, or `subject` against every other controller."""
     _check_count(episodes, seed)
-    names = _controller_list(controllers, (FEEDFORWARD, *CLASSICAL))
+    names = _controller_list(controllers, (FEEDFORWARD, *classical()))
     if FEEDFORWARD not in names:
         names = [FEEDFORWARD, *names]
     if subject is not None and subject not in names:

@@ -21,9 +21,9 @@ from cspr_gym.envs.keywords import defaults, noise_keywords
 from cspr_gym.plant.config import RANDOMIZATION_RANGES, randomization_ranges
 from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.scoreboard import (
-    CLASSICAL,
     FEEDFORWARD,
     POLICY,
+    classical,
     column_color,
     compare,
     held_out_plant_seeds,
@@ -140,12 +140,12 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
                                                          episodes, seed, plant_set)
         env = gym.make(cfg["env_id"], **kwargs).unwrapped
         skipped = {}
-        runs, transition_s = run_controllers(cfg["env_id"], kwargs, (FEEDFORWARD, *CLASSICAL), seeds, noise,
+        runs, transition_s = run_controllers(cfg["env_id"], kwargs, (FEEDFORWARD, *classical()), seeds, noise,
                                              extra={POLICY: (env, policy)}, trajectory_seeds=trajectories,
                                              skipped=skipped)
         env.close()
         metrics = {n: summary(eps, transition_s) for n, eps in runs.items()}
-        best = min((n for n in CLASSICAL if n in runs), key=lambda n: metrics[n]["rms_position_mm"])
+        best = min((n for n in classical() if n in runs), key=lambda n: metrics[n]["rms_position_mm"])
         out.append({
             "parameter": name, "value": value, "label": "nominal" if value is None else label(name, value),
             "env_overrides": overrides, "best_classical": best, "skipped_controllers": skipped,

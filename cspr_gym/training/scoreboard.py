@@ -16,23 +16,33 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from cspr_gym.control.controllers import CONTROLLERS, default_gains, make_controller, unavailable
+from cspr_gym.control.controllers import CONTROLLERS, FEEDFORWARD, default_gains, make_controller, unavailable
 from cspr_gym.control.rollout import tracking_metrics
 from cspr_gym.core.errors import check_int
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.plant.config import CONDITIONS, condition_flags
 
-FEEDFORWARD = "feedforward"
-POLICY = "policy"
-CLASSICAL = tuple(CONTROLLERS)
-# each column's colour in every plot: the baseline, each entry of CONTROLLERS (its class's `color`), the policy
-_COLORS = {FEEDFORWARD: "tab:gray", POLICY: "tab:blue", "against": "tab:cyan"}
+POLICY = "policy"  # the agent being evaluated
+AGAINST = "against"  # another agent on the same plants (`cspr evaluate --against`)
+
+
+def classical() -> tuple[str, ...]:
+    """The columns of the controllers that need no reinforcement learning: every entry of
+    CONTROLLERS, read when asked (a controller registered in-process is a column too)."""
+    return tuple(CONTROLLERS)
+
+
+def columns() -> dict[str, str | None]:
+    """The registry of scoreboard columns, in their order, with each one's colour in every plot:
+    the feedforward baseline, each entry of CONTROLLERS (its class's `color`), the policy and
+    another agent. Evaluate, compare, robustness, tuning and every plot ask it."""
+    return {FEEDFORWARD: "tab:gray", **{n: getattr(cls, "color", None) for n, cls in CONTROLLERS.items()},
+            POLICY: "tab:blue", AGAINST: "tab:cyan"}
 
 
 def column_color(name: str) -> str | None:
     """The plot colour of a scoreboard column (None: matplotlib's next)."""
-    cls = CONTROLLERS.get(name)
-    return _COLORS.get(name) if cls is None else getattr(cls, "color", None)
+    return columns().get(name)
 
 METRIC_KEYS = ("rms_position_mm", "max_position_mm", "rms_orientation_deg", "tension_min_N", "tension_max_N",
                "slack_time_s", "slack_time_transition_s", "control_effort_N")
@@ -206,7 +216,7 @@ def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_see
             else:
                 skipped[name] = why
         else:
-            raise ValueError(f"unknown controller {name!r}; choose from {[FEEDFORWARD, *CLASSICAL]}")
+            raise ValueError(f"unknown controller {name!r}; choose from {[FEEDFORWARD, *classical()]}")
     policies.update(extra or {})
     trajs = [None] * len(plant_seeds) if trajectory_seeds is None else list(trajectory_seeds)
     runs = {name: [run_episode(e, pol, s, n, tr) for s, n, tr in zip(plant_seeds, noise_seeds, trajs)]
@@ -266,7 +276,7 @@ def controller_budget(trajectory: str, trajectory_params: dict | None, transitio
             kwargs["randomize"] = False
         elif not fixed:
             kwargs["plant_seeds"] = [seed]
-        runs, transition_s = run_controllers("cspr_gym/Tracking-v0", kwargs, (FEEDFORWARD, *CLASSICAL),
+        runs, transition_s = run_controllers("cspr_gym/Tracking-v0", kwargs, (FEEDFORWARD, *classical()),
                                              [None if fixed else seed], [0], skipped={})
         out[cond] = {name: {k: m[k] for k in ("rms_position_mm", "rms_orientation_deg", "slack_time_s")}
                      for name, m in ((n, summary(e, transition_s)) for n, e in runs.items())}

@@ -22,9 +22,6 @@ from cspr_gym.control.controllers import CONTROLLERS, default_gains
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.training.scoreboard import classical_policy, run_episode, summary
 
-GRIDS = {name: cls.tuning_grid for name, cls in CONTROLLERS.items()}
-
-
 MAX_TUNING_PLANTS = 1000  # each candidate runs every plant: more would take days, not a better choice
 
 
@@ -43,12 +40,12 @@ def _score(env, policy, seeds) -> dict:
 
 def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float = 4.0, base_gains: dict | None = None,
          env_kwargs: dict | None = None, log=print) -> dict:
-    """Grid-search `controller`'s gains (GRIDS) on `plants` training plants, on top of base_gains
+    """Grid-search `controller`'s gains (its class's tuning_grid) on `plants` training plants, on top of base_gains
     (for "repetitive", default: the PI's tuned gains); returns the choice and every candidate's
     RMS ratio and slack time against the feedforward baseline."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose one of {sorted(CONTROLLERS)}")
-    if not GRIDS[controller]:
+    if not CONTROLLERS[controller].tuning_grid:
         raise ValueError(f"controller {controller!r} has no gains to grid-search: it is learned across trials "
                          f"(`cspr learn-ilc TRAJECTORY --out FILE.json`)")
     if not (isinstance(max_slack_ratio, (int, float)) and math.isfinite(max_slack_ratio) and max_slack_ratio > 0):
@@ -64,7 +61,7 @@ def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float =
     log(f"{env_id}: {controller} on training plants {seeds[0]}..{seeds[-1]}; feedforward RMS "
         f"{ff['rms_position_mm']:.3f} mm, slack {ff['slack_time_s']:.3f} s; slack allowed "
         f"{max_slack_ratio:g} x {ff['slack_time_s']:.3f} s")
-    grid = GRIDS[controller]
+    grid = CONTROLLERS[controller].tuning_grid
     candidates = []
     for values in itertools.product(*grid.values()):
         gains = {**(base_gains or {}), **dict(zip(grid, values))}
