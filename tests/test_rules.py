@@ -514,3 +514,43 @@ def test_agent_files_that_are_fifos_bombs_or_objects_are_refused_by_name(tmp_pat
 def test_a_config_that_is_a_device_is_refused_without_reading_it():
     with pytest.raises(ConfigError, match=r"config file '/dev/zero' is not a file; a regular file is required"):
         load_config("/dev/zero")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["learn-ilc", "ellipse", "--set", "iterations=5"], "learn-ilc's env keywords (--set): env keyword(s) "
+                                                       "['iterations'] cannot be set here"),
+    (["tune", "task_pi", "ellipse", "--set", "plant_seeds=[1]"], "tune's env keywords (--set): env keyword(s) "
+                                                                  "['plant_seeds'] cannot be set here"),
+])
+def test_every_command_refuses_an_env_keyword_it_cannot_set_by_name(capsys, argv, message):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+
+
+def test_resume_and_out_never_write_into_an_agent(tmp_path, capsys):
+    agent = _agent(tmp_path)
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    before = _tree(agent)
+    assert main(["train", str(agent / "config.yaml"), "--resume", str(agent), "--no-progress"]) == 2
+    assert "is not a training run's folder" in capsys.readouterr().err
+    assert main(["train", str(cfg), "--out", str(agent / "sub"), "--no-progress"]) == 2
+    assert "lies inside the agent" in capsys.readouterr().err
+    assert _tree(agent) == before
+
+
+@pytest.mark.parametrize("line, message", [
+    ("  n_envs: 100000\n", "n_envs must be a whole number in [1, 1024]; got 100000"),
+    ("  n_envs: 1000\n  n_steps: 500000\n", "n_steps x n_envs = 500,000,000 of observations"),
+])
+def test_a_config_whose_buffers_would_not_fit_is_refused(tmp_path, monkeypatch, line, message):
+    import cspr_gym.core.files as files
+
+    monkeypatch.setattr(files, "physical_memory", lambda: 24 << 30)
+    path = tmp_path / "c.yaml"
+    path.write_text(TINY.replace("  n_envs: 1\n", line).replace("  n_steps: 256\n", "" if "n_steps" in line else
+                                                                "  n_steps: 256\n"))
+    with pytest.raises(ConfigError) as e:
+        load_config(path)
+    assert message in str(e.value), str(e.value)

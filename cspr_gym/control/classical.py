@@ -156,6 +156,7 @@ class RepetitiveControl(TaskSpacePI):
     name = "repetitive"
     color = "tab:green"
     gain_names = TaskSpacePI.gain_names + ("gain", "forget", "lead_steps", "smoothing")
+    tuned_on = "task_pi"  # cspr tune searches its gains on top of the task-space PI's tuned ones
     tuning_grid = {"gain": [0.1, 0.2], "lead_steps": [3, 5], "forget": [0.95, 1.0]}  # on the tuned PI's gains
 
     def __init__(self, context: ControlContext, kp: float = 0.3, ki: float = 4.0, kd: float = 0.0,

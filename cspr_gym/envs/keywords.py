@@ -230,6 +230,16 @@ def settable_keywords() -> set[str]:
     return set(names()) - set(NOT_SETTABLE)
 
 
+def check_settable(values: dict, where: str = "--set") -> None:
+    """Refuse keywords a command may not set (unknown ones, the seed set, the render mode), by name."""
+    if not isinstance(values, dict):
+        raise ValueError(f"{where} must be a mapping of env keywords; got {short_repr(values)}")
+    unknown = sorted(map(str, set(values) - settable_keywords()))
+    if unknown:
+        raise ValueError(f"{where}: env keyword(s) {short_repr(unknown)} cannot be set here; allowed: "
+                         f"{sorted(settable_keywords())}")
+
+
 def defaults() -> dict:
     """{keyword: default value}, read from the defaults as written in the list (the trajectory's,
     "family of the id", is None: the env id's own)."""

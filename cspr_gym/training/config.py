@@ -89,11 +89,11 @@ def _target_entropy(k, v):
 
 # what each hyperparameter may be; each rule raises a ValueError naming the key and the value
 RULES = {
-    "n_envs": lambda k, v: check_int(k, v, low=1),
+    "n_envs": lambda k, v: check_int(k, v, low=1, high=1024),  # as the batched env's copies (MAX_ENVS)
     "learning_rate": _positive(low_open=False),  # 0 freezes the network (a check of fine-tuning)
-    "n_steps": lambda k, v: check_int(k, v, low=2),
-    "batch_size": lambda k, v: check_int(k, v, low=2),
-    "n_epochs": lambda k, v: check_int(k, v, low=1),
+    "n_steps": lambda k, v: check_int(k, v, low=2, high=10**6),
+    "batch_size": lambda k, v: check_int(k, v, low=2, high=10**6),
+    "n_epochs": lambda k, v: check_int(k, v, low=1, high=1000),
     "gamma": lambda k, v: check_range(k, v, low=0.0, high=1.0),
     "gae_lambda": lambda k, v: check_range(k, v, low=0.0, high=1.0),
     "clip_range": _positive(),
@@ -118,7 +118,7 @@ RULES = {
     "vec_env": lambda k, v: check_choice(k, v, ("dummy", "subproc", "batched")),
     "seed": lambda k, v: check_int(k, v, low=0, high=2**32 - 1),
     "eval_freq": lambda k, v: check_int(k, v, low=1),
-    "eval_episodes": lambda k, v: check_int(k, v, low=1),
+    "eval_episodes": lambda k, v: check_int(k, v, low=1, high=1000),
     "checkpoint_freq": lambda k, v: check_int(k, v, low=1),
     "torch_threads": lambda k, v: check_int(k, v, low=1),
     "max_wall_time_s": _optional(_positive()),
@@ -176,24 +176,29 @@ def check_policy_kwargs(pk: dict) -> None:
 MAX_BUFFER_SHARE = 0.25  # a replay buffer may take at most this share of the machine's memory
 
 
-def check_buffer_memory(zoo: dict) -> None:
-    """An off-policy learner's replay buffer against the machine's memory, before it is made:
-    observations and next observations (float32), actions, rewards, dones, timeouts."""
+def check_buffer_memory(zoo: dict, off_policy: bool) -> None:
+    """A learner's buffer against the machine's memory, before it is made: an off-policy
+    learner's replay buffer (observations and next observations, float32, actions, rewards,
+    dones, timeouts), an on-policy learner's rollout of n_steps x n_envs (observations, actions,
+    rewards, returns, values, log-probabilities, advantages)."""
     from cspr_gym.core.files import physical_memory
     from cspr_gym.envs.tracking import observation_layout
 
     kwargs = zoo.get("env_kwargs") or {}
-    size = int(zoo.get("buffer_size", 1_000_000))
+    size = int(zoo.get("buffer_size", 1_000_000)) if off_policy else \
+        int(zoo.get("n_steps", 2048)) * int(zoo.get("n_envs", 1))
     layout = observation_layout(kwargs.get("base_controller", "feedforward"),
                                 len(kwargs.get("trajectory_distribution") or {}),
                                 bool(kwargs.get("observe_last_period", False)), kwargs.get("preview_steps"))
     obs_dim = sum(n for _, n, *_ in layout)
-    need = size * (2 * obs_dim + 6 + 3) * 4
+    need = size * ((2 * obs_dim + 6 + 3) if off_policy else (obs_dim + 6 + 6)) * 4
     memory = physical_memory()
     if memory is not None and need > MAX_BUFFER_SHARE * memory:
-        raise ValueError(f"buffer_size {size:,} of observations of {obs_dim} entries needs {need / 2**30:.1f} GiB "
-                         f"(and as much on disk at every checkpoint), over {MAX_BUFFER_SHARE:.0%} of this machine's "
-                         f"{memory / 2**30:.1f} GiB: give a smaller buffer_size")
+        what = f"buffer_size {size:,}" if off_policy else f"n_steps x n_envs = {size:,}"
+        raise ValueError(f"{what} of observations of {obs_dim} entries needs {need / 2**30:.1f} GiB "
+                         f"{'(and as much on disk at every checkpoint)' if off_policy else 'of rollout buffer'}, over "
+                         f"{MAX_BUFFER_SHARE:.0%} of this machine's {memory / 2**30:.1f} GiB: give a smaller "
+                         f"{'buffer_size' if off_policy else 'n_steps or n_envs'}")
 
 
 class ConfigError(ValueError):
@@ -390,11 +395,10 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
         raise ConfigError(f"config file {str(path)!r}: normalize must be true, false or dict(...); got "
                           f"{short_repr(norm)}")
     _check_env_kwargs(env_id, zoo.get("env_kwargs") or {}, f"config file {str(path)!r}", check_env)
-    if learner.off_policy:
-        try:
-            check_buffer_memory(zoo)
-        except ValueError as e:
-            raise ConfigError(f"config file {str(path)!r}: {e}") from None
+    try:
+        check_buffer_memory(zoo, learner.off_policy)
+    except ValueError as e:
+        raise ConfigError(f"config file {str(path)!r}: {e}") from None
     return {"env_id": env_id, "zoo": zoo, "cspr": cspr, "text": text}
 
 

@@ -50,12 +50,9 @@ def _check_count(episodes, seed) -> None:
 
 
 def _check_overrides(overrides: dict) -> None:
-    from cspr_gym.envs.keywords import settable_keywords
+    from cspr_gym.envs.keywords import check_settable
 
-    allowed = settable_keywords()
-    unknown = sorted(set(overrides) - allowed)
-    if unknown:
-        raise ValueError(f"env keyword(s) {unknown} cannot be set for an evaluation; allowed: {sorted(allowed)}")
+    check_settable(overrides, "an evaluation's env keywords (--set)")
 
 
 def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | None = None,

@@ -29,6 +29,7 @@ from cspr_gym.control.controllers import default_gains, make_controller
 from cspr_gym.control.ilc import FORMAT, NormOptimalLaw, fit_fir, p_type_update, save_table
 from cspr_gym.core.errors import check_choice, check_int, check_range
 from cspr_gym.core.outputs import check_output_file, json_with
+from cspr_gym.envs.keywords import check_settable
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 
 LAWS = ("p_type", "norm_optimal")
@@ -169,6 +170,7 @@ def learn(env_id: str, env_kwargs: dict | None = None, settings: IlcSettings | N
     set); returns the record (settings, curve) and writes the table to `out` if given."""
     s = settings or IlcSettings()
     path = None if out is None else check_output(out, force)
+    check_settable(env_kwargs or {}, "learn-ilc's env keywords (--set)")
     kwargs = dict(env_kwargs or {})
     for key in ("plant_seeds", "base_controller", "base_controller_kwargs", "trajectory_distribution"):
         if key in kwargs:

@@ -30,6 +30,7 @@ from cspr_gym.training.config import learner_kwargs, load_config, normalize_kwar
 from cspr_gym.training.runs import (
     PROGRESS,
     RUN,
+    RUN_MARKERS,
     VALIDATION_NOISE_SEED,
     Clock,
     is_run_folder,
@@ -86,6 +87,9 @@ def _resume_state(run: pathlib.Path, config_path: str | None, timesteps: int | N
     if not (run / "config.yaml").is_file():
         raise FileNotFoundError(f"--resume {str(run)!r}: no run there (no config.yaml, no checkpoint/state.json "
                                 "to resume from)")
+    if not is_run_folder(run):  # an agent folder (or a folder with a config) is not a run to write into
+        raise ValueError(f"--resume {str(run)!r} is not a training run's folder (it holds none of "
+                         f"{', '.join(RUN_MARKERS)}); an agent is fine-tuned with --init-from AGENT into a new run")
     cfg = load_config(run / "config.yaml", check_env=True)
     if config_path is not None:
         if not pathlib.Path(config_path).is_file():
@@ -146,6 +150,11 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
         out_dir = pathlib.Path(out) if out else pathlib.Path("runs") / f"{cfg['env_id'].split('/')[-1]}_s{seed}_{stamp}"
         if out_dir.exists() and not out_dir.is_dir():
             raise FileExistsError(f"--out {str(out_dir)!r} is a file; give a folder for the run")
+        holder = next((p for p in out_dir.parents if is_run_folder(p) or (p / MANIFEST).is_file()), None)
+        if holder is not None:
+            what = "the run" if is_run_folder(holder) else "the agent"
+            raise FileExistsError(f"--out {str(out_dir)!r} lies inside {what} {str(holder)!r}, which only its own "
+                                  "commands write into; give a folder outside it")
         if (out_dir / "config.yaml").exists() or is_run_folder(out_dir) or (out_dir / MANIFEST).exists():
             raise FileExistsError(f"--out {str(out_dir)!r} already holds a run (or an agent); continue a run with "
                                   f"--resume {str(out_dir)!r}, or give another --out")

@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from cspr_gym.control.controllers import CONTROLLERS, default_gains
+from cspr_gym.envs.keywords import check_settable
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.training.scoreboard import classical_policy, run_episode, summary
 
@@ -41,7 +42,7 @@ def _score(env, policy, seeds) -> dict:
 def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float = 4.0, base_gains: dict | None = None,
          env_kwargs: dict | None = None, log=print) -> dict:
     """Grid-search `controller`'s gains (its class's tuning_grid) on `plants` training plants, on top of base_gains
-    (for "repetitive", default: the PI's tuned gains); returns the choice and every candidate's
+    (default: the tuned gains of the controller its class names as `tuned_on`, if any); returns the choice and every candidate's
     RMS ratio and slack time against the feedforward baseline."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose one of {sorted(CONTROLLERS)}")
@@ -52,10 +53,12 @@ def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float =
         raise ValueError(f"--max-slack-ratio must be a number > 0; got {max_slack_ratio!r}")
     import cspr_gym  # noqa: F401
 
+    check_settable(env_kwargs or {}, "tune's env keywords (--set)")
     seeds = training_plants(plants)
     env = gym.make(env_id, **(env_kwargs or {})).unwrapped
-    if controller == "repetitive" and base_gains is None:  # on top of the task-space PI's tuned gains
-        base_gains = default_gains("task_pi", env.reference.trajectory.name)
+    under = getattr(CONTROLLERS[controller], "tuned_on", None)  # the repetitive controller: the tuned PI's gains
+    if under is not None and base_gains is None:
+        base_gains = default_gains(under, env.reference.trajectory.name)
     zero = np.zeros(6, np.float32)
     ff = _score(env, lambda obs: zero, seeds)
     log(f"{env_id}: {controller} on training plants {seeds[0]}..{seeds[-1]}; feedforward RMS "
