@@ -448,7 +448,8 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_baseline)
 
-    p = sub.add_parser("train", help="train a residual agent from a config (RL Zoo format; PPO, or the learner of cspr: algo)")
+    p = sub.add_parser("train", help="train a residual agent from a config (RL Zoo format; PPO, or the learner of "
+                       "cspr: algo)")
     p.add_argument("config", help="YAML config, e.g. configs/combined.yaml (with --resume: the run's, or the same)")
     p.add_argument("--timesteps", type=int, help="override n_timesteps")
     p.add_argument("--seed", type=int, help="override the config's seed")

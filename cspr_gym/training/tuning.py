@@ -41,9 +41,10 @@ def _score(env, policy, seeds) -> dict:
 
 def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float = 4.0, base_gains: dict | None = None,
          env_kwargs: dict | None = None, log=print) -> dict:
-    """Grid-search `controller`'s gains (its class's tuning_grid) on `plants` training plants, on top of base_gains
-    (default: the tuned gains of the controller its class names as `tuned_on`, if any); returns the choice and every candidate's
-    RMS ratio and slack time against the feedforward baseline."""
+    """Grid-search `controller`'s gains (its class's tuning_grid) on `plants` training plants, on
+    top of base_gains (default: the tuned gains of the controller its class names as `tuned_on`,
+    if any); returns the choice and every candidate's RMS ratio and slack time against the
+    feedforward baseline."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose one of {sorted(CONTROLLERS)}")
     if not CONTROLLERS[controller].tuning_grid:
