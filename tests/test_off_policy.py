@@ -217,3 +217,18 @@ def test_off_policy_settings_that_are_allowed_load(tmp_path):
     ppo = tmp_path / "ppo.yaml"
     ppo.write_text(SAC.replace("  algo: sac\n", "").replace("  buffer_size: 2000\n  learning_starts: 64\n", ""))
     assert load_config(ppo)["cspr"]["algo"] == "ppo"  # a config without algo: its policy's default
+
+
+@pytest.mark.parametrize("name", ["../../replay_buffer_512.npz", "/tmp/replay_buffer_512.npz", "replay_buffer_0.npz"])
+def test_a_checkpoint_names_its_own_replay_buffer_never_a_path(sac_run, tmp_path, name):
+    import shutil
+
+    _, out = sac_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    state_path = run / "checkpoint" / "state.json"
+    state = json.loads(state_path.read_text())
+    state_path.write_text(json.dumps({**state, "replay_buffer": name}))
+    with pytest.raises(ValueError, match=r"'replay_buffer' is .*; a checkpoint at step (\d+) names its own file "
+                                         r"'replay_buffer_\1.npz' \(never a path\)"):
+        train(str(run / "config.yaml"), resume=str(run), progress_bar=False)

@@ -554,3 +554,13 @@ def test_a_config_whose_buffers_would_not_fit_is_refused(tmp_path, monkeypatch, 
     with pytest.raises(ConfigError) as e:
         load_config(path)
     assert message in str(e.value), str(e.value)
+
+
+def test_compare_set_trajectory_distribution_on_the_command_line_scores_held_out_trajectories(capsys):
+    from cspr_gym.core.distributions import held_out_trajectory_seeds
+
+    argv = ["compare", "ellipse", "--episodes", "2", "--controllers", "task_pi", "--json", "--set", "periods=1",
+            "--set", "transition_periods=3", "--set", "trajectory_distribution={'mu1': [0.6, 1.2]}"]
+    assert main(argv) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["trajectory_seeds"] == held_out_trajectory_seeds(2, 0, "test") and rep["plant_set"] == "test"
