@@ -11,7 +11,7 @@ import time
 
 import torch
 
-from cspr_gym.training.evaluate import all_controllers, evaluate
+from cspr_gym.evaluation.evaluate import all_controllers, evaluate
 
 
 def main():

@@ -22,8 +22,8 @@ import gymnasium as gym
 import numpy as np
 
 import cspr_gym  # noqa: F401
+from cspr_gym.evaluation.scoreboard import held_out_plant_seeds, run_controllers, run_episode
 from cspr_gym.training.agents import deterministic_policy, load_agent, shipped_agent_dir
-from cspr_gym.training.scoreboard import held_out_plant_seeds, run_controllers, run_episode
 
 CONTROLLERS = ("feedforward", "task_pi", "repetitive")
 

@@ -102,7 +102,7 @@ def cmd_baseline(args) -> int:
     seed = None if args.nominal else args.seed
     rep = error_budget(ref, periods=args.periods, seed=seed, closed_form=args.closed_form)
     if args.controllers:
-        from cspr_gym.training.scoreboard import controller_budget
+        from cspr_gym.evaluation.scoreboard import controller_budget
 
         rep["controllers"] = controller_budget(args.name, parse_sets(args.set), args.transition_periods,
                                                args.periods, seed)
@@ -210,7 +210,7 @@ def _controllers_arg(text):
 
 
 def _print_board(rep: dict, what: str) -> None:
-    from cspr_gym.training.evaluate import format_table
+    from cspr_gym.evaluation.evaluate import format_table
 
     print(f"{rep['env_id']}: {what} on {rep['episodes']} held-out {rep['plant_set']} plants "
           f"(seeds {rep['plant_seeds'][0]}..{rep['plant_seeds'][-1]}), same plants and noise for every controller")
@@ -221,7 +221,7 @@ def _print_board(rep: dict, what: str) -> None:
 
 def cmd_evaluate(args) -> int:
     """`cspr evaluate`: an agent against the baseline and the classical controllers."""
-    from cspr_gym.training.evaluate import evaluate, write_report
+    from cspr_gym.evaluation.evaluate import evaluate, write_report
 
     agent = args.agent or default_agent()
     if args.write_report and args.plants != "test":
@@ -250,7 +250,7 @@ def cmd_evaluate(args) -> int:
 
 def cmd_compare(args) -> int:
     """`cspr compare`: the baseline and the classical controllers, no agent."""
-    from cspr_gym.training.evaluate import compare_controllers
+    from cspr_gym.evaluation.evaluate import compare_controllers
 
     if args.plot:
         check_output_folder(args.plot, "--plot", ("tracking_error.png", "tensions.png"))
@@ -268,7 +268,7 @@ def cmd_compare(args) -> int:
 
 def cmd_robustness(args) -> int:
     """`cspr robustness`: every controller with one parameter moved past the training ranges."""
-    from cspr_gym.training.robustness import format_robustness, parse_vary, plot_robustness, robustness, write_json
+    from cspr_gym.evaluation.robustness import format_robustness, parse_vary, plot_robustness, robustness, write_json
 
     agent = args.agent or default_agent()
     vary = parse_vary(args.vary)  # refused before anything runs
@@ -311,7 +311,7 @@ def _check_output_file(option: str, path: str, own=None, suffixes=None) -> None:
 
 def cmd_tune(args) -> int:
     """`cspr tune`: grid-search a classical controller's gains on training plants."""
-    from cspr_gym.training.tuning import tune
+    from cspr_gym.evaluation.tuning import tune
 
     rep = tune(args.controller, env_id(args.name), plants=args.plants, max_slack_ratio=args.max_slack_ratio,
                env_kwargs=parse_sets(args.set))
@@ -375,7 +375,7 @@ def cmd_render(args) -> int:
     from cspr_gym.plant.rendering import save_png
 
     if args.video:
-        from cspr_gym.training.video import render_video
+        from cspr_gym.evaluation.video import render_video
 
         n = render_video(args.env_id, args.video, plant_seed=args.plant_seed, width=args.width, height=args.height,
                          camera=args.camera, seconds=args.seconds, every=args.every)

@@ -13,8 +13,8 @@ import gymnasium as gym
 import numpy as np
 
 import cspr_gym  # noqa: F401
-from cspr_gym.training.scoreboard import classical_policy
-from cspr_gym.training.tuning import training_plants
+from cspr_gym.evaluation.scoreboard import classical_policy
+from cspr_gym.evaluation.tuning import training_plants
 
 
 def main():

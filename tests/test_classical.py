@@ -11,7 +11,7 @@ from cspr_gym.cli import main
 from cspr_gym.control.classical import TaskSpacePI, pose_jacobian
 from cspr_gym.control.controllers import make_controller
 from cspr_gym.core.robot import Robot
-from cspr_gym.training.scoreboard import classical_policy, compare, run_episode
+from cspr_gym.evaluation.scoreboard import classical_policy, compare, run_episode
 
 
 def _rotvec_matrix(v):

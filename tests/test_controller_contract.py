@@ -54,9 +54,9 @@ def test_a_controller_registered_in_process_is_a_column_of_every_table_and_plot(
     import cspr_gym.control.controllers as controllers
     import cspr_gym.plotting as plotting
     from cspr_gym.control.classical import TaskSpacePI
-    from cspr_gym.training.evaluate import compare_controllers, evaluate, format_table
-    from cspr_gym.training.robustness import format_robustness, parse_vary, plot_robustness, robustness
-    from cspr_gym.training.scoreboard import column_color
+    from cspr_gym.evaluation.evaluate import compare_controllers, evaluate, format_table
+    from cspr_gym.evaluation.robustness import format_robustness, parse_vary, plot_robustness, robustness
+    from cspr_gym.evaluation.scoreboard import column_color
 
     class HalfPI(TaskSpacePI):
         """The task-space PI at half its proportional gain (a test's dummy)."""

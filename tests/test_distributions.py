@@ -128,8 +128,8 @@ def test_nominal_scores_the_generalist_on_the_specialists_trajectory():
 def test_shipped_family_agents_score_held_out_pairs(name):
     """The family agents load and are scored on test plant i with test trajectory i, every
     controller on the same pair; the policy's observation carries the drawn parameters."""
+    from cspr_gym.evaluation.evaluate import evaluate
     from cspr_gym.training.agents import load_agent, shipped_agent_dir
-    from cspr_gym.training.evaluate import evaluate
 
     folder = shipped_agent_dir(name)
     model, _, cfg, _ = load_agent(folder)

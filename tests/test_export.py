@@ -8,10 +8,10 @@ import pytest
 
 import cspr_gym  # noqa: F401
 from cspr_gym.cli import main
+from cspr_gym.evaluation.evaluate import evaluate
+from cspr_gym.evaluation.scoreboard import held_out_plant_seeds
 from cspr_gym.training.agents import load_agent
-from cspr_gym.training.evaluate import evaluate
 from cspr_gym.training.export import export_policy
-from cspr_gym.training.scoreboard import held_out_plant_seeds
 
 ort = pytest.importorskip("onnxruntime")
 

@@ -54,6 +54,23 @@ def test_evaluation_export_and_videos_import_no_trainer():
                 reach(v, seen)
         return seen
 
-    for module in ("cspr_gym.training.evaluate", "cspr_gym.training.export", "cspr_gym.training.video",
-                   "cspr_gym.training.agents", "cspr_gym.training.scoreboard"):
+    for module in ("cspr_gym.evaluation.evaluate", "cspr_gym.training.export", "cspr_gym.evaluation.video",
+                   "cspr_gym.training.agents", "cspr_gym.evaluation.scoreboard"):
         assert "cspr_gym.training.train" not in reach(module), module
+
+
+def test_the_old_evaluation_paths_still_import_with_a_deprecation_warning():
+    """cspr_gym.training.{scoreboard, evaluate, robustness, tuning, video} moved to
+    cspr_gym.evaluation; for one release the old names are the new modules, with a warning."""
+    import importlib
+    import sys
+    import warnings
+
+    for name in ("scoreboard", "evaluate", "robustness", "tuning", "video"):
+        sys.modules.pop(f"cspr_gym.training.{name}", None)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            old = importlib.import_module(f"cspr_gym.training.{name}")
+        assert old is importlib.import_module(f"cspr_gym.evaluation.{name}")
+        assert any(issubclass(w.category, DeprecationWarning) and f"cspr_gym.evaluation.{name}" in str(w.message)
+                   for w in caught), name

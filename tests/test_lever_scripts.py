@@ -58,7 +58,7 @@ def test_lever_table_scores_runs_against_the_repetitive_controller(tmp_path):
     from conftest import TINY
     from scipy import stats
 
-    from cspr_gym.training.evaluate import evaluate
+    from cspr_gym.evaluation.evaluate import evaluate
     from cspr_gym.training.train import train
 
     cfg = tmp_path / "tiny.yaml"

@@ -11,9 +11,9 @@ import pytest
 from conftest import train_config
 
 from cspr_gym.control.observation import OBS_DIM, observation_slice
+from cspr_gym.evaluation.evaluate import evaluate
 from cspr_gym.training.agents import deterministic_policy, load_agent, observation_space_for, ship_agent
 from cspr_gym.training.config import ConfigError, learner_kwargs, load_config
-from cspr_gym.training.evaluate import evaluate
 from cspr_gym.training.runs import load_replay_buffer
 from cspr_gym.training.train import train
 

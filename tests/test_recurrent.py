@@ -15,10 +15,10 @@ pytest.importorskip("sb3_contrib")
 
 from conftest import train_config  # noqa: E402
 
+from cspr_gym.evaluation.evaluate import evaluate  # noqa: E402
+from cspr_gym.evaluation.scoreboard import run_episode  # noqa: E402
 from cspr_gym.training.agents import deterministic_policy, load_agent, ship_agent  # noqa: E402
 from cspr_gym.training.config import ConfigError, load_config  # noqa: E402
-from cspr_gym.training.evaluate import evaluate  # noqa: E402
-from cspr_gym.training.scoreboard import run_episode  # noqa: E402
 from cspr_gym.training.train import train  # noqa: E402
 
 LSTM = """cspr_gym/Ellipse-v0:

@@ -5,8 +5,7 @@ import json
 import pytest
 
 from cspr_gym.cli import main
-from cspr_gym.training.agents import shipped_agent_dir
-from cspr_gym.training.robustness import (
+from cspr_gym.evaluation.robustness import (
     NOISE_KEYWORDS,
     format_robustness,
     parse_vary,
@@ -14,6 +13,7 @@ from cspr_gym.training.robustness import (
     row_overrides,
     verdict,
 )
+from cspr_gym.training.agents import shipped_agent_dir
 
 SHORT = {"periods": 1, "transition_periods": 3}
 

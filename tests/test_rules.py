@@ -427,7 +427,7 @@ def test_the_batched_env_takes_numpy_seeds_and_refuses_a_bad_reset_or_step_as_a_
 # ------------------------------------------------------------------ held out means held out
 def test_compare_with_a_trajectory_distribution_scores_held_out_trajectories():
     from cspr_gym.core.distributions import held_out_trajectory_seeds
-    from cspr_gym.training.evaluate import compare_controllers
+    from cspr_gym.evaluation.evaluate import compare_controllers
 
     rep = compare_controllers("cspr_gym/Ellipse-v0", {"trajectory_distribution": {"mu1": [0.6, 1.2]}, "periods": 1,
                                                       "transition_periods": 3},
@@ -438,8 +438,8 @@ def test_compare_with_a_trajectory_distribution_scores_held_out_trajectories():
 
 # ------------------------------------------------------------------ refused before the first episode
 def _no_episodes(monkeypatch):
-    import cspr_gym.training.evaluate as evaluate
-    import cspr_gym.training.robustness as robustness
+    import cspr_gym.evaluation.evaluate as evaluate
+    import cspr_gym.evaluation.robustness as robustness
 
     def refuse(*a, **k):
         raise AssertionError("an episode ran before the refusal")
@@ -449,7 +449,7 @@ def _no_episodes(monkeypatch):
 
 
 def test_robustness_refuses_a_bad_row_before_the_nominal_row_runs(monkeypatch):
-    from cspr_gym.training.robustness import parse_vary, robustness
+    from cspr_gym.evaluation.robustness import parse_vary, robustness
 
     _no_episodes(monkeypatch)
     with pytest.raises(ValueError, match=r"--vary action_delay_steps=51: action_delay_steps must be"):
@@ -457,7 +457,7 @@ def test_robustness_refuses_a_bad_row_before_the_nominal_row_runs(monkeypatch):
 
 
 def test_evaluate_refuses_a_bad_against_before_the_scoreboard_runs(monkeypatch, tmp_path):
-    from cspr_gym.training.evaluate import evaluate
+    from cspr_gym.evaluation.evaluate import evaluate
 
     _no_episodes(monkeypatch)
     with pytest.raises(ValueError, match=r"--against .* was trained on cspr_gym/Combined-v0"):

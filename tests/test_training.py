@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from conftest import TINY, train_config
 
+from cspr_gym.evaluation.evaluate import evaluate
 from cspr_gym.training import train as train_mod
 from cspr_gym.training.agent_files import save_agent
 from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.config import ConfigError, load_config
-from cspr_gym.training.evaluate import evaluate
 from cspr_gym.training.train import train
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 
@@ -35,3 +36,8 @@ def atomic_write(path: str, write, binary: bool = False) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_json(obj, path) -> None:
+    """Write obj as JSON (indented) atomically."""
+    atomic_write(str(path), lambda f: json.dump(obj, f, indent=2))

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cspr_gym.core.atomic import OLD_PREFIX, TEMP_PREFIX, atomic_write
+from cspr_gym.core.atomic import OLD_PREFIX, TEMP_PREFIX, atomic_json, atomic_write
 from cspr_gym.core.files import check_bare_name, check_regular_file, load_npz, read_json, zip_declared_bytes
 
 MANIFEST = "agent.json"
@@ -125,11 +125,6 @@ def sha256(path: pathlib.Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def atomic_json(obj, path: pathlib.Path) -> None:
-    """Write JSON atomically."""
-    atomic_write(str(path), lambda f: json.dump(obj, f, indent=2))
 
 
 def save_model(model, path: pathlib.Path) -> None:

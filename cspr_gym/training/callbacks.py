@@ -11,10 +11,9 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
-from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.atomic import atomic_json, atomic_write
 from cspr_gym.training.agent_files import (
     NormStats,
-    atomic_json,
     read_manifest,
     replace_folder,
     save_agent,
@@ -84,7 +83,7 @@ class Validation(BaseCallback):
         self.best = best_reward(self.out / "best")
         # the feedforward baseline on the same plants and noise (a classical base's own env with
         # a zero action would be that base, not the baseline)
-        from cspr_gym.training.scoreboard import feedforward_env_kwargs
+        from cspr_gym.evaluation.scoreboard import feedforward_env_kwargs
 
         zero = np.zeros((1, 6), np.float32)
         ff_env = make_env(self.cfg["env_id"], 1, feedforward_env_kwargs(self.cfg["zoo"].get("env_kwargs") or {}),

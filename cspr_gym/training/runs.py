@@ -25,11 +25,11 @@ import time
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from cspr_gym.core.atomic import TEMP_PREFIX, atomic_write
+from cspr_gym.core.atomic import TEMP_PREFIX, atomic_json, atomic_write
 from cspr_gym.core.files import check_named_file, load_npz, read_json
 from cspr_gym.core.outputs import RUN_MARKERS
 from cspr_gym.envs.vector import Stepper, default_threads
-from cspr_gym.training.agent_files import NormStats, atomic_json, save_model
+from cspr_gym.training.agent_files import NormStats, save_model
 
 PROGRESS = "progress.json"
 RUN = "run.json"  # what the command line gave the first segment (its seed), which config.yaml does not hold

@@ -40,10 +40,10 @@ import warnings
 import numpy as np
 import yaml
 
-from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.atomic import atomic_json, atomic_write
 from cspr_gym.core.errors import short_repr
 from cspr_gym.core.files import read_json
-from cspr_gym.training.agent_files import MANIFEST, atomic_json
+from cspr_gym.training.agent_files import MANIFEST
 from cspr_gym.training.algorithms import LEARNER_KEYS
 from cspr_gym.training.config import CSPR_KEYS, ZOO_KEYS, ConfigError, load_config, zoo_names
 from cspr_gym.values import read_value

@@ -20,10 +20,10 @@ import pathlib
 import signal
 import time
 
-from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.atomic import atomic_json, atomic_write
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.core.files import read_json
-from cspr_gym.training.agent_files import MANIFEST, NormStats, atomic_json, load_model, recover_folder, save_agent
+from cspr_gym.training.agent_files import MANIFEST, NormStats, load_model, recover_folder, save_agent
 from cspr_gym.training.agents import load_agent, observation_space_for, resolve_agent_dir
 from cspr_gym.training.callbacks import Checkpoint, Progress, Validation, WallTimeLimit
 from cspr_gym.training.config import learner_kwargs, load_config, normalize_kwargs

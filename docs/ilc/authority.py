@@ -20,8 +20,8 @@ import numpy as np
 import cspr_gym  # noqa: F401
 from cspr_gym import env_id
 from cspr_gym.control.controllers import make_controller
+from cspr_gym.evaluation.scoreboard import compare, held_out_plant_seeds, run_controllers, scoreboard, summary
 from cspr_gym.training.ilc import IlcSettings, learn
-from cspr_gym.training.scoreboard import compare, held_out_plant_seeds, run_controllers, scoreboard, summary
 
 MARK = ".cspr-ilc-study"
 

@@ -21,7 +21,7 @@ import numpy as np
 import cspr_gym  # noqa: F401
 from cspr_gym import env_id
 from cspr_gym.control.controllers import default_gains, make_controller
-from cspr_gym.training.scoreboard import held_out_plant_seeds, run_controllers, summary
+from cspr_gym.evaluation.scoreboard import held_out_plant_seeds, run_controllers, summary
 
 
 def main(argv=None) -> int:

@@ -24,8 +24,8 @@ import gymnasium as gym
 import numpy as np
 
 import cspr_gym  # noqa: F401
+from cspr_gym.evaluation.scoreboard import feedforward_env_kwargs, held_out_plant_seeds
 from cspr_gym.training.agents import deterministic_policy, load_agent
-from cspr_gym.training.scoreboard import feedforward_env_kwargs, held_out_plant_seeds
 
 
 def initial_residual(cfg: dict, env) -> tuple[float, float, float]:
@@ -110,7 +110,7 @@ def main():
     rms, peak, std = initial_residual(cfg, env)
     print(f"{args.agent}: a fresh policy of its config starts with a mean correction of {rms:.3f} mm RMS "
           f"(at most {peak:.3f} mm) and explores with a std of {std:.2f} mm per cable")
-    from cspr_gym.training.scoreboard import classical_policy
+    from cspr_gym.evaluation.scoreboard import classical_policy
 
     ff_env = gym.make(cfg["env_id"], **feedforward_env_kwargs(kwargs), plant_seeds="validation").unwrapped
     controllers = {"feedforward": (ff_env, lambda obs: np.zeros(6, np.float32)),

@@ -22,7 +22,7 @@ import numpy as np
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.core.errors import check_int
 from cspr_gym.core.outputs import check_output_file
-from cspr_gym.training.evaluate import evaluate
+from cspr_gym.evaluation.evaluate import evaluate
 from cspr_gym.training.sweep import interval_estimates
 
 W = "max_wall_time_s=1200"
