@@ -15,8 +15,6 @@ from cspr_gym.core.outputs import check_output_file, check_output_folder, json_w
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.values import parse_sets
 
-MAX_FRAMES = 64  # frames of `cspr render`'s picture
-
 
 def build_reference(name: str, sets: list[str] | None, transition_periods: int) -> TransitionFromRest:
     """The named trajectory with --set parameters, preceded by its transition from rest."""
@@ -76,6 +74,15 @@ def cmd_trajectory(args) -> int:
     return 0
 
 
+def add_trajectory(sub) -> None:
+    """`cspr trajectory`'s arguments."""
+    p = sub.add_parser("trajectory", help="plan a trajectory: feasibility, tensions, workspace")
+    _add_trajectory_args(p)
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--plot", metavar="OUT.png", help="write the path and tension figure")
+    p.set_defaults(func=cmd_trajectory)
+
+
 def cmd_export(args) -> int:
     """`cspr export`: the set-points (pose, cable lengths, tensions) as CSV."""
     from cspr_gym.core.report import CSV_HEADER, export_csv
@@ -89,6 +96,16 @@ def cmd_export(args) -> int:
     print(f"wrote {n} rows ({ref.duration:.3f} s transition + {args.periods} periods at "
           f"{args.rate:g} Hz) to {args.out}")
     return 0
+
+
+def add_export(sub) -> None:
+    """`cspr export`'s arguments."""
+    p = sub.add_parser("export", help="write set-points (pose, cable lengths, tensions) as CSV")
+    _add_trajectory_args(p)
+    p.add_argument("--rate", type=float, required=True, metavar="HZ", help="sample rate")
+    p.add_argument("--periods", type=int, required=True, metavar="N", help="periods after the transition")
+    p.add_argument("--out", required=True, metavar="FILE.csv")
+    p.set_defaults(func=cmd_export)
 
 
 def cmd_baseline(args) -> int:
@@ -128,6 +145,20 @@ def cmd_baseline(args) -> int:
     return 0
 
 
+def add_baseline(sub) -> None:
+    """`cspr baseline`'s arguments."""
+    p = sub.add_parser("baseline", help="error budget of the analytic baseline on each plant condition")
+    _add_trajectory_args(p)
+    p.add_argument("--seed", type=int, default=0, help="plant randomisation seed (default 0)")
+    p.add_argument("--nominal", action="store_true", help="default plant parameters instead of a seeded draw")
+    p.add_argument("--periods", type=int, default=3, help="periods after the transition (default 3)")
+    p.add_argument("--closed-form", action="store_true", help="the paper's closed-form feedforward")
+    p.add_argument("--controllers", action="store_true",
+                   help="also run the classical controllers on each condition, through the env")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_baseline)
+
+
 def cmd_train(args) -> int:
     """`cspr train`: train or resume a run; exit 128+signal if a signal stopped it."""
     from cspr_gym.training.train import train
@@ -141,6 +172,21 @@ def cmd_train(args) -> int:
     return 0
 
 
+def add_train(sub) -> None:
+    """`cspr train`'s arguments."""
+    p = sub.add_parser("train", help="train a residual agent from a config (RL Zoo format; PPO, or the learner of "
+                       "cspr: algo)")
+    p.add_argument("config", help="YAML config, e.g. configs/combined.yaml (with --resume: the run's, or the same)")
+    p.add_argument("--timesteps", type=int, help="override n_timesteps")
+    p.add_argument("--seed", type=int, help="override the config's seed")
+    p.add_argument("--out", help="run folder (default runs/<env>_s<seed>_<time>)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--init-from", metavar="AGENT", help="start from this agent's weights and normalisation "
+                   "(fine-tuning; overrides the config's cspr.init_from)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
+
+
 def cmd_sweep(args) -> int:
     """`cspr sweep`: seeds and a grid of training runs on Ray, then the aggregate table."""
     from cspr_gym.training.sweep import sweep
@@ -152,6 +198,23 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def add_sweep(sub) -> None:
+    """`cspr sweep`'s arguments."""
+    p = sub.add_parser("sweep", help="seeds and a grid of cspr train runs on Ray (local or a cluster), "
+                       "aggregated with rliable")
+    p.add_argument("config", help="YAML config, e.g. configs/ellipse.yaml")
+    p.add_argument("--seeds", required=True, help="seeds: a range 0-4, a list 0,3,7, or both 0-2,5")
+    p.add_argument("--grid", action="append", metavar="KEY=V1,V2",
+                   help="a config key and its values (learner argument, env keyword, cspr key; a dotted path "
+                   "such as env_kwargs.w_slack or policy_kwargs.log_std_init where needed); repeat for a product")
+    p.add_argument("--address", help="a Ray cluster's HOST:PORT (or ray://HOST:PORT, or auto); "
+                   "default: a local Ray on this machine's cores")
+    p.add_argument("--cpus-per-trial", type=int, default=1, help="Ray CPUs each trial takes (default 1)")
+    p.add_argument("--timesteps", type=int, help="override n_timesteps of every trial")
+    p.add_argument("--out", help="sweep folder (default sweeps/<config name>); rerun into it to continue")
+    p.set_defaults(func=cmd_sweep)
+
+
 def cmd_export_policy(args) -> int:
     """`cspr export-policy`: the agent's deterministic policy as ONNX with a JSON sidecar."""
     from cspr_gym.training.export import export_policy
@@ -159,6 +222,15 @@ def cmd_export_policy(args) -> int:
     onnx_path, side = export_policy(args.agent or default_agent(), args.out)
     print(f"wrote {onnx_path} and {side}")
     return 0
+
+
+def add_export_policy(sub) -> None:
+    """`cspr export-policy`'s arguments."""
+    p = sub.add_parser("export-policy", help="the agent's deterministic policy as ONNX (normalisation and clip "
+                       "inside) with a JSON sidecar")
+    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
+    p.add_argument("--out", required=True, metavar="POLICY.onnx")
+    p.set_defaults(func=cmd_export_policy)
 
 
 def cmd_learning_curve(args) -> int:
@@ -179,6 +251,14 @@ def cmd_learning_curve(args) -> int:
     return 0
 
 
+def add_learning_curve(sub) -> None:
+    """`cspr learning-curve`'s arguments."""
+    p = sub.add_parser("learning-curve", help="plot an agent's learning_curve.csv (cspr ship does it too)")
+    p.add_argument("agent", help="agent folder")
+    p.add_argument("--out", help="PNG to write (default AGENT/plots/learning_curve.png)")
+    p.set_defaults(func=cmd_learning_curve)
+
+
 def cmd_convert_agent(args) -> int:
     """`cspr convert-agent`: rewrite an older, pickled agent folder as npz with hashes."""
     from cspr_gym.training.agents import convert_pickle_agent
@@ -190,12 +270,41 @@ def cmd_convert_agent(args) -> int:
     return 0
 
 
+def add_convert_agent(sub) -> None:
+    """`cspr convert-agent`'s arguments."""
+    p = sub.add_parser("convert-agent", help="convert an agent folder of an older cspr_gym (pickled "
+                       "normalisation) to npz with SHA-256; loads its pickle once")
+    p.add_argument("agent", help="agent folder with vecnormalize.pkl")
+    p.add_argument("--trust-pickle", action="store_true", help="required: you trust the folder's pickle")
+    p.set_defaults(func=cmd_convert_agent)
+
+
 def cmd_ship(args) -> int:
     """`cspr ship`: copy a run's best validation model into an agent folder."""
     from cspr_gym.training.agents import ship_agent
 
     print(f"agent written to {ship_agent(args.run, args.agent, force=args.force)}")
     return 0
+
+
+def add_ship(sub) -> None:
+    """`cspr ship`'s arguments."""
+    p = sub.add_parser("ship", help="copy a run's best validation model into an agent folder")
+    p.add_argument("run", help="run folder written by cspr train")
+    p.add_argument("agent", help="agent folder to write, e.g. agents/combined (new, empty, or with --force an "
+                   "agent folder to replace)")
+    p.add_argument("--force", action="store_true", help="replace the agent folder already there (its report.json "
+                   "and plots too); any other folder with files is refused")
+    p.set_defaults(func=cmd_ship)
+
+
+def _add_scoreboard_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--episodes", type=int, default=50, help="held-out test plants (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="which held-out test plants (default 0)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")
+    p.add_argument("--plants", choices=("test", "validation"), default="test",
+                   help="held-out plant set (default test; validation to choose between models)")
 
 
 def default_agent() -> str:
@@ -248,6 +357,22 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def add_evaluate(sub) -> None:
+    """`cspr evaluate`'s arguments."""
+    p = sub.add_parser("evaluate", help="an agent against the baseline and the classical controllers on "
+                       "held-out plants")
+    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
+    _add_scoreboard_args(p)
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change an env keyword from the agent's config, e.g. residual_tension_floor_N=0.1")
+    p.add_argument("--controllers", metavar="A,B", help=f"which to run, of feedforward, {', '.join(CONTROLLERS)}, "
+                   "policy (default all)")
+    p.add_argument("--write-report", action="store_true", help="save report.json in the agent folder")
+    p.add_argument("--against", metavar="AGENT_DIR", help="another agent on the same plants, noise and trajectory "
+                   "(a family agent with --set trajectory_nominal=true against the specialist), compared with it")
+    p.set_defaults(func=cmd_evaluate)
+
+
 def cmd_compare(args) -> int:
     """`cspr compare`: the baseline and the classical controllers, no agent."""
     from cspr_gym.evaluation.evaluate import compare_controllers
@@ -264,6 +389,19 @@ def cmd_compare(args) -> int:
     if args.plot:
         print(f"plots written to {args.plot}")
     return 0
+
+
+def add_compare(sub) -> None:
+    """`cspr compare`'s arguments."""
+    p = sub.add_parser("compare", help="the baseline and the classical controllers on held-out plants, no agent")
+    p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
+    _add_scoreboard_args(p)
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword, e.g. periods=2")
+    p.add_argument("--controllers", metavar="A,B", help=f"which classical controllers, of {', '.join(CONTROLLERS)} "
+                   "(default all; the feedforward baseline always runs)")
+    p.add_argument("--subject", metavar="NAME", help="compare this controller with every other one (default: each "
+                   "with the feedforward baseline)")
+    p.set_defaults(func=cmd_compare)
 
 
 def cmd_robustness(args) -> int:
@@ -294,6 +432,24 @@ def cmd_robustness(args) -> int:
     return 0
 
 
+def add_robustness(sub) -> None:
+    """`cspr robustness`'s arguments."""
+    p = sub.add_parser("robustness", help="every controller with one plant or loop parameter moved past the "
+                       "training ranges, one row per value")
+    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
+    p.add_argument("--vary", action="append", metavar="PARAM=V1,V2,...",
+                   help="a randomised parameter (EA, winding_scale, ...: a scale of its training range, e.g. 0.5, "
+                   "or a range low:high), kp, kd, action_delay_steps, an observation-noise std, or noise_scale "
+                   "(all four noise stds multiplied); repeatable")
+    p.add_argument("--episodes", type=int, default=8, help="held-out plants per row (default 8)")
+    p.add_argument("--seed", type=int, default=0, help="which held-out plants (default 0)")
+    p.add_argument("--plants", choices=("test", "validation"), default="test", help="held-out plant set")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change an env keyword of every row")
+    p.add_argument("--out", metavar="FILE.json", help="write the report as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="plot each metric against each parameter")
+    p.set_defaults(func=cmd_robustness)
+
+
 def _starts(path, head: bytes) -> bool:
     """Whether the file at path begins with head (a CSV this command writes begins with its header)."""
     with open(path, "rb") as f:
@@ -318,6 +474,19 @@ def cmd_tune(args) -> int:
     if args.json:
         print(json.dumps(rep, indent=2))
     return 0
+
+
+def add_tune(sub) -> None:
+    """`cspr tune`'s arguments."""
+    p = sub.add_parser("tune", help="choose a classical controller's gains on training plants (prints every try)")
+    p.add_argument("controller", choices=tuple(CONTROLLERS))
+    p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
+    p.add_argument("--plants", type=int, default=8, help="training plants (default 8)")
+    p.add_argument("--max-slack-ratio", type=float, default=4.0,
+                   help="most slack time allowed, as a multiple of the baseline's (default 4)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword")
+    p.add_argument("--json", action="store_true", help="also print every candidate as JSON")
+    p.set_defaults(func=cmd_tune)
 
 
 def cmd_learn_ilc(args) -> int:
@@ -368,12 +537,6 @@ def add_learn_ilc(sub) -> None:
 
 def cmd_render(args) -> int:
     """`cspr render`: a picture or a video of an episode."""
-    import gymnasium as gym
-    import numpy as np
-
-    import cspr_gym  # noqa: F401
-    from cspr_gym.plant.rendering import save_png
-
     if args.video:
         from cspr_gym.evaluation.video import render_video
 
@@ -381,174 +544,16 @@ def cmd_render(args) -> int:
                          camera=args.camera, seconds=args.seconds, every=args.every)
         print(f"wrote {n} frames ({n * args.every / 50:.2f} s of episode) of {args.env_id} to {args.video}")
         return 0
-    check_output_file(args.out, "--out", suffixes=(".png",))
-    if not 1 <= args.frames <= MAX_FRAMES:
-        raise ValueError(f"--frames must be a whole number in [1, {MAX_FRAMES}] (the frames sit side by side in one "
-                         f"picture); got {args.frames}")
-    env = gym.make(env_id(args.env_id), render_mode="rgb_array", width=args.width, height=args.height,
-                   camera=args.camera, periods=1)
-    env.reset(seed=args.seed)
-    n = env.unwrapped.n_steps
-    picks = set(np.linspace(0, n - 1, args.frames).astype(int)[1:]) if args.frames > 1 else set()
-    frames = [env.render()]
-    zero = np.zeros(6, np.float32)
-    for k in range(n):
-        env.step(zero)
-        if k in picks:
-            frames.append(env.render())
-    env.close()
-    save_png(args.out, np.concatenate(frames, axis=1))
-    print(f"wrote {len(frames)} frames of a baseline episode of {args.env_id} to {args.out}")
+    from cspr_gym.evaluation.video import render_picture
+
+    n = render_picture(env_id(args.env_id), args.out, frames=args.frames, width=args.width, height=args.height,
+                       camera=args.camera, seed=args.seed)
+    print(f"wrote {n} frames of a baseline episode of {args.env_id} to {args.out}")
     return 0
 
 
-def cmd_errata(args) -> int:
-    """`cspr errata`: measure where the paper's printed formulas are wrong."""
-    from cspr_gym.core.errata import report
-
-    print(json.dumps(report(), indent=2))
-    return 0
-
-
-def _add_scoreboard_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--episodes", type=int, default=50, help="held-out test plants (default 50)")
-    p.add_argument("--seed", type=int, default=0, help="which held-out test plants (default 0)")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")
-    p.add_argument("--plants", choices=("test", "validation"), default="test",
-                   help="held-out plant set (default test; validation to choose between models)")
-
-
-def make_parser() -> argparse.ArgumentParser:
-    """The argument parser of every `cspr` command."""
-    parser = argparse.ArgumentParser(prog="cspr", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("trajectory", help="plan a trajectory: feasibility, tensions, workspace")
-    _add_trajectory_args(p)
-    p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--plot", metavar="OUT.png", help="write the path and tension figure")
-    p.set_defaults(func=cmd_trajectory)
-
-    p = sub.add_parser("export", help="write set-points (pose, cable lengths, tensions) as CSV")
-    _add_trajectory_args(p)
-    p.add_argument("--rate", type=float, required=True, metavar="HZ", help="sample rate")
-    p.add_argument("--periods", type=int, required=True, metavar="N", help="periods after the transition")
-    p.add_argument("--out", required=True, metavar="FILE.csv")
-    p.set_defaults(func=cmd_export)
-
-    p = sub.add_parser("baseline", help="error budget of the analytic baseline on each plant condition")
-    _add_trajectory_args(p)
-    p.add_argument("--seed", type=int, default=0, help="plant randomisation seed (default 0)")
-    p.add_argument("--nominal", action="store_true", help="default plant parameters instead of a seeded draw")
-    p.add_argument("--periods", type=int, default=3, help="periods after the transition (default 3)")
-    p.add_argument("--closed-form", action="store_true", help="the paper's closed-form feedforward")
-    p.add_argument("--controllers", action="store_true",
-                   help="also run the classical controllers on each condition, through the env")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_baseline)
-
-    p = sub.add_parser("train", help="train a residual agent from a config (RL Zoo format; PPO, or the learner of "
-                       "cspr: algo)")
-    p.add_argument("config", help="YAML config, e.g. configs/combined.yaml (with --resume: the run's, or the same)")
-    p.add_argument("--timesteps", type=int, help="override n_timesteps")
-    p.add_argument("--seed", type=int, help="override the config's seed")
-    p.add_argument("--out", help="run folder (default runs/<env>_s<seed>_<time>)")
-    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
-    p.add_argument("--init-from", metavar="AGENT", help="start from this agent's weights and normalisation "
-                   "(fine-tuning; overrides the config's cspr.init_from)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_train)
-
-    p = sub.add_parser("sweep", help="seeds and a grid of cspr train runs on Ray (local or a cluster), "
-                       "aggregated with rliable")
-    p.add_argument("config", help="YAML config, e.g. configs/ellipse.yaml")
-    p.add_argument("--seeds", required=True, help="seeds: a range 0-4, a list 0,3,7, or both 0-2,5")
-    p.add_argument("--grid", action="append", metavar="KEY=V1,V2",
-                   help="a config key and its values (learner argument, env keyword, cspr key; a dotted path "
-                   "such as env_kwargs.w_slack or policy_kwargs.log_std_init where needed); repeat for a product")
-    p.add_argument("--address", help="a Ray cluster's HOST:PORT (or ray://HOST:PORT, or auto); "
-                   "default: a local Ray on this machine's cores")
-    p.add_argument("--cpus-per-trial", type=int, default=1, help="Ray CPUs each trial takes (default 1)")
-    p.add_argument("--timesteps", type=int, help="override n_timesteps of every trial")
-    p.add_argument("--out", help="sweep folder (default sweeps/<config name>); rerun into it to continue")
-    p.set_defaults(func=cmd_sweep)
-
-    p = sub.add_parser("export-policy", help="the agent's deterministic policy as ONNX (normalisation and clip "
-                       "inside) with a JSON sidecar")
-    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
-    p.add_argument("--out", required=True, metavar="POLICY.onnx")
-    p.set_defaults(func=cmd_export_policy)
-
-    p = sub.add_parser("learning-curve", help="plot an agent's learning_curve.csv (cspr ship does it too)")
-    p.add_argument("agent", help="agent folder")
-    p.add_argument("--out", help="PNG to write (default AGENT/plots/learning_curve.png)")
-    p.set_defaults(func=cmd_learning_curve)
-
-    p = sub.add_parser("convert-agent", help="convert an agent folder of an older cspr_gym (pickled "
-                       "normalisation) to npz with SHA-256; loads its pickle once")
-    p.add_argument("agent", help="agent folder with vecnormalize.pkl")
-    p.add_argument("--trust-pickle", action="store_true", help="required: you trust the folder's pickle")
-    p.set_defaults(func=cmd_convert_agent)
-
-    p = sub.add_parser("ship", help="copy a run's best validation model into an agent folder")
-    p.add_argument("run", help="run folder written by cspr train")
-    p.add_argument("agent", help="agent folder to write, e.g. agents/combined (new, empty, or with --force an "
-                   "agent folder to replace)")
-    p.add_argument("--force", action="store_true", help="replace the agent folder already there (its report.json "
-                   "and plots too); any other folder with files is refused")
-    p.set_defaults(func=cmd_ship)
-
-    p = sub.add_parser("evaluate", help="an agent against the baseline and the classical controllers on "
-                       "held-out plants")
-    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
-    _add_scoreboard_args(p)
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="change an env keyword from the agent's config, e.g. residual_tension_floor_N=0.1")
-    p.add_argument("--controllers", metavar="A,B", help=f"which to run, of feedforward, {', '.join(CONTROLLERS)}, "
-                   "policy (default all)")
-    p.add_argument("--write-report", action="store_true", help="save report.json in the agent folder")
-    p.add_argument("--against", metavar="AGENT_DIR", help="another agent on the same plants, noise and trajectory "
-                   "(a family agent with --set trajectory_nominal=true against the specialist), compared with it")
-    p.set_defaults(func=cmd_evaluate)
-
-    p = sub.add_parser("compare", help="the baseline and the classical controllers on held-out plants, no agent")
-    p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
-    _add_scoreboard_args(p)
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword, e.g. periods=2")
-    p.add_argument("--controllers", metavar="A,B", help=f"which classical controllers, of {', '.join(CONTROLLERS)} "
-                   "(default all; the feedforward baseline always runs)")
-    p.add_argument("--subject", metavar="NAME", help="compare this controller with every other one (default: each "
-                   "with the feedforward baseline)")
-    p.set_defaults(func=cmd_compare)
-
-    p = sub.add_parser("robustness", help="every controller with one plant or loop parameter moved past the "
-                       "training ranges, one row per value")
-    p.add_argument("agent", nargs="?", help="agent folder (default: the shipped combined-motion agent)")
-    p.add_argument("--vary", action="append", metavar="PARAM=V1,V2,...",
-                   help="a randomised parameter (EA, winding_scale, ...: a scale of its training range, e.g. 0.5, "
-                   "or a range low:high), kp, kd, action_delay_steps, an observation-noise std, or noise_scale "
-                   "(all four noise stds multiplied); repeatable")
-    p.add_argument("--episodes", type=int, default=8, help="held-out plants per row (default 8)")
-    p.add_argument("--seed", type=int, default=0, help="which held-out plants (default 0)")
-    p.add_argument("--plants", choices=("test", "validation"), default="test", help="held-out plant set")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change an env keyword of every row")
-    p.add_argument("--out", metavar="FILE.json", help="write the report as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="plot each metric against each parameter")
-    p.set_defaults(func=cmd_robustness)
-
-    p = sub.add_parser("tune", help="choose a classical controller's gains on training plants (prints every try)")
-    p.add_argument("controller", choices=tuple(CONTROLLERS))
-    p.add_argument("name", help="trajectory (ellipse, combined, ...) or env id")
-    p.add_argument("--plants", type=int, default=8, help="training plants (default 8)")
-    p.add_argument("--max-slack-ratio", type=float, default=4.0,
-                   help="most slack time allowed, as a multiple of the baseline's (default 4)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword")
-    p.add_argument("--json", action="store_true", help="also print every candidate as JSON")
-    p.set_defaults(func=cmd_tune)
-
-    add_learn_ilc(sub)
-
+def add_render(sub) -> None:
+    """`cspr render`'s arguments."""
     p = sub.add_parser("render", help="picture or video of an episode (headless: MUJOCO_GL=egl)")
     p.add_argument("env_id", nargs="?", default="cspr_gym/Combined-v0", metavar="ENV_ID|AGENT",
                    help="env id or trajectory (the baseline), or an agent folder (baseline and policy, video)")
@@ -564,8 +569,41 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_render)
 
+
+def cmd_errata(args) -> int:
+    """`cspr errata`: measure where the paper's printed formulas are wrong."""
+    from cspr_gym.core.errata import report
+
+    print(json.dumps(report(), indent=2))
+    return 0
+
+
+def add_errata(sub) -> None:
+    """`cspr errata`'s arguments."""
     p = sub.add_parser("errata", help="measure where the paper's printed formulas are wrong")
     p.set_defaults(func=cmd_errata)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of every `cspr` command."""
+    parser = argparse.ArgumentParser(prog="cspr", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_trajectory(sub)
+    add_export(sub)
+    add_baseline(sub)
+    add_train(sub)
+    add_sweep(sub)
+    add_export_policy(sub)
+    add_learning_curve(sub)
+    add_convert_agent(sub)
+    add_ship(sub)
+    add_evaluate(sub)
+    add_compare(sub)
+    add_robustness(sub)
+    add_tune(sub)
+    add_learn_ilc(sub)
+    add_render(sub)
+    add_errata(sub)
     return parser
 
 

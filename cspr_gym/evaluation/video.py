@@ -89,3 +89,32 @@ def render_video(target: str, out: str, plant_seed: int | None = None, width: in
     finally:
         tmp.unlink(missing_ok=True)
     return len(frames)
+
+
+MAX_FRAMES = 64  # frames of `cspr render`'s picture
+
+
+def render_picture(env_id: str, out: str, frames: int = 1, width: int = 640, height: int = 480,
+                   camera: str = "oblique", seed: int = 0) -> int:
+    """A PNG of a baseline episode (one period): `frames` frames spread over it, side by side;
+    returns the frames written."""
+    from cspr_gym.core.outputs import check_output_file
+    from cspr_gym.plant.rendering import save_png
+
+    check_output_file(out, "--out", suffixes=(".png",))
+    check_int("--frames", frames, low=1, high=MAX_FRAMES)
+    import cspr_gym  # noqa: F401
+
+    env = gym.make(env_id, render_mode="rgb_array", width=width, height=height, camera=camera, periods=1)
+    env.reset(seed=seed)
+    n = env.unwrapped.n_steps
+    picks = set(np.linspace(0, n - 1, frames).astype(int)[1:]) if frames > 1 else set()
+    images = [env.render()]
+    zero = np.zeros(6, np.float32)
+    for k in range(n):
+        env.step(zero)
+        if k in picks:
+            images.append(env.render())
+    env.close()
+    save_png(out, np.concatenate(images, axis=1))
+    return len(images)
