@@ -182,7 +182,7 @@ def test_cspr_compare_prints_a_column_per_controller(capsys):
     assert main(["compare", "spiral"]) == 2
     assert "NAME must be a trajectory" in capsys.readouterr().err
     assert main(["compare", "ellipse", "--controllers", "pid"]) == 2
-    assert "--controllers must name some of ['feedforward', 'task_pi', 'repetitive', 'ilc']; got ['pid']" in \
+    assert "controllers must name some of ['feedforward', 'task_pi', 'repetitive', 'ilc']; got ['pid']" in \
         capsys.readouterr().err
 
 
@@ -193,7 +193,7 @@ def test_cspr_evaluate_scores_the_policy_against_every_controller(capsys):
     for other in ("feedforward", "task_pi", "repetitive", "ilc"):
         assert f"policy_vs_{other}: RMS ratio" in out
     assert main(["evaluate", "agents/ellipse", "--controllers", "task_pi"]) == 2
-    assert "--controllers must include 'policy'" in capsys.readouterr().err
+    assert "controllers must include 'policy'" in capsys.readouterr().err
 
 
 def test_error_budget_of_every_controller(capsys):

@@ -99,7 +99,7 @@ def test_evaluate_write_report_only_for_the_test_plants(capsys, tmp_path):
 def test_evaluate_env_overrides_are_checked(capsys, tmp_path):
     agent = str(pathlib.Path(__file__).resolve().parents[1] / "agents" / "ellipse")
     rc, _, err = run(capsys, "evaluate", agent, "--episodes", "1", "--set", "plant_seeds=train")
-    assert rc == 2 and "an evaluation's env keywords (--set): env keyword(s) ['plant_seeds'] cannot be set here" in err
+    assert rc == 2 and "an evaluation's env_overrides: env keyword(s) ['plant_seeds'] cannot be set here" in err
     rc, _, err = run(capsys, "evaluate", agent, "--set", "floor")
     assert rc == 2 and "--set expects KEY=VALUE; got 'floor'" in err
     rc, _, err = run(capsys, "evaluate", agent, "--set", "w_slack=1", "--write-report")

@@ -320,7 +320,7 @@ def test_compare_subject_sets_one_controller_against_every_other(capsys):
         assert f"ilc_vs_{other}: RMS ratio" in out
     assert "task_pi_vs_feedforward" not in out
     assert main(["compare", "ellipse", "--controllers", "task_pi", "--subject", "ilc"]) == 2
-    assert "--subject must be one of the controllers run ['feedforward', 'task_pi']; got 'ilc'" in \
+    assert "subject must be one of the controllers run ['feedforward', 'task_pi']; got 'ilc'" in \
         capsys.readouterr().err
 
 

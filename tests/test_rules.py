@@ -460,7 +460,7 @@ def test_evaluate_refuses_a_bad_against_before_the_scoreboard_runs(monkeypatch, 
     from cspr_gym.evaluation.evaluate import evaluate
 
     _no_episodes(monkeypatch)
-    with pytest.raises(ValueError, match=r"--against .* was trained on cspr_gym/Combined-v0"):
+    with pytest.raises(ValueError, match=r"against .* was trained on cspr_gym/Combined-v0"):
         evaluate("agents/ellipse", episodes=1, against="agents/combined")
     with pytest.raises(FileNotFoundError, match="does not exist"):
         evaluate("agents/ellipse", episodes=1, against=str(tmp_path / "nowhere"))

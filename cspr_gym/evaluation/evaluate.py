@@ -38,21 +38,21 @@ def _controller_list(controllers, allowed) -> list[str]:
     names = list(allowed if controllers is None else controllers)
     unknown = [n for n in names if n not in allowed]
     if unknown or not names:
-        raise ValueError(f"--controllers must name some of {list(allowed)}; got {names!r}")
+        raise ValueError(f"controllers must name some of {list(allowed)}; got {names!r}")
     return [n for n in allowed if n in names]  # a fixed column order
 
 
 def _check_count(episodes, seed) -> None:
     if isinstance(episodes, bool) or int(episodes) != episodes or episodes < 1:
-        raise ValueError(f"--episodes must be a whole number >= 1; got {episodes!r}")
+        raise ValueError(f"episodes must be a whole number >= 1; got {episodes!r}")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
-        raise ValueError(f"--seed must be a whole number >= 0; got {seed!r}")
+        raise ValueError(f"seed must be a whole number >= 0; got {seed!r}")
 
 
 def _check_overrides(overrides: dict) -> None:
     from cspr_gym.envs.keywords import check_settable
 
-    check_settable(overrides, "an evaluation's env keywords (--set)")
+    check_settable(overrides, "an evaluation's env_overrides")
 
 
 def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | None = None,
@@ -67,7 +67,7 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     _check_count(episodes, seed)
     names = _controller_list(controllers, all_controllers())
     if POLICY not in names:
-        raise ValueError(f"--controllers must include 'policy' to evaluate an agent; got {names!r} "
+        raise ValueError(f"controllers must include 'policy' to evaluate an agent; got {names!r} "
                          "(cspr compare runs the controllers without one)")
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
     noise = [1000 * seed + i for i in range(episodes)]
@@ -125,17 +125,17 @@ def _against_env(agent_dir: str, env_id: str, env, plant_set: str, overrides: di
     unless it tracks the same one trajectory as `env` (the same reference on the control grid)."""
     model, vecnorm, cfg, _ = load_agent(agent_dir)
     if cfg["env_id"] != env_id:
-        raise ValueError(f"--against {agent_dir!r} was trained on {cfg['env_id']}, this agent on {env_id}")
+        raise ValueError(f"against {agent_dir!r} was trained on {cfg['env_id']}, this agent on {env_id}")
     other_kwargs, trajectories = held_out_trajectory_pairs({**(cfg["zoo"].get("env_kwargs") or {}), **overrides,
                                                             "plant_seeds": plant_set}, 1, 0, plant_set)
     if trajectories is not None:
-        raise ValueError(f"--against {agent_dir!r} draws its trajectory (a trajectory_distribution); an agent is "
+        raise ValueError(f"against {agent_dir!r} draws its trajectory (a trajectory_distribution); an agent is "
                          "compared with another on one trajectory: --set trajectory_nominal=true puts a generalist "
                          "on its family's own")
     other = gym.make(cfg["env_id"], **other_kwargs).unwrapped
     if other.table.p.shape != env.table.p.shape or not np.allclose(other.table.p, env.table.p, atol=1e-12):
         other.close()
-        raise ValueError(f"--against {agent_dir!r} tracks another trajectory than this agent's env (for a "
+        raise ValueError(f"against {agent_dir!r} tracks another trajectory than this agent's env (for a "
                          "generalist, --set trajectory_nominal=true puts it on its family's own trajectory)")
     return other, deterministic_policy(model, vecnorm)
 
@@ -150,7 +150,7 @@ def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: i
     if FEEDFORWARD not in names:
         names = [FEEDFORWARD, *names]
     if subject is not None and subject not in names:
-        raise ValueError(f"--subject must be one of the controllers run {names}; got {subject!r}")
+        raise ValueError(f"subject must be one of the controllers run {names}; got {subject!r}")
     kwargs = dict(env_kwargs or {})
     _check_overrides(kwargs)
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
@@ -162,7 +162,7 @@ def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: i
                                          [1000 * seed + i for i in range(episodes)], skipped=skipped,
                                          trajectory_seeds=trajectories)
     if subject is not None and subject not in runs:
-        raise ValueError(f"--subject {subject!r} cannot run on this env: {skipped[subject]}")
+        raise ValueError(f"subject {subject!r} cannot run on this env: {skipped[subject]}")
     report = scoreboard(runs, transition_s, subject=subject, seed=seed)
     report.update(env_id=env_id, plant_set=plant_set, env_overrides=kwargs, transition_s=transition_s,
                   plant_seeds=seeds, episodes=episodes, trajectory_seeds=trajectories,

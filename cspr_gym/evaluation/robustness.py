@@ -116,7 +116,7 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
                plant_set: str = "test", env_overrides: dict | None = None) -> dict:
     """The rows of the study: the agent's own env first ("nominal"), then one per (parameter,
     value); every controller on the same `episodes` held-out plants and noise in every row."""
-    check_int("--episodes", episodes, low=1, high=1000)
+    check_int("episodes", episodes, low=1, high=1000)
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
     noise = [1000 * seed + i for i in range(episodes)]
     import torch

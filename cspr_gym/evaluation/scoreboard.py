@@ -56,11 +56,11 @@ def held_out_plant_seeds(episodes: int, seed: int, plant_set: str = "test") -> l
     """`episodes` plant seeds of the test or validation set (training never draws either)."""
     if plant_set not in ("test", "validation"):
         raise ValueError(f"plant set must be 'test' or 'validation' (training never draws either); got {plant_set!r}")
-    check_int("--episodes", episodes, low=1)
-    check_int("--seed", seed, low=0)
+    check_int("episodes", episodes, low=1)
+    check_int("seed", seed, low=0)
     lo, hi = PLANT_SEED_SETS[plant_set]
-    if (seed + 1) * episodes > hi - lo:  # --seed k takes the k-th block of `episodes` plants
-        raise ValueError(f"--seed {seed} with --episodes {episodes} asks for the {plant_set} plants "
+    if (seed + 1) * episodes > hi - lo:  # seed k takes the k-th block of `episodes` plants
+        raise ValueError(f"seed {seed} with episodes {episodes} asks for the {plant_set} plants "
                          f"{seed * episodes}..{(seed + 1) * episodes - 1}, but the {plant_set} set holds {hi - lo} "
                          f"(seeds {lo}..{hi - 1}); past that they would repeat plants already scored: need "
                          f"(seed + 1) x episodes <= {hi - lo}")
