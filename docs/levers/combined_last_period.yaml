@@ -1,5 +1,5 @@
 # Lever (2026-12-16, issue 21, memory): the combined recipe with the errors and action of one period earlier in the
-# observation; 2 seeds at 1 M steps: worse on position (docs/training.md, sweeps/combined_last_period/).
+# observation; 2 seeds at 1 M steps: worse on position (docs/levers.md, sweeps/combined_last_period/).
 cspr_gym/Combined-v0:
   n_timesteps: 2000000
   policy: MlpPolicy

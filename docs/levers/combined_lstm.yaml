@@ -1,7 +1,7 @@
 # Lever (issue 21, memory): the combined recipe with a recurrent policy, sb3-contrib's RecurrentPPO: an LSTM of
 # 64 units before the actor's and critic's MLPs (each its own LSTM); all else the recipe's.
 # RL Zoo format: `rl_zoo3.train --algo ppo_lstm --env cspr_gym/Combined-v0 --gym-packages cspr_gym -conf docs/levers/combined_lstm.yaml`
-# Result: docs/training.md, "What was tried".
+# Result: docs/levers.md, "What was tried".
 cspr_gym/Combined-v0:
   n_timesteps: 2000000
   policy: MlpLstmPolicy

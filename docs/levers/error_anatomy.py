@@ -1,4 +1,4 @@
-"""What is left of the tracking error, and what a lever could still remove (docs/training.md,
+"""What is left of the tracking error, and what a lever could still remove (docs/levers.md,
 "What limits the combined motion").
 
 1. The residual a fresh PPO policy of a config starts with (its deterministic mean, before any

@@ -6,7 +6,7 @@ mean orientation error, slack and env steps per second over the seeds.
 
     python docs/levers/lever_table.py [--plants 20] [--jobs 2] [--out docs/levers/lever_table] [LABEL=RUN[,RUN...] ...]
 
-Without LABEL=RUN arguments it scores the equal-wall-time sweeps of docs/training.md (their run
+Without LABEL=RUN arguments it scores the equal-wall-time sweeps of docs/levers.md (their run
 folders under sweeps/, which are not committed: the sweeps' commands remake them). It prints the
 markdown table and writes it (OUT.md) with every per-plant figure (OUT.json).
 """
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         ap.error(str(e))
     missing = [r for runs in spec.values() for r in runs if not (pathlib.Path(r) / "agent.json").is_file()]
     if missing:
-        ap.error(f"no finished run at {missing}: remake it with the sweep command of docs/training.md")
+        ap.error(f"no finished run at {missing}: remake it with the sweep command of docs/levers.md")
     if any(not runs for runs in spec.values()):
         ap.error("every lever needs at least one run")
     unique = list(dict.fromkeys(r for runs in spec.values() for r in runs))  # each run scored once
