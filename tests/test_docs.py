@@ -139,3 +139,31 @@ def test_every_page_the_readme_links_exists():
     for page in (ROOT / "docs").glob("*.md"):
         for link in re.findall(r"\]\(([^)#:]+)\)", page.read_text()):
             assert (page.parent / link).exists(), f"{page.name}: {link}"
+
+
+def test_a_keyword_added_in_process_reaches_every_reader(monkeypatch):
+    """The recipe above: an entry of KEYWORDS (and the env's parameter, and its use). With a dummy
+    entry registered in-process, the keyword table, the docstring's list, the check, the readers
+    of config loading, --set and sweeps, and the defaults all have it, and nothing else changes."""
+    import cspr_gym.envs.keywords as keywords
+    from cspr_gym.envs.keywords import (
+        Keyword,
+        check_keywords,
+        check_settable,
+        defaults,
+        keyword_docstring,
+        settable_keywords,
+    )
+    from cspr_gym.training.sweep_grid import resolve_key
+
+    entry = Keyword(("dummy_gain",), ("1.5",), "a number >= 0", "a test's dummy gain",
+                    (lambda k, v: keywords.check_range(k, v, low=0.0),))
+    monkeypatch.setattr(keywords, "KEYWORDS", keywords.KEYWORDS + (entry,))
+    assert "| `dummy_gain` | 1.5 | a number >= 0 | a test's dummy gain |" in markdown_table().splitlines()
+    assert "dummy_gain [1.5]: a test's dummy gain" in keyword_docstring()
+    assert defaults()["dummy_gain"] == 1.5 and "dummy_gain" in settable_keywords()
+    check_settable({"dummy_gain": 2.0})
+    assert resolve_key("dummy_gain", "cspr_gym/Ellipse-v0") == ("cspr_gym/Ellipse-v0", "env_kwargs", "dummy_gain")
+    values = {**defaults(), "trajectory": "ellipse", "dummy_gain": -1.0}
+    with pytest.raises(ValueError, match=r"dummy_gain must be in \[0, inf\); got -1"):
+        check_keywords(values)
