@@ -131,19 +131,6 @@ def test_checkpoints_during_training_hold_exactly_the_transitions_of_their_step_
     assert [s for s, _ in seen] == [64, 128, 192] and all(steps == held for steps, held in seen), seen
 
 
-def test_a_resume_refuses_a_checkpoint_whose_replay_buffer_was_dropped(sac_run, tmp_path):
-    import shutil
-
-    cfg, out = sac_run
-    run = tmp_path / "run"
-    shutil.copytree(out, run)
-    state_path = run / "checkpoint" / "state.json"
-    state = json.loads(state_path.read_text())
-    state_path.write_text(json.dumps({**state, "replay_buffer": None}))
-    with pytest.raises(ValueError, match=r"names no replay buffer, and this run's learner is off-policy"):
-        train(str(run / "config.yaml"), resume=str(run), progress_bar=False)
-
-
 def _sac_by_hand(model, stats, obs):
     """SAC's deterministic action from its weights: normalise, the actor's ReLU MLP, the mean, tanh."""
     sd = {k: v.detach().numpy().astype(np.float64) for k, v in model.policy.state_dict().items()}
@@ -219,8 +206,13 @@ def test_off_policy_settings_that_are_allowed_load(tmp_path):
     assert load_config(ppo)["cspr"]["algo"] == "ppo"  # a config without algo: its policy's default
 
 
-@pytest.mark.parametrize("name", ["../../replay_buffer_512.npz", "/tmp/replay_buffer_512.npz", "replay_buffer_0.npz"])
-def test_a_checkpoint_names_its_own_replay_buffer_never_a_path(sac_run, tmp_path, name):
+@pytest.mark.parametrize("name, message", [
+    (None, r"names no replay buffer, and this run's learner is off-policy"),  # a dropped buffer
+    *[(name, r"'replay_buffer' is .*; a checkpoint at step (\d+) names its own file 'replay_buffer_\1.npz' "
+             r"\(never a path\)") for name in ("../../replay_buffer_512.npz", "/tmp/replay_buffer_512.npz",
+                                                "replay_buffer_0.npz")],
+])
+def test_a_resume_refuses_a_dropped_replay_buffer_or_one_named_by_a_path(sac_run, tmp_path, name, message):
     import shutil
 
     _, out = sac_run
@@ -229,6 +221,5 @@ def test_a_checkpoint_names_its_own_replay_buffer_never_a_path(sac_run, tmp_path
     state_path = run / "checkpoint" / "state.json"
     state = json.loads(state_path.read_text())
     state_path.write_text(json.dumps({**state, "replay_buffer": name}))
-    with pytest.raises(ValueError, match=r"'replay_buffer' is .*; a checkpoint at step (\d+) names its own file "
-                                         r"'replay_buffer_\1.npz' \(never a path\)"):
+    with pytest.raises(ValueError, match=message):
         train(str(run / "config.yaml"), resume=str(run), progress_bar=False)
