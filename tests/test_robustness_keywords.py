@@ -52,7 +52,7 @@ def test_every_error_source_is_a_flag_a_condition_and_an_env_keyword():
     signature = inspect.signature(CsprTrackingEnv.__init__).parameters
     documented = {n for names, _, _ in keyword_entries() for n in names}
     for src in ERROR_SOURCES:
-        assert fields[src.name].default is True and set(src.fields) <= set(fields), src.name
+        assert fields[src.name].default is True and set(src.names) <= set(fields), src.name
         assert src.name in CONDITIONS and condition_flags(src.name) == {
             s.name: s.name == src.name for s in ERROR_SOURCES}
         assert signature[src.name].default is True and src.name in documented, src.name
@@ -66,7 +66,7 @@ def test_ranges_follow_the_error_sources():
     owned = [f for src in ERROR_SOURCES for f in src.ranges]
     assert list(RANDOMIZATION_RANGES) == owned
     for src in ERROR_SOURCES:
-        assert set(src.ranges) <= set(src.fields)
+        assert set(src.ranges) <= set(src.names)
     assert randomize.__defaults__ == (None,)
 
 
@@ -119,3 +119,41 @@ def test_delay_delivers_the_correction_chosen_steps_earlier():
 def test_bad_delay_is_refused(value, msg):
     with pytest.raises(ValueError, match=msg.replace("[", r"\[").replace("]", r"\]")):
         gym.make("cspr_gym/Ellipse-v0", action_delay_steps=value)
+
+
+def test_an_error_source_added_in_process_makes_its_flag_fields_checks_conditions_and_ranges():
+    """docs/plant.md's recipe: an ErrorSource entry (plus its physics and a test). From a dummy
+    entry follow the PlantConfig flag and fields with their defaults and checks, its docstring
+    lines, its error-budget condition, its randomisation range and the env's keyword."""
+    import inspect
+
+    import cspr_gym.envs.tracking as tracking
+    from cspr_gym.plant.config import ErrorSource, Field, condition_sources, plant_config_class, ranges_of
+
+    dummy = ErrorSource("backlash", (Field("backlash_m", 1e-4, 0.0, 1e-2, meaning="dead band of each drive [m]"),),
+                        {"backlash_m": (0.5e-4, 1.5e-4)}, "P_BACKLASH", "the drives' gears have a dead band",
+                        "no dead band")
+    sources = (*ERROR_SOURCES, dummy)
+    cls = plant_config_class(sources)
+    cfg = cls()
+    assert cfg.backlash is True and cfg.backlash_m == (1e-4,) * 6 and cfg.EA == (500.0,) * 6
+    assert cls(backlash_m=2e-4).backlash_m == (2e-4,) * 6
+    with pytest.raises(ValueError, match=r"backlash_m must be in \[0, 0.01\]; got 0.5"):
+        cls(backlash_m=0.5)
+    assert "backlash_m [0.0001] in [0, 0.01]: dead band of each drive [m]" in cls.__doc__
+    assert cls.condition("backlash").backlash and not cls.condition("backlash").spools
+    assert condition_sources(sources)["backlash"] == frozenset({"backlash"})
+    assert ranges_of(sources)["backlash_m"] == (0.5e-4, 1.5e-4) and list(ranges_of(sources))[:-1] == list(
+        RANDOMIZATION_RANGES)  # appended: every existing draw keeps its place
+    assert cls(backlash=False) != cfg and cls() == cfg
+
+    def init(self, fidelity="realistic", **source_flags):
+        pass
+
+    original = tracking.SOURCE_NAMES
+    try:
+        tracking.SOURCE_NAMES = (*original, "backlash")
+        params = inspect.signature(tracking._with_source_flags(init)).parameters
+    finally:
+        tracking.SOURCE_NAMES = original
+    assert params["backlash"].default is True and params["elasticity"].default is True

@@ -190,8 +190,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
     __doc__ = __doc__.replace("{keywords}", keyword_docstring())
 
     def __init__(self, trajectory: str = "ellipse", trajectory_params: dict | None = None,
-                 fidelity: str = "realistic", elasticity: bool = True, pulleys: bool = True,
-                 spools: bool = True, randomize: bool = True, plant_seeds="train",
+                 fidelity: str = "realistic", randomize: bool = True, plant_seeds="train",
                  control_rate_hz: float = 50.0, drive_rate_hz: float = 500.0, physics_dt: float = TIMESTEP,
                  transition_periods: int = 4, periods: int = 3, action_scale_mm: float = 10.0,
                  kp: float = DRIVE_KP, kd: float = DRIVE_KD, w_position: float = 1.0, w_orientation: float = 0.5,
@@ -206,9 +205,16 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  base_controller_kwargs: dict | None = None, randomization: dict | None = None,
                  action_delay_steps: int = 0, trajectory_distribution: dict | None = None,
                  trajectory_seeds="train", trajectory_nominal: bool = False, observe_last_period: bool = False,
-                 preview_steps: list | None = None):
-        # every keyword by name (a copy re-made from the pickle gets the same keywords)
-        kw = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+                 preview_steps: list | None = None, **source_flags):
+        # every keyword by name (a copy re-made from the pickle gets the same keywords); the error
+        # sources' flags (elasticity, pulleys, spools: ERROR_SOURCES) are keywords too, each True
+        # by default, listed in the signature that help() shows (_with_source_flags)
+        unknown = sorted(set(source_flags) - set(SOURCE_NAMES))
+        if unknown:
+            raise TypeError(f"CsprTrackingEnv.__init__() got an unexpected keyword argument {unknown[0]!r} (its "
+                            f"keywords: docs/environment.md; the error sources' flags: {list(SOURCE_NAMES)})")
+        kw = {k: v for k, v in locals().items() if k not in ("self", "__class__", "source_flags", "unknown")}
+        kw.update({name: source_flags.get(name, True) for name in SOURCE_NAMES})
         EzPickle.__init__(self, **kw)
         _check_keywords(**kw)
         self.preview_steps = None if preview_steps is None else tuple(int(h) for h in preview_steps)
@@ -629,3 +635,19 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+
+def _with_source_flags(init):
+    """__init__'s signature with `**source_flags` spelt out: one keyword per error source
+    (ERROR_SOURCES), default True, so help(), inspect and the keyword table see each flag."""
+    import inspect
+
+    sig = inspect.signature(init)
+    params = [p for p in sig.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    params += [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=True, annotation=bool)
+               for name in SOURCE_NAMES]
+    init.__signature__ = sig.replace(parameters=params)
+    return init
+
+
+_with_source_flags(CsprTrackingEnv.__init__)

@@ -17,50 +17,122 @@ from cspr_gym.core.errors import check_range
 DRUM_INERTIA_NOMINAL = 1.0e-5  # kg m^2
 
 @dataclass(frozen=True)
+class Field:
+    """One plant parameter: its name, default, the range it is allowed (so no plant makes the
+    simulation overflow), whether it is one value per cable, and what it means. A PlantConfig
+    field, its check and its docstring line are made from it."""
+
+    name: str
+    default: float | tuple
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    per_cable: bool = True
+    meaning: str = ""
+
+    @property
+    def allowed(self) -> str:
+        """The allowed range as an interval, e.g. (0, 100000]."""
+        lo = "-inf" if self.low is None else f"{self.low:g}"
+        hi = "inf" if self.high is None else f"{self.high:g}"
+        return f"{'(' if self.low_open else '['}{lo}, {hi}{')' if self.high is None else ']'}"
+
+    def value(self) -> float | tuple:
+        """The default as PlantConfig stores it (six numbers for a per-cable field)."""
+        if self.per_cable and np.ndim(self.default) == 0:
+            return (float(self.default),) * 6
+        return self.default
+
+    def check(self, value):
+        """value, checked against the allowed range (six numbers for a per-cable field), as stored."""
+        if self.per_cable:
+            return _six(self.name, value, low=self.low, high=self.high, low_open=self.low_open)
+        return float(check_range(self.name, value, low=self.low, high=self.high, low_open=self.low_open))
+
+
+@dataclass(frozen=True)
 class ErrorSource:
     """One way the realistic plant differs from the paper's ideal model, switched by a flag.
 
     name: the switch, a bool field of PlantConfig, an env keyword and an error-budget condition
-    of its own; fields: the PlantConfig fields it owns; ranges: the uniform per-cable
-    randomisation range of each randomised field; kernel: what the drive loop reads from it
-    (CablePlant.set_config writes it, plant/drive_loop.py uses it); meaning: one line.
+    of its own; fields: the PlantConfig fields it owns (Field: default, allowed range, meaning);
+    ranges: the uniform per-cable randomisation range of each randomised field; kernel: what
+    the drive loop reads from it (CablePlant.set_config writes it, plant/drive_loop.py uses
+    it); meaning: one line, and off: what the plant does with the source off.
     """
 
     name: str
-    fields: tuple[str, ...]
+    fields: tuple[Field, ...]
     ranges: dict[str, tuple[float, float]]
     kernel: str
     meaning: str
+    off: str = ""
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The names of its fields."""
+        return tuple(f.name for f in self.fields)
 
 
 # The error sources, in the order of their flags. A new source: docs/plant.md's recipe.
 ERROR_SOURCES: tuple[ErrorSource, ...] = (
     ErrorSource(
-        "elasticity", ("EA", "EA_damping"),
+        "elasticity",
+        (Field("EA", 500.0, 0.0, 1e5, low_open=True, meaning="axial stiffness over the free length [N]"),
+         Field("EA_damping", 1.0, 0.0, 100.0, meaning="damping on the stretch rate, over the free length [N s]"),
+         Field("EA_rigid", 2.0e4, 0.0, 1e5, low_open=True, per_cable=False,
+               meaning="the stiffness with elasticity off [N]"),
+         Field("EA_rigid_damping", 5.0, 0.0, 100.0, per_cable=False, meaning="its damping [N s]")),
         {"EA": (350.0, 650.0), "EA_damping": (0.5, 1.5)},
         "P_EA, P_DAMP (EA_rigid, EA_rigid_damping when off), I_ELASTIC",
-        "cables stretch under tension (axial stiffness EA, damping), no force when slack"),
+        "cables stretch under tension (axial stiffness EA, damping), no force when slack",
+        "stiff cables (EA_rigid)"),
     ErrorSource(
-        "pulleys", ("pulley_radius",),
+        "pulleys",
+        (Field("pulley_radius", 0.015, 0.0, 0.1, meaning="radius of the swivel pulley at B_j [m]"),),
         {"pulley_radius": (0.012, 0.018)},
         "I_PULLEYS, I_MOCAP (swivel pulleys posed each step); the model is built with the pulleys",
-        "each cable wraps a swivel pulley at its exit point instead of a point eyelet"),
+        "each cable wraps a swivel pulley at its exit point instead of a point eyelet",
+        "point eyelets"),
     ErrorSource(
-        "spools", ("drum_inertia", "drum_friction", "torque_limit", "winding_scale", "winding_amplitude",
-                   "winding_phase"),
+        "spools",
+        (Field("drum_inertia", 1.0e-5, 0.0, 1e-3, low_open=True,
+               meaning="the drum's inertia, in place of the nominal DRUM_INERTIA_NOMINAL [kg m^2]"),
+         Field("drum_friction", 1.0e-4, 0.0, 0.1, meaning="viscous drum friction [N m s]"),
+         Field("torque_limit", 0.05, 0.0, 1.0, low_open=True, meaning="the motor's torque limit [N m]"),
+         Field("winding_scale", 0.01, -0.2, 0.2,
+               meaning="the effective radius is drum_radius (1 + winding_scale), which the encoder does not see"),
+         Field("winding_amplitude", 0.5e-3, 0.0, 5e-3,
+               meaning="plus a periodic winding error of this amplitude [m of cable per revolution]"),
+         Field("winding_phase", (0.0, 1.0, 2.0, 3.0, 4.0, 5.0), -100.0, 100.0, meaning="and phase [rad]")),
         {"drum_inertia": (0.8e-5, 1.2e-5), "drum_friction": (0.5e-4, 1.5e-4), "torque_limit": (0.04, 0.06),
          "winding_scale": (0.005, 0.015), "winding_amplitude": (0.3e-3, 0.7e-3),
          "winding_phase": (0.0, 2 * math.pi)},
         "drum masses and damping of the model, P_WSCALE, P_WAMP, P_WPHASE, P_TLIM, I_SPOOLS",
-        "drums with unmodelled inertia, friction, a torque limit and a winding error the encoder misses"),
+        "drums with unmodelled inertia, friction, a torque limit and a winding error the encoder misses",
+        "nominal inertia, no friction, no torque limit, no winding error"),
 )
+# the fields no source owns: every realistic plant has them
+COMMON_FIELDS: tuple[Field, ...] = (
+    Field("drum_radius", 0.015, 0.0, 0.1, low_open=True, per_cable=False,
+          meaning="each cable's drum, commanded with torque = drum_radius x command [m]"),)
 SOURCE_NAMES = tuple(src.name for src in ERROR_SOURCES)
 
-# the error-budget conditions, from ERROR_SOURCES: None is the ideal plant, else the realistic
-# plant with these sources on: none of them, each alone, all of them
-CONDITION_SOURCES: dict[str, frozenset | None] = {
-    "ideal": None, "sources_off": frozenset(),
-    **{name: frozenset({name}) for name in SOURCE_NAMES}, "all": frozenset(SOURCE_NAMES)}
+
+
+def condition_sources(sources: tuple[ErrorSource, ...] = ERROR_SOURCES) -> dict[str, frozenset | None]:
+    """The error-budget conditions of these sources: None is the ideal plant, else the realistic
+    plant with these sources on: none of them, each alone, all of them."""
+    names = [src.name for src in sources]
+    return {"ideal": None, "sources_off": frozenset(), **{n: frozenset({n}) for n in names}, "all": frozenset(names)}
+
+
+def ranges_of(sources: tuple[ErrorSource, ...] = ERROR_SOURCES) -> dict[str, tuple[float, float]]:
+    """(low, high) of a uniform draw per cable, every source's ranges in source order."""
+    return {name: rng for src in sources for name, rng in src.ranges.items()}
+
+
+CONDITION_SOURCES = condition_sources()
 CONDITIONS = tuple(CONDITION_SOURCES)
 
 
@@ -81,98 +153,78 @@ def _six(name, v, low=None, high=None, low_open=False):
     return tuple(float(x) for x in arr)
 
 
-@dataclass(frozen=True)
-class PlantConfig:
-    """fidelity "ideal": the paper's model (massless inextensible cables, point eyelets, ideal
-    tension sources). fidelity "realistic": each cable is wound by a drum of radius drum_radius
-    [m] and reflected inertia drum_inertia [kg m^2] whose motor is commanded by the controller
-    (torque = drum_radius x command) and whose encoder the controller reads, with three
-    switchable error sources:
+_PLANT_DOC = """fidelity "ideal": the paper's model (massless inextensible cables, point eyelets, ideal
+tension sources). fidelity "realistic": each cable is wound by a drum whose motor is commanded
+by the controller and whose encoder the controller reads, with switchable error sources. Each
+field, its default and its allowed range come from ERROR_SOURCES and COMMON_FIELDS (checked
+here, so no plant, nor a randomisation range whose ends must be valid plants, makes the
+simulation overflow):
+"""
 
-    elasticity: cables of axial stiffness EA [N] over their free length, damping EA_damping [N s]
-        over the free length on the stretch rate, no force when slack. Off: EA_rigid (stiff).
-    pulleys: each cable wraps a swivel pulley of radius pulley_radius [m] at B_j. Off: point eyelets.
-    spools: the drum's imperfections: inertia drum_inertia instead of the nominal
-        DRUM_INERTIA_NOMINAL, viscous drum_friction [N m s], torque limit torque_limit [N m], and a
-        winding error: the effective radius is drum_radius (1 + winding_scale) plus a periodic
-        term of amplitude winding_amplitude [m of cable per revolution] and phase
-        winding_phase [rad], which the encoder does not see. Off: nominal inertia, no friction,
-        no torque limit, no winding error.
 
-    Every field has a finite allowed range, checked here, so no plant (nor a randomisation range,
-    whose ends must be valid plants) makes the simulation overflow: EA and EA_rigid in (0, 1e5] N,
-    the dampings in [0, 100] N s, pulley and drum radius at most 0.1 m, drum_inertia in
-    (0, 1e-3] kg m^2, drum_friction in [0, 0.1] N m s, torque_limit in (0, 1] N m, winding_scale
-    in [-0.2, 0.2], winding_amplitude in [0, 5e-3] m, winding_phase in [-100, 100] rad.
-    """
-
-    fidelity: str = "realistic"
-    elasticity: bool = True
-    pulleys: bool = True
-    spools: bool = True
-    EA: tuple = (500.0,) * 6
-    EA_damping: tuple = (1.0,) * 6
-    EA_rigid: float = 2.0e4
-    EA_rigid_damping: float = 5.0
-    pulley_radius: tuple = (0.015,) * 6
-    drum_radius: float = 0.015
-    drum_inertia: tuple = (1.0e-5,) * 6
-    drum_friction: tuple = (1.0e-4,) * 6
-    torque_limit: tuple = (0.05,) * 6
-    winding_scale: tuple = (0.01,) * 6
-    winding_amplitude: tuple = (0.5e-3,) * 6
-    winding_phase: tuple = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
-    seed: int | None = field(default=None, compare=False)
+def plant_config_class(sources: tuple[ErrorSource, ...] = ERROR_SOURCES, common: tuple[Field, ...] = COMMON_FIELDS):
+    """The PlantConfig dataclass of these error sources: fidelity, a flag per source, every
+    field of `common` and of each source (its default), the seed; __post_init__ checks each
+    field by its Field, the docstring lists them. PlantConfig is this class of ERROR_SOURCES."""
+    specs = (*common, *(f for src in sources for f in src.fields))
+    names = tuple(src.name for src in sources)
+    conds = condition_sources(sources)
+    ea = next((f.default for f in specs if f.name == "EA"), None)
 
     def __post_init__(self):
         if self.fidelity not in ("ideal", "realistic"):
             raise ValueError(f"fidelity must be 'ideal' or 'realistic'; got {self.fidelity!r}")
-        for name in SOURCE_NAMES:
+        for name in names:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False; got {getattr(self, name)!r}")
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("EA", _six("EA", self.EA, low=0.0, high=1e5, low_open=True))
-        set_("EA_damping", _six("EA_damping", self.EA_damping, low=0.0, high=100.0))
-        set_("pulley_radius", _six("pulley_radius", self.pulley_radius, low=0.0, high=0.1))
-        set_("drum_inertia", _six("drum_inertia", self.drum_inertia, low=0.0, high=1e-3, low_open=True))
-        set_("drum_friction", _six("drum_friction", self.drum_friction, low=0.0, high=0.1))
-        set_("torque_limit", _six("torque_limit", self.torque_limit, low=0.0, high=1.0, low_open=True))
-        set_("winding_scale", _six("winding_scale", self.winding_scale, low=-0.2, high=0.2))
-        set_("winding_amplitude", _six("winding_amplitude", self.winding_amplitude, low=0.0, high=0.005))
-        set_("winding_phase", _six("winding_phase", self.winding_phase, low=-100.0, high=100.0))
-        check_range("EA_rigid", self.EA_rigid, low=0.0, high=1e5, low_open=True)
-        check_range("EA_rigid_damping", self.EA_rigid_damping, low=0.0, high=100.0)
-        check_range("drum_radius", self.drum_radius, low=0.0, high=0.1, low_open=True)
+        for f in specs:
+            object.__setattr__(self, f.name, f.check(getattr(self, f.name)))
 
-    @classmethod
-    def condition(cls, name: str, **overrides) -> PlantConfig:
+    def condition(cls, name: str, **overrides):
         """An error-budget condition's plant (CONDITION_SOURCES): ideal; the realistic plant with no
         error source, each source alone, all of them."""
-        flags = condition_flags(name)
-        if flags is None:
-            return cls(fidelity="ideal", **dict.fromkeys(SOURCE_NAMES, False), **overrides)
-        return cls(fidelity="realistic", **flags, **overrides)
+        if name not in conds:
+            raise ValueError(f"unknown plant condition {name!r}; choose one of {list(conds)}")
+        if conds[name] is None:
+            return cls(fidelity="ideal", **dict.fromkeys(names, False), **overrides)
+        return cls(fidelity="realistic", **{n: n in conds[name] for n in names}, **overrides)
 
-    def replace(self, **changes) -> PlantConfig:
+    def replace(self, **changes):
         """A copy with the given fields changed."""
         return dataclasses.replace(self, **changes)
 
-    @property
     def nominal_drum_mass(self) -> float:
         """Reflected mass of the nominal drum [kg], what the controller is told (0 when ideal)."""
         return 0.0 if self.fidelity == "ideal" else DRUM_INERTIA_NOMINAL / self.drum_radius**2
 
-    @property
     def nominal_EA(self) -> float:
-        """What the controller is told: the design EA (rigid when elasticity is off)."""
+        """What the controller is told: the design EA, EA's default (rigid when elasticity is off)."""
         if self.fidelity == "ideal":
             return math.inf
-        return 500.0 if self.elasticity else self.EA_rigid
+        return float(ea) if self.elasticity else self.EA_rigid
+
+    doc = _PLANT_DOC + "".join(
+        f"\n{src.name}: {src.meaning}; off: {src.off}.\n" + "".join(
+            f"    {f.name} [{f.default if np.ndim(f.default) else f'{f.default:g}'}] in {f.allowed}: {f.meaning}\n"
+            for f in src.fields) for src in sources) + "".join(
+        f"\n{f.name} [{f.default:g}] in {f.allowed}: {f.meaning}\n" for f in common)
+    cls = dataclasses.make_dataclass(
+        "PlantConfig",
+        [("fidelity", str, field(default="realistic")), *[(n, bool, field(default=True)) for n in names],
+         *[(f.name, tuple if f.per_cable else float, field(default=f.value())) for f in specs],
+         ("seed", int | None, field(default=None, compare=False))],
+        frozen=True,
+        namespace={"__post_init__": __post_init__, "condition": classmethod(condition), "replace": replace,
+                   "nominal_drum_mass": property(nominal_drum_mass), "nominal_EA": property(nominal_EA),
+                   "__doc__": doc, "__module__": __name__})
+    return cls
+
+
+PlantConfig = plant_config_class()
 
 
 # Randomisation: (low, high) of a uniform draw per cable, every source's ranges in source order
-RANDOMIZATION_RANGES: dict[str, tuple[float, float]] = {
-    name: rng for src in ERROR_SOURCES for name, rng in src.ranges.items()}
+RANDOMIZATION_RANGES: dict[str, tuple[float, float]] = ranges_of()
 
 
 def randomization_ranges(spec: dict | None = None) -> dict[str, tuple[float, float]]:
