@@ -22,6 +22,8 @@ import gymnasium as gym
 import numpy as np
 
 import cspr_gym  # noqa: F401
+from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.outputs import check_output_file, json_with
 from cspr_gym.evaluation.scoreboard import held_out_plant_seeds, run_controllers, run_episode
 from cspr_gym.training.agents import deterministic_policy, load_agent, shipped_agent_dir
 
@@ -92,6 +94,12 @@ def main():
     ap.add_argument("--agents", default="ellipse,combined")
     ap.add_argument("--json", help="write every figure here")
     args = ap.parse_args()
+    if args.json:  # the writing rule: a new file or this study's own record, checked before the hours of runs
+        try:
+            check_output_file(args.json, "--json", own=lambda p: json_with(p, ("plants", "dts", "motions")),
+                              suffixes=(".json",))
+        except (OSError, ValueError) as e:
+            ap.error(str(e))
     dts = [float(x) for x in args.dts.split(",")]
     seeds = held_out_plant_seeds(args.plants, 0, "validation")
     record = {"plants": seeds, "dts": dts, "motions": {}}
@@ -116,8 +124,7 @@ def main():
                       f"{row['max_tension_min_change_N']:>9.3g} {row['max_tension_max_change_N']:>9.3g} "
                       f"{row['terminated']:>5d} {seconds[dt]:>6.0f}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(record, f, indent=1)
+        atomic_write(args.json, lambda f: json.dump(record, f, indent=1))
 
 
 if __name__ == "__main__":
