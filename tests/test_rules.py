@@ -564,3 +564,9 @@ def test_compare_set_trajectory_distribution_on_the_command_line_scores_held_out
     assert main(argv) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["trajectory_seeds"] == held_out_trajectory_seeds(2, 0, "test") and rep["plant_set"] == "test"
+
+
+def test_compare_refuses_a_base_controller_it_would_silently_drop(capsys):
+    assert main(["compare", "ellipse", "--episodes", "1", "--set", "base_controller=task_pi"]) == 2
+    assert "compare runs every controller on the analytic baseline, so base_controller has no meaning" in \
+        capsys.readouterr().err

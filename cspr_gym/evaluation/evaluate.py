@@ -153,6 +153,11 @@ def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: i
         raise ValueError(f"subject must be one of the controllers run {names}; got {subject!r}")
     kwargs = dict(env_kwargs or {})
     _check_overrides(kwargs)
+    based = sorted(k for k in ("base_controller", "base_controller_kwargs") if k in kwargs)
+    if based:  # every column runs on the analytic baseline alone: a base would be silently dropped
+        raise ValueError(f"compare runs every controller on the analytic baseline, so {', '.join(based)} has no "
+                         "meaning here; choose the columns with controllers (CLI: --controllers), their gains "
+                         "with cspr tune")
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
     skipped = {} if controllers is None else None
     # held out means held out: an env that draws its trajectory draws it from the same held-out set
