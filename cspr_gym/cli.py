@@ -245,7 +245,7 @@ def cmd_learning_curve(args) -> int:
     if not csv.is_file():
         raise FileNotFoundError(f"agent folder {str(folder)!r} has no learning_curve.csv")
     out = pathlib.Path(args.out) if args.out else folder / "plots" / "learning_curve.png"
-    check_output_file(out, "--out", suffixes=(".png",))
+    check_output_file(out, "--out", suffixes=(".png",), into_agent=args.out is None)  # the default: the agent's own
     plot_learning_curve(str(csv), str(out), f"{args.agent}: validation during training")
     print(f"wrote {out}")
     return 0

@@ -478,6 +478,7 @@ def test_outputs_never_land_in_a_run_or_an_agent_folder(tiny_run, tmp_path, caps
             (["robustness", str(agent), "--vary", "kp=100", "--out", str(agent / "report.json")],
              "lies in an agent's folder"),
             (["learning-curve", str(agent), "--out", str(agent / "model.zip")], "lies in an agent's folder"),
+            (["render", "ellipse", "--video", str(agent / "plots" / "episode.gif")], "lies in an agent's folder"),
             (["learning-curve", str(agent), "--out", str(tmp_path / "curve.zip")], "--out must name a .png file")):
         assert main(argv) == 2
         err = capsys.readouterr().err

@@ -65,14 +65,15 @@ def json_with(path: pathlib.Path, keys: tuple, max_bytes: int = 64 << 20) -> boo
 def check_output_file(path: str | os.PathLike, option: str, own=None, suffixes: tuple | None = None,
                       into_agent: bool = False) -> pathlib.Path:
     """Refuse an output path this command must not write: a folder, a link, a file directly in a
-    run's or an agent's folder (into_agent: a command that writes an agent's own files, into an
-    agent folder), or a file already there
+    run's or an agent's folder or below it (into_agent: an agent's own file, written by an agent
+    command, as `cspr learning-curve`'s default), or a file already there
     that `own(path)` does not recognise as this command's kind (by default: a file of the
     suffix's kind, SIGNATURES). suffixes: the endings allowed. Returns the path."""
     p = pathlib.Path(path)
-    owner = owner_of(p.parent) if p.parent.is_dir() else None
+    holder = next((f for f in p.absolute().parents if f.is_dir() and owner_of(f)), None)
+    owner = owner_of(holder) if holder is not None else None
     if owner is not None and not (into_agent and owner == "an agent"):
-        raise FileExistsError(f"{option} {str(p)!r} lies in {owner}'s folder {str(p.parent)!r}, which only its own "
+        raise FileExistsError(f"{option} {str(p)!r} lies in {owner}'s folder {str(holder)!r}, which only its own "
                               "commands write into; give a path outside it")
     if p.is_dir() and not p.is_symlink():
         raise IsADirectoryError(f"{option} {str(p)!r} is a folder; give a file name")
