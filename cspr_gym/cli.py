@@ -11,7 +11,7 @@ import warnings
 from cspr_gym import env_id
 from cspr_gym.control.controllers import CONTROLLERS
 from cspr_gym.core.errors import InfeasibleTrajectoryError
-from cspr_gym.core.outputs import check_output_file, check_output_folder, json_with
+from cspr_gym.core.outputs import begins_with, check_output_file, check_output_folder, json_with
 from cspr_gym.core.trajectories import FAMILIES, TransitionFromRest, make_trajectory
 from cspr_gym.values import parse_sets
 
@@ -87,7 +87,7 @@ def cmd_export(args) -> int:
     """`cspr export`: the set-points (pose, cable lengths, tensions) as CSV."""
     from cspr_gym.core.report import CSV_HEADER, export_csv
 
-    check_output_file(args.out, "--out", own=lambda p: _starts(p, CSV_HEADER.encode()), suffixes=(".csv",))
+    check_output_file(args.out, "--out", own=lambda p: begins_with(p, CSV_HEADER.encode()), suffixes=(".csv",))
     ref = build_reference(args.name, args.set, args.transition_periods)
     from cspr_gym.core.feasibility import assert_feasible
 
@@ -448,12 +448,6 @@ def add_robustness(sub) -> None:
     p.add_argument("--out", metavar="FILE.json", help="write the report as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="plot each metric against each parameter")
     p.set_defaults(func=cmd_robustness)
-
-
-def _starts(path, head: bytes) -> bool:
-    """Whether the file at path begins with head (a CSV this command writes begins with its header)."""
-    with open(path, "rb") as f:
-        return f.read(len(head)) == head
 
 
 def _check_output_file(option: str, path: str, own=None, suffixes=None) -> None:

@@ -571,3 +571,88 @@ def test_compare_refuses_a_base_controller_it_would_silently_drop(capsys):
     assert main(["compare", "ellipse", "--episodes", "1", "--set", "base_controller=task_pi"]) == 2
     assert "compare runs every controller on the analytic baseline, so base_controller has no meaning" in \
         capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ the rest of the refusals, by message
+def test_an_episode_of_too_many_physics_steps_is_refused_before_its_tables():
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match=r"physics steps; at most 100,000,000 are allowed: raise physics_dt or lower "
+                                         r"periods"):
+        gym.make("cspr_gym/Ellipse-v0", physics_dt=1e-5, periods=1000)
+
+
+@pytest.mark.parametrize("line, message", [
+    ("  n_steps: 256\n", "n_steps must be a whole number in [2, 1000000]; got 2000000"),
+    ("  n_epochs: 1\n", "n_epochs must be a whole number in [1, 1000]; got 2000000"),
+    ("  eval_episodes: 1\n", "eval_episodes must be a whole number in [1, 1000]; got 2000000"),
+])
+def test_learner_counts_are_bounded_by_name(tmp_path, line, message):
+    path = tmp_path / "c.yaml"
+    key = line.split(":")[0]
+    path.write_text(TINY.replace(line, f"{key}: 2000000\n"))
+    with pytest.raises(ConfigError) as e:
+        load_config(path)
+    assert message in str(e.value), str(e.value)
+
+
+def test_optimizer_kwargs_must_be_a_dict(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text(TINY.replace("dict(log_std_init=-1.5, net_arch=dict(pi=[16], vf=[16]))",
+                                 "dict(optimizer_kwargs=3)"))
+    with pytest.raises(ConfigError, match=r"policy_kwargs optimizer_kwargs must be a dict of the optimiser's "
+                                          r"arguments; got 3"):
+        load_config(path)
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("run.json", '{"seed": "zero"}', "must hold the run's seed, a whole number in [0, 2**32); got 'zero'"),
+    ("run.json", "[" * 100000 + "]" * 100000, "nested too deeply"),
+    ("progress.json", '{"wall_time_s": -5}', "must hold a wall_time_s >= 0; got -5"),
+])
+def test_a_damaged_run_record_is_refused_by_name(tiny_run, tmp_path, capsys, name, text, message):
+    run = _copy_run(tiny_run, tmp_path)
+    (run / name).write_text(text)
+    assert main(["train", str(run / "config.yaml"), "--resume", str(run), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert name in err and message in err, err
+
+
+def test_a_damaged_sweep_record_is_refused_by_name(tmp_path, capsys):
+    from cspr_gym.training.sweep import SweepError, trial_state
+
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "sweep_spec.json").write_text('{"config_text": "x"}')
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    assert main(["sweep", str(cfg), "--seeds", "0", "--out", str(sweep)]) == 2
+    assert "is not a sweep's record (it lacks config_text, grid, timesteps or seeds)" in capsys.readouterr().err
+    trial = tmp_path / "trial"
+    trial.mkdir()
+    (trial / "progress.json").write_text('{"num_timesteps": "many"}')
+    with pytest.raises(SweepError, match=r"trial record '.*progress.json' is damaged \(it must hold num_timesteps, "
+                                         r"wall_time_s\)"):
+        trial_state(trial)
+
+
+def test_a_plot_folder_that_is_a_file_is_refused(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["compare", "ellipse", "--episodes", "1", "--plot", str(tmp_path / "notes.txt")]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_the_batched_env_with_autoreset_disabled_refuses_to_step_an_ended_copy():
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    v = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=2, vectorization_mode="vector_entry_point", periods=1,
+                     autoreset_mode=AutoresetMode.DISABLED)
+    v.reset(seed=0)
+    v.unwrapped._autoreset_envs[1] = True  # copy 1's episode has ended
+    ks = [e.unwrapped._k for e in v.envs]
+    with pytest.raises(RuntimeError, match=r"autoreset_mode DISABLED while copies \[1\] have ended their episodes"):
+        v.step(np.zeros((2, 6)))
+    assert [e.unwrapped._k for e in v.envs] == ks
+    v.close()

@@ -40,6 +40,21 @@ def _starts_with(path: pathlib.Path, n: int = 16) -> bytes:
         return f.read(n)
 
 
+def begins_with(path: pathlib.Path, head: bytes) -> bool:
+    """Whether the file at path begins with head (a CSV a command writes begins with its header)."""
+    try:
+        return _starts_with(path, len(head)) == head
+    except OSError:
+        return False
+
+
+def holder_of(path: pathlib.Path, kind: str | None = None) -> pathlib.Path | None:
+    """The nearest folder above path (itself excluded) that is a run's or an agent's (of `kind`,
+    owner_of's words, where given), or None."""
+    return next((f for f in pathlib.Path(path).absolute().parents
+                 if f.is_dir() and owner_of(f) and (kind is None or owner_of(f) == kind)), None)
+
+
 def is_kind(path: pathlib.Path, suffix: str) -> bool:
     """Whether the regular file at path is a file of the kind `suffix` names (by its first bytes)."""
     try:
@@ -70,7 +85,7 @@ def check_output_file(path: str | os.PathLike, option: str, own=None, suffixes: 
     that `own(path)` does not recognise as this command's kind (by default: a file of the
     suffix's kind, SIGNATURES). suffixes: the endings allowed. Returns the path."""
     p = pathlib.Path(path)
-    holder = next((f for f in p.absolute().parents if f.is_dir() and owner_of(f)), None)
+    holder = holder_of(p)
     owner = owner_of(holder) if holder is not None else None
     if owner is not None and not (into_agent and owner == "an agent"):
         raise FileExistsError(f"{option} {str(p)!r} lies in {owner}'s folder {str(holder)!r}, which only its own "
@@ -101,7 +116,7 @@ def check_output_folder(path: str | os.PathLike, option: str, names: tuple) -> p
     if p.is_dir() and owner_of(p) is not None:
         raise FileExistsError(f"{option} {str(p)!r} is {owner_of(p)}'s folder, which only its own commands write "
                               "into; give another folder (an agent's plots/ takes its plots)")
-    run = next((f for f in p.parents if f.is_dir() and owner_of(f) == "a training run"), None)
+    run = holder_of(p, "a training run")
     if run is not None:
         raise FileExistsError(f"{option} {str(p)!r} lies in the training run {str(run)!r}, which only its own "
                               "commands write into; give a folder outside it")

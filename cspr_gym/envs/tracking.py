@@ -108,6 +108,13 @@ def observation_layout(base_controller: str = FEEDFORWARD, trajectory_parameters
     return layout
 
 
+def config_observation_layout(env_kwargs: dict) -> tuple:
+    """observation_layout of the env that these env keywords (a config's env_kwargs) make."""
+    return observation_layout(env_kwargs.get("base_controller", FEEDFORWARD),
+                              len(env_kwargs.get("trajectory_distribution") or {}),
+                              bool(env_kwargs.get("observe_last_period", False)), env_kwargs.get("preview_steps"))
+
+
 def preview_table(p: np.ndarray, quat: np.ndarray, tension: np.ndarray, preview_steps) -> np.ndarray | None:
     """The preview entries of every control step k (rows, float32): for each offset h, the
     reference position at k + h minus at k [mm], the rotation vector of quat[k]^T quat[k + h]

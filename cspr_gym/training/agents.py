@@ -11,6 +11,7 @@ import shutil
 import numpy as np
 
 from cspr_gym.core.files import read_json
+from cspr_gym.core.outputs import holder_of
 from cspr_gym.training.agent_files import (
     AGENT_FILES,
     MANIFEST,
@@ -35,13 +36,9 @@ def observation_space_for(zoo: dict):
     """The observation and action spaces of the env a config trains on."""
     import gymnasium as gym
 
-    from cspr_gym.envs.tracking import observation_bound, observation_layout
+    from cspr_gym.envs.tracking import config_observation_layout, observation_bound
 
-    kwargs = zoo.get("env_kwargs") or {}
-    drawn = kwargs.get("trajectory_distribution") or {}
-    bound = observation_bound(observation_layout(kwargs.get("base_controller", "feedforward"), len(drawn),
-                                                 bool(kwargs.get("observe_last_period", False)),
-                                                 kwargs.get("preview_steps")))
+    bound = observation_bound(config_observation_layout(zoo.get("env_kwargs") or {}))
     return gym.spaces.Box(-bound, bound, bound.shape, np.float32), gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
 
 
@@ -108,7 +105,7 @@ def _check_ship_target(run: pathlib.Path, out: pathlib.Path, force: bool) -> Non
     if o in r.parents:
         raise ValueError(f"the agent folder {str(out)!r} holds the run {str(run)!r}; writing it would "
                          "delete the run: give another folder")
-    inside = next((p for p in o.parents if is_run_folder(p)), None)
+    inside = holder_of(o, "a training run")
     if inside is not None:
         raise ValueError(f"the agent folder {str(out)!r} lies inside the training run {str(inside)!r}; shipping "
                          "there would replace that run's files (its best/ included): give a folder outside it")

@@ -144,6 +144,11 @@ def _net_arch(key, v):
         _layers(key, v)
 
 
+def _dict(key, v):
+    if not isinstance(v, dict):
+        raise ValueError(f"{key} must be a dict of the optimiser's arguments; got {short_repr(v)}")
+
+
 def _flag(key, v):
     check_bool(key, v)
 
@@ -158,7 +163,7 @@ POLICY_KWARGS = {
     "n_critics": lambda k, v: check_int(k, v, low=1, high=16),
     "n_quantiles": lambda k, v: check_int(k, v, low=1, high=1000),
     "activation_fn": lambda k, v: None, "optimizer_class": lambda k, v: None,
-    "optimizer_kwargs": lambda k, v: None if isinstance(v, dict) else check_bool(k, "a dict"),
+    "optimizer_kwargs": lambda k, v: _dict(k, v),
     **{k: _flag for k in ("ortho_init", "share_features_extractor", "squash_output", "use_expln", "full_std",
                           "shared_lstm", "enable_critic_lstm", "normalize_images")},
 }
@@ -182,15 +187,11 @@ def check_buffer_memory(zoo: dict, off_policy: bool) -> None:
     dones, timeouts), an on-policy learner's rollout of n_steps x n_envs (observations, actions,
     rewards, returns, values, log-probabilities, advantages)."""
     from cspr_gym.core.files import physical_memory
-    from cspr_gym.envs.tracking import observation_layout
+    from cspr_gym.envs.tracking import config_observation_layout
 
-    kwargs = zoo.get("env_kwargs") or {}
     size = int(zoo.get("buffer_size", 1_000_000)) if off_policy else \
         int(zoo.get("n_steps", 2048)) * int(zoo.get("n_envs", 1))
-    layout = observation_layout(kwargs.get("base_controller", "feedforward"),
-                                len(kwargs.get("trajectory_distribution") or {}),
-                                bool(kwargs.get("observe_last_period", False)), kwargs.get("preview_steps"))
-    obs_dim = sum(n for _, n, *_ in layout)
+    obs_dim = sum(n for _, n, *_ in config_observation_layout(zoo.get("env_kwargs") or {}))
     need = size * ((2 * obs_dim + 6 + 3) if off_policy else (obs_dim + 6 + 6)) * 4
     memory = physical_memory()
     if memory is not None and need > MAX_BUFFER_SHARE * memory:

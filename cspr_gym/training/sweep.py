@@ -36,7 +36,7 @@ import time
 
 from cspr_gym.core.atomic import atomic_json, atomic_write
 from cspr_gym.core.files import read_json
-from cspr_gym.training.agent_files import MANIFEST
+from cspr_gym.core.outputs import holder_of, owner_of
 from cspr_gym.training.config import load_config
 from cspr_gym.training.sweep_grid import (  # noqa: F401  (the arguments: their own module)
     MAX_SEED,
@@ -88,13 +88,11 @@ def check_address(address: str | None) -> None:
 def check_sweep_folder(folder: pathlib.Path) -> None:
     """A sweep writes only into a new or empty folder or into a sweep's own (it holds SPEC, which
     _check_spec then reads); never into a run, an agent, a folder inside a run, or a folder of other files."""
-    from cspr_gym.training.runs import is_run_folder
-
     if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
         raise SweepError(f"--out {str(folder)!r} is a file or a link; give a folder for the sweep")
-    inside = next((p for p in [folder, *folder.parents] if is_run_folder(p) or (p / MANIFEST).is_file()), None)
+    inside = folder if folder.is_dir() and owner_of(folder) else holder_of(folder)
     if inside is not None:
-        what = "a training run" if is_run_folder(inside) else "an agent"
+        what = owner_of(inside)
         raise SweepError(f"--out {str(folder)!r} {'is' if inside == folder else 'lies inside'} {what}'s folder "
                          f"{str(inside)!r}; a sweep writes only into a folder of its own: give another --out")
     if folder.is_dir() and any(folder.iterdir()) and not (folder / SPEC).is_file():

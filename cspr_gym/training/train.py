@@ -23,6 +23,7 @@ import time
 from cspr_gym.core.atomic import atomic_json, atomic_write
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.core.files import read_json
+from cspr_gym.core.outputs import holder_of, owner_of
 from cspr_gym.training.agent_files import MANIFEST, NormStats, load_model, recover_folder, save_agent
 from cspr_gym.training.agents import load_agent, observation_space_for, resolve_agent_dir
 from cspr_gym.training.callbacks import Checkpoint, Progress, Validation, WallTimeLimit
@@ -150,9 +151,9 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
         out_dir = pathlib.Path(out) if out else pathlib.Path("runs") / f"{cfg['env_id'].split('/')[-1]}_s{seed}_{stamp}"
         if out_dir.exists() and not out_dir.is_dir():
             raise FileExistsError(f"--out {str(out_dir)!r} is a file; give a folder for the run")
-        holder = next((p for p in out_dir.parents if is_run_folder(p) or (p / MANIFEST).is_file()), None)
+        holder = holder_of(out_dir)
         if holder is not None:
-            what = "the run" if is_run_folder(holder) else "the agent"
+            what = "the run" if owner_of(holder) == "a training run" else "the agent"
             raise FileExistsError(f"--out {str(out_dir)!r} lies inside {what} {str(holder)!r}, which only its own "
                                   "commands write into; give a folder outside it")
         if (out_dir / "config.yaml").exists() or is_run_folder(out_dir) or (out_dir / MANIFEST).exists():

@@ -80,6 +80,12 @@ def _is_lever_table(path: pathlib.Path) -> bool:
         isinstance(v, list) and v and all(isinstance(r, dict) and "run" in r for r in v) for v in doc.values())
 
 
+def _is_lever_markdown(path: pathlib.Path) -> bool:
+    """Whether path holds a lever table's markdown (this script's: a heading line, then a table)."""
+    text = path.read_text(errors="replace")
+    return "validation plants (seeds" in text[:300] and text.endswith("|\n")
+
+
 def parse_lever(text: str) -> tuple[str, list[str]]:
     """LABEL=RUN[,RUN...] from the command line."""
     if "=" not in text:
@@ -106,8 +112,7 @@ def main(argv=None) -> int:
         ap.error(f"--out is OUT, without a suffix (OUT.md and OUT.json are written); got {args.out!r}")
     try:  # the writing rule: only over a table this script wrote, never an agent's or a run's file
         check_output_file(out.with_suffix(".json"), "--out", own=_is_lever_table)
-        check_output_file(out.with_suffix(".md"), "--out", own=lambda p: p.read_text(errors="replace").endswith(
-            "|\n") and "validation plants (seeds" in p.read_text(errors="replace")[:300])
+        check_output_file(out.with_suffix(".md"), "--out", own=_is_lever_markdown)
     except (OSError, ValueError) as e:
         ap.error(str(e))
     missing = [r for runs in spec.values() for r in runs if not (pathlib.Path(r) / "agent.json").is_file()]
