@@ -342,3 +342,35 @@ def test_the_authority_study_writes_only_into_a_folder_it_made(tmp_path):
     assert mod.out_folder(str(made)) == made  # its own folder again: accepted
     with pytest.raises(SystemExit, match="--scales must be action scales in"):
         mod.main(["--out", str(tmp_path / "x"), "--scales", "0"])
+
+
+def test_residual_scale_bounds_the_policy_but_not_its_base():
+    """residual_scale=s: the drives get clip(base + s * a, -1, 1) x the bound, computed here by
+    hand against the ILC run as a policy on the feedforward env (same plant, same noise); at
+    s=1 the env is unchanged."""
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1.0, 1.0, (40, 6)).astype(np.float32).astype(np.float64)  # as a policy's reach it
+    plain = gym.make("cspr_gym/Ellipse-v0", **SHORT).unwrapped
+    ilc = make_controller("ilc", plain.control_context())
+    small = gym.make("cspr_gym/Ellipse-v0", base_controller="ilc", residual_scale=0.25, **SHORT).unwrapped
+    o1, _ = plain.reset(seed=2, options={"plant_seed": 4})
+    small.reset(seed=2, options={"plant_seed": 4})
+    ilc.reset()
+    for a in actions:
+        drives = np.clip(ilc(o1) + 0.25 * a, -1.0, 1.0)
+        o1, _, _, _, i1 = plain.step(drives)
+        _, _, _, _, i2 = small.step(a)
+        assert i1["position_error_mm"] == i2["position_error_mm"]
+        np.testing.assert_array_equal(plain.plant.position, small.plant.position)
+    whole = gym.make("cspr_gym/Ellipse-v0", residual_scale=1.0, **SHORT).unwrapped
+    default = gym.make("cspr_gym/Ellipse-v0", **SHORT).unwrapped
+    for env in (whole, default):
+        env.reset(seed=5, options={"plant_seed": 6})
+    for a in actions[:10]:
+        np.testing.assert_array_equal(whole.step(a)[0], default.step(a)[0])
+
+
+@pytest.mark.parametrize("value", [0, -0.5, 1.5, float("nan"), "0.5"])
+def test_bad_residual_scale_is_refused_by_name(value):
+    with pytest.raises(ValueError, match=r"residual_scale must be"):
+        gym.make("cspr_gym/Ellipse-v0", residual_scale=value)

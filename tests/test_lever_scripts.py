@@ -76,3 +76,37 @@ def test_lever_table_scores_runs_against_the_repetitive_controller(tmp_path):
     row = next(line for line in out.splitlines() if line.startswith("| tiny |"))
     assert f"| {stats.trim_mean(ratios.ravel(), 0.25):.3f} [" in row
     assert (tmp_path / "t.md").read_text().strip() == out.strip()
+
+
+def test_lever_table_against_another_controller_and_where_a_curve_leaves_its_base(tmp_path):
+    """--against task_pi scores the ratios to the task-space PI, as `cspr evaluate` does;
+    --leaves gives the base's own ratio to the baseline on the run's validation episodes (below
+    1 for the PI, whose residual is zero at the start) and the first evaluation 5% below it,
+    read here from the run's record by hand."""
+    import json
+
+    from conftest import TINY
+
+    from cspr_gym.evaluation.evaluate import evaluate
+    from cspr_gym.training.train import train
+
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY.replace("n_timesteps: 1024", "n_timesteps: 512").replace("eval_freq: 512", "eval_freq: 256")
+                   .replace("    periods: 1\n", "    periods: 1\n    base_controller: task_pi\n"))
+    run = str(train(str(cfg), out=str(tmp_path / "run"), progress_bar=False))
+    code, out, err = _lever_table("--plants", "2", "--jobs", "1", "--against", "task_pi", "--leaves",
+                                  "--out", str(tmp_path / "t"), f"pi={run}")
+    assert code == 0, err
+    rec = json.loads((tmp_path / "t.json").read_text())["pi"][0]
+    rep = evaluate(run, episodes=2, plant_set="validation", controllers=["task_pi", "policy"])
+    np.testing.assert_allclose(rec["ratio"], np.array(rep["controllers"]["policy"]["per_episode_rms_position_mm"])
+                               / rep["controllers"]["task_pi"]["per_episode_rms_position_mm"], rtol=1e-12)
+    assert 0.2 < rec["base_ratio_to_baseline"] < 1.0
+    with np.load(tmp_path / "run" / "eval" / "evaluations.npz") as record:
+        below = [int(t) for t, r in zip(record["timesteps"], record["ratio_rms_position"])
+                 if r < 0.95 * rec["base_ratio_to_baseline"]]
+        assert rec["best_ratio_to_baseline"] == float(record["ratio_rms_position"].min())
+    assert rec["leaves_base_at"] == (below[0] if below else None)
+    assert "RMS ratio to the task-space PI" in out and "leaves its base" in out
+    code, _, err = _lever_table("--against", "nobody", f"pi={run}")
+    assert code == 2 and "--against must be one of" in err

@@ -171,6 +171,10 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword(("action_scale_mm",), ("10",), POSITIVE,
             "cable-length correction per unit action, ramped linearly from the previous one over the env step",
             (_number(0.0, low_open=True),)),
+    Keyword(("residual_scale",), ("1",), "a number in (0, 1]",
+            "the policy's own bound, a fraction of `action_scale_mm`: the action moves the correction by at most "
+            "this x `action_scale_mm` from the base controller's, while the base keeps the whole bound (a residual "
+            "on a strong base can be small; its exploration shrinks with it)", (_number(0.0, 1.0, low_open=True),)),
     Keyword(("residual_tension_floor_N",), ("None",), "None or a number >= 0",
             "slack guard: the correction may not take a drive command below min(this, the baseline drive's "
             "command); info's `residual_limited_time_s` says how long it cut the correction", (_floor,)),

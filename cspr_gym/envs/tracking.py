@@ -200,7 +200,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                  fidelity: str = "realistic", randomize: bool = True, plant_seeds="train",
                  control_rate_hz: float = 50.0, drive_rate_hz: float = 500.0, physics_dt: float = TIMESTEP,
                  transition_periods: int = 4, periods: int = 3, action_scale_mm: float = 10.0,
-                 kp: float = DRIVE_KP, kd: float = DRIVE_KD, w_position: float = 1.0, w_orientation: float = 0.5,
+                 residual_scale: float = 1.0, kp: float = DRIVE_KP, kd: float = DRIVE_KD, w_position: float = 1.0,
+                 w_orientation: float = 0.5,
                  w_action_rate: float = 0.05, w_slack: float = 1.0, position_scale_mm: float = 5.0,
                  orientation_scale_deg: float = 1.0, position_noise_mm: float = 0.1,
                  orientation_noise_deg: float = 0.05, velocity_noise: float = 0.005,
@@ -263,6 +264,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._tabulate_reference(*self._table_args)
         self._ramp = (np.arange(1, self.drive_steps + 1) / self.drive_steps)[:, None]
         self.action_scale = action_scale_mm / 1000.0
+        self.residual_scale = float(residual_scale)  # the policy's share of the bound (1: all of it)
         self.residual_floor = command_floor("residual_tension_floor_N", residual_tension_floor_N)
         self._dl = np.zeros((self.drive_steps, 6))
         self._dr = np.zeros((self.drive_steps, 6))
@@ -460,7 +462,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if self._episode_over is not None:
             raise RuntimeError(f"step() called {self._episode_over}; call reset()")
         a = self._check_action(action)
-        applied = a if self.base is None else np.clip(self._base_action + a, -1.0, 1.0)
+        r = a if self.residual_scale == 1.0 else self.residual_scale * a
+        applied = r if self.base is None else np.clip(self._base_action + r, -1.0, 1.0)
         if self.action_delay:  # latency: deliver the oldest correction pending, queue this one
             chosen, applied = applied, self._pending[0].copy()
             self._pending[:-1] = self._pending[1:]

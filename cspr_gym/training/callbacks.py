@@ -11,6 +11,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import sync_envs_normalization
 
+from cspr_gym.control.controllers import FEEDFORWARD
 from cspr_gym.core.atomic import atomic_json, atomic_write
 from cspr_gym.training.agent_files import (
     NormStats,
@@ -53,6 +54,26 @@ def validation_episodes(env, n_episodes: int, seed: int, policy_step, normalised
     return returns, lengths, math.sqrt(float(np.mean(np.square(errors)))), np.asarray(per_episode)
 
 
+def zero_residual_validation(cfg: dict, feedforward: bool = False):
+    """A run's validation episodes (its plants and noise) with a zero residual: its base
+    controller alone, or with feedforward=True the analytic baseline; (returns, pooled RMS
+    position error, RMS per episode). What a run's validation curve starts from and is a ratio to."""
+    from cspr_gym.evaluation.scoreboard import feedforward_env_kwargs
+
+    env_kwargs = cfg["zoo"].get("env_kwargs") or {}
+    if feedforward:
+        env_kwargs = feedforward_env_kwargs(env_kwargs)
+    seed = int(cfg["cspr"]["seed"]) + VALIDATION_NOISE_SEED
+    env = make_env(cfg["env_id"], 1, env_kwargs, seed, "dummy", "validation")
+    zero = np.zeros((1, 6), np.float32)
+    try:
+        returns, _, rms, per_episode = validation_episodes(env, cfg["cspr"]["eval_episodes"], seed, lambda obs: zero,
+                                                           False)
+    finally:
+        env.close()
+    return returns, rms, per_episode
+
+
 def best_reward(best: pathlib.Path) -> float:
     """The validation reward of the model best/ holds, as its manifest records it (-inf with no
     complete best/): what a new evaluation must beat. Taken from best/ itself, not from the
@@ -83,13 +104,12 @@ class Validation(BaseCallback):
         self.best = best_reward(self.out / "best")
         # the feedforward baseline on the same plants and noise (a classical base's own env with
         # a zero action would be that base, not the baseline)
-        from cspr_gym.evaluation.scoreboard import feedforward_env_kwargs
-
-        zero = np.zeros((1, 6), np.float32)
-        ff_env = make_env(self.cfg["env_id"], 1, feedforward_env_kwargs(self.cfg["zoo"].get("env_kwargs") or {}),
-                          self.noise_seed, "dummy", "validation")
-        _, _, self.baseline_rms, self.baseline_episodes = self._episodes(ff_env, lambda obs: zero, False)
-        ff_env.close()
+        _, self.baseline_rms, self.baseline_episodes = zero_residual_validation(self.cfg, feedforward=True)
+        base = (self.cfg["zoo"].get("env_kwargs") or {}).get("base_controller", FEEDFORWARD)
+        if base != FEEDFORWARD and not self.record.get("timesteps"):  # the base alone: where a curve starts from
+            _, base_rms, _ = zero_residual_validation(self.cfg)
+            print(f"validation of the base controller {base!r} alone (a zero residual): RMS ratio to the baseline "
+                  f"{base_rms / self.baseline_rms:.3f}", flush=True)
         self.every = max(1, self.cs["eval_freq"] // int(self.cfg["zoo"].get("n_envs", 1)))
 
     def _on_step(self) -> bool:
