@@ -11,8 +11,10 @@
    RMS in turn (a memory that learns shows as a falling row); and the repeating part split
    again across the plants, into the waveform common to them all (what a policy blind to the
    plant can cancel) and each plant's own (what needs the plant identified: memory); and how
-   often the correction the drives get (base and residual, |a| <= 1) sits at its bound. Errors
-   are the true position errors, vectors in mm, at the control rate.
+   often the correction the drives get (base and residual, |a| <= 1) sits at its bound; and the
+   transition from rest (before the periodic part) on its own. Every controller that needs no
+   reinforcement learning (the ILC among them, where a shipped table fits the env) runs on the
+   same plants and noise. Errors are the true position errors, vectors in mm, at the control rate.
 
     python docs/levers/error_anatomy.py [--agent agents/combined] [--plants 10]
 """
@@ -56,7 +58,8 @@ def initial_residual(cfg: dict, env) -> tuple[float, float, float]:
 
 def periodic_split(env, policy, plant_seed: int, noise_seed: int) -> tuple:
     """Mean squares (mm^2) over the periodic part of one episode: (all, its repeating part, the
-    rest, then each period's own). With n periods the mean over them keeps 1/n of the non-repeating variance; the
+    rest, then each period's own); the repeating waveform; the share of cable-steps at the bound;
+    the mean square over the transition. With n periods the mean over them keeps 1/n of the non-repeating variance; the
     repeating part is corrected for it (rest / (n - 1) taken off), so the two add up to all."""
     obs, _ = env.reset(seed=noise_seed, options={"plant_seed": plant_seed})
     if hasattr(policy, "reset"):
@@ -80,7 +83,7 @@ def periodic_split(env, policy, plant_seed: int, noise_seed: int) -> tuple:
     mean = periodic.mean(axis=0)
     rest = ms(periodic - mean) * n / (n - 1)
     at_bound = float(np.mean(np.abs(np.asarray(applied)[k0:k0 + n * p]) >= 0.999))
-    return (ms(periodic), ms(mean) - rest / n, rest, *(ms(x) for x in periodic)), mean, at_bound
+    return (ms(periodic), ms(mean) - rest / n, rest, *(ms(x) for x in periodic)), mean, at_bound, ms(errors[:k0])
 
 
 def plant_split(waveforms: list) -> tuple[float, float]:
@@ -113,14 +116,18 @@ def main():
     from cspr_gym.evaluation.scoreboard import classical_policy
 
     ff_env = gym.make(cfg["env_id"], **feedforward_env_kwargs(kwargs), plant_seeds="validation").unwrapped
+    from cspr_gym.control.controllers import unavailable
+    from cspr_gym.evaluation.scoreboard import classical
+
     controllers = {"feedforward": (ff_env, lambda obs: np.zeros(6, np.float32)),
-                   "task_pi": (ff_env, classical_policy("task_pi", ff_env)),
-                   "repetitive": (ff_env, classical_policy("repetitive", ff_env)),
+                   **{name: (ff_env, classical_policy(name, ff_env)) for name in classical()
+                      if unavailable(name, ff_env) is None},
                    "policy": (env, deterministic_policy(model, stats))}
     seeds = held_out_plant_seeds(args.plants, 0, "validation")
     print(f"position error after the transition on {args.plants} validation plants (mm, pooled RMS):")
     print(f"{'':12s} {'all':>8s} {'repeating':>10s} {'rest':>8s}  {'repeating share':>15s}  "
-          f"{'each period in turn':>20s}  {'repeating: common':>17s} {'own':>6s}  at the action bound")
+          f"{'each period in turn':>20s}  {'repeating: common':>17s} {'own':>6s}  {'transition':>10s}  "
+          "at the action bound")
     for name, (e, pol) in controllers.items():
         runs = [periodic_split(e, pol, s, i) for i, s in enumerate(seeds)]
         total, rep, rest, *periods = np.mean([r[0] for r in runs], axis=0)
@@ -128,7 +135,7 @@ def main():
         print(f"{name:12s} {math.sqrt(total):8.3f} {math.sqrt(max(rep, 0.0)):10.3f} {math.sqrt(rest):8.3f}  "
               f"{rep / total:15.1%}  " + " ".join(f"{math.sqrt(x):6.3f}" for x in periods)
               + f"  {math.sqrt(max(common, 0.0)):17.3f} {math.sqrt(own):6.3f}  "
-              f"{np.mean([r[2] for r in runs]):6.1%} of cable-steps")
+              f"{math.sqrt(np.mean([r[3] for r in runs])):10.3f}  {np.mean([r[2] for r in runs]):6.1%} of cable-steps")
 
 
 if __name__ == "__main__":
