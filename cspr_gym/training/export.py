@@ -75,8 +75,13 @@ def sidecar(agent_dir: pathlib.Path, cfg: dict, meta: dict) -> dict:
         "input": {"name": "observation", "dtype": "float32", "shape": ["batch", index]},
         "output": {"name": "action", "dtype": "float32", "shape": ["batch", 6], "range": [-1.0, 1.0]},
         "observation_layout": layout,
-        "action": "cable-length set-point correction per cable = action x action_scale_mm, ramped over the step",
+        "action": ("cable-length set-point correction per cable = action x residual_scale x action_scale_mm, "
+                   "ramped over the step" if env.base is None else
+                   "cable-length set-point correction per cable = clip(base correction + action x residual_scale, "
+                   "-1, 1) x action_scale_mm, ramped over the step; the base correction is the base controller's, "
+                   "observed as its observation entries"),
         "action_scale_mm": env.action_scale * 1000.0,
+        "residual_scale": env.residual_scale,
         "control_rate_hz": 1.0 / env.dt,
         "drive_rate_hz": env.drive_steps / env.dt,
         "env_id": cfg["env_id"],

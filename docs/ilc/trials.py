@@ -1,7 +1,9 @@
 """What each learner costs in trials of the robot (docs/ilc.md, "Trials"): validation RMS position
 error against training episodes for every shipped ILC table (its learning curve, as `cspr
 learn-ilc` recorded it) and every shipped PPO agent (its learning_curve.csv; env steps turned
-into episodes by the episode's length). Writes docs/ilc/trials.md and docs/ilc/trials.png.
+into episodes by the episode's length; a residual on the ILC base counts the trials its base's
+table was learned from too, so its curve starts where the table's ends). Writes docs/ilc/trials.md
+and docs/ilc/trials.png.
 
     python docs/ilc/trials.py
 
@@ -23,7 +25,7 @@ import cspr_gym  # noqa: F401
 from cspr_gym.control.ilc import SHIPPED, read_table
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-AGENTS = ("ellipse", "combined")
+AGENTS = ("ellipse", "combined", "ellipse_ilc", "combined_ilc")  # the last two: residuals on the ILC base
 
 
 def ilc_curves() -> dict:
@@ -36,7 +38,10 @@ def ilc_curves() -> dict:
     return out
 
 
-def ppo_curves() -> dict:
+def ppo_curves(tables: dict) -> dict:
+    """Each shipped agent's validation curve against training episodes; `tables`: the ILC
+    curves, whose last point is the trials a residual on the ILC base stands on."""
+    base_trials = {c["env_id"]: c["points"][-1][0] for c in tables.values()}
     out = {}
     for name in AGENTS:
         folder = ROOT / "agents" / name
@@ -47,14 +52,17 @@ def ppo_curves() -> dict:
         steps = gym.make(cfg_env, **kwargs).unwrapped.n_steps
         with open(folder / "learning_curve.csv") as f:
             rows = list(csv.DictReader(f))
-        pts = [(int(r["timesteps"]) / steps, float(r["validation_rms_position_mm"])) for r in rows]
+        base = kwargs.get("base_controller", "feedforward")
+        before = base_trials[cfg_env] if base == "ilc" else 0  # the table under it was learned first
+        pts = [(before + int(r["timesteps"]) / steps, float(r["validation_rms_position_mm"])) for r in rows]
         out[f"PPO agents/{name}"] = {"env_id": cfg_env, "points": pts, "wall_time_s": meta.get("wall_time_s"),
-                                     "plants": None, "base": kwargs.get("base_controller", "feedforward")}
+                                     "plants": None, "base": base}
     return out
 
 
 def main() -> int:
-    curves = {**ilc_curves(), **ppo_curves()}
+    tables = ilc_curves()
+    curves = {**tables, **ppo_curves(tables)}
     lines = ["| learner | env | training episodes to its last point | validation RMS [mm]: first point -> last "
              "| best point (episodes) | wall time [s] |", "|---|---|---|---|---|---|"]
     for name, c in curves.items():
