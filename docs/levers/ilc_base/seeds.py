@@ -18,6 +18,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 
 from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.outputs import begins_with, check_output_file
 from cspr_gym.evaluation.evaluate import evaluate
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
@@ -35,6 +36,16 @@ def score(run: str, plant_set: str, episodes: int) -> dict:
             "ilc": {k: ilc[k] for k in ("rms_position_mm", "rms_orientation_deg", "slack_time_s")}}
 
 
+def _is_seed_table(path: pathlib.Path) -> bool:
+    """Whether path holds this script's JSON ({recipe: {"validation", "test", "shipped_seed"}})."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(doc, dict) and bool(doc) and all(
+        isinstance(v, dict) and {"validation", "test", "shipped_seed"} <= set(v) for v in doc.values())
+
+
 def choose(rows: list[dict]) -> int:
     """The index of the seed to ship: lowest validation RMS among those no slacker than the ILC."""
     calm = [i for i, r in enumerate(rows) if r["slack_difference_s"] <= 0] or list(range(len(rows)))
@@ -50,6 +61,9 @@ def main(argv=None) -> int:
     missing = [r for rs in runs.values() for r in rs if not (pathlib.Path(r) / "agent.json").is_file()]
     if missing:
         ap.error(f"no best model at {missing}: train it with the command above")
+    # the writing rule: only over this script's own table
+    check_output_file(OUT.with_suffix(".json"), "the seed table", own=_is_seed_table)
+    check_output_file(OUT.with_suffix(".md"), "the seed table", own=lambda p: begins_with(p, b"| recipe | seed |"))
     jobs = [(r, s, e) for rs in runs.values() for r in rs for s, e in (("validation", 20), ("test", 50))]
     with ProcessPoolExecutor(args.jobs) as pool:
         done = list(pool.map(score, *zip(*jobs)))
