@@ -374,3 +374,24 @@ def test_residual_scale_bounds_the_policy_but_not_its_base():
 def test_bad_residual_scale_is_refused_by_name(value):
     with pytest.raises(ValueError, match=r"residual_scale must be"):
         gym.make("cspr_gym/Ellipse-v0", residual_scale=value)
+
+
+def test_the_controller_columns_of_an_agent_with_a_residual_scale_act_with_the_whole_bound():
+    """A residual's own bound is the policy's alone: the baseline's and every controller's column
+    of an agent whose config sets residual_scale run on the env without it, so the ILC's column
+    is the ILC's whatever the residual's share (run here on the env made by hand)."""
+    from cspr_gym.evaluation.scoreboard import feedforward_env_kwargs, run_controllers
+
+    kwargs = {**SHORT, "base_controller": "ilc", "residual_scale": 0.2}
+    assert feedforward_env_kwargs(kwargs) == SHORT
+    runs = run_controllers("cspr_gym/Ellipse-v0", kwargs, ["ilc"], [1_000_000], [0])[0]
+    env = gym.make("cspr_gym/Ellipse-v0", **SHORT).unwrapped
+    ilc = make_controller("ilc", env.control_context())
+    obs, _ = env.reset(seed=0, options={"plant_seed": 1_000_000})
+    ilc.reset()
+    errors, done = [], False
+    while not done:
+        obs, _, term, trunc, info = env.step(ilc(obs))
+        errors.append(info["position_error_mm"])
+        done = term or trunc
+    np.testing.assert_array_equal(runs["ilc"][0]["position_error_mm"], errors)

@@ -187,9 +187,15 @@ class _PerEpisodeController:
         return self.controller(obs)
 
 
+# keywords of the residual policy alone: the baseline and every controller column run without them
+# (a controller acts with the whole correction bound, not the residual's share of it)
+RESIDUAL_KEYWORDS = ("base_controller", "base_controller_kwargs", "residual_scale")
+
+
 def feedforward_env_kwargs(env_kwargs: dict) -> dict:
-    """The same env on the bare analytic baseline (no classical base under the policy)."""
-    return {k: v for k, v in env_kwargs.items() if k not in ("base_controller", "base_controller_kwargs")}
+    """The same env on the bare analytic baseline: no classical base under the policy, and the
+    whole correction bound for the controller that acts on it."""
+    return {k: v for k, v in env_kwargs.items() if k not in RESIDUAL_KEYWORDS}
 
 
 def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_seeds, extra=None,
