@@ -22,8 +22,8 @@ for name in combined_ilc ellipse_ilc; do
   seed=$(python -c "import json; print(json.load(open('$D/seeds.json'))['$name']['shipped_seed'])")
   cspr ship runs/${name}_s$seed agents/$name
 done
-cspr evaluate agents/combined_ilc --write-report --plot agents/combined_ilc/plots > $D/evaluate_combined_ilc.txt &
-cspr evaluate agents/ellipse_ilc --write-report --plot agents/ellipse_ilc/plots > $D/evaluate_ellipse_ilc.txt
+cspr evaluate agents/combined_ilc --write-report > $D/evaluate_combined_ilc.txt &
+cspr evaluate agents/ellipse_ilc --write-report > $D/evaluate_ellipse_ilc.txt
 wait
 ROWS="--vary EA=250:350,0.6 --vary kd=6 --vary action_delay_steps=1,2 --vary noise_scale=10 --vary winding_scale=2 --episodes 10"
 cspr robustness agents/combined_ilc $ROWS --out $D/robustness_combined_ilc.json > $D/robustness_combined_ilc.txt &
