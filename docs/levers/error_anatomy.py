@@ -50,8 +50,9 @@ def initial_residual(cfg: dict, env) -> tuple[float, float, float]:
         act, _ = model.predict(obs, deterministic=True)
         means.append(act[0])
         obs, _, done, _ = venv.step(act)
-    means = np.asarray(means) * env.action_scale * 1000.0
-    std = float(torch.exp(model.policy.log_std.detach()).mean()) * env.action_scale * 1000.0
+    scale = env.action_scale * env.residual_scale * 1000.0  # mm per unit action (the residual's own bound)
+    means = np.asarray(means) * scale
+    std = float(torch.exp(model.policy.log_std.detach()).mean()) * scale
     venv.close()
     return float(np.sqrt(np.mean(means**2))), float(np.abs(means).max()), std
 
