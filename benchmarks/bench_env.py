@@ -7,12 +7,16 @@ then raw mj_step advances the copy by the same substeps (timed). So both see the
 and the same load: on a shared machine the load changes within seconds, and a ratio of rates
 timed apart measures the load as much as the code. Efficiency: the median over episodes.
 
-Then the batched env (cspr_gym.envs.vector) beside the single env, in alternation: N copies
-stepped by threads over every core this process may use, against one env on one core, each for
-the same env steps per round; ratio = batched steps/s / single steps/s (median of the rounds),
-and the efficiency per core.
+Then the batched env (cspr_gym.envs.vector) beside the single env, for each base controller
+(none, the task-space PI, the ILC): one env on one core, and the batched env (N copies) on 1, 2,
+... threads up to the cores this process may use, all in alternation round by round, the same
+random actions, each for the same env steps per round. Printed per base (medians of the
+rounds): env steps/s, the ratio to one env, the speed-up over the batched env on one thread,
+the serial fraction that speed-up implies by Amdahl's law (s = (T / speed-up - 1) / (T - 1)),
+env steps/s per core, and the efficiency per core against raw mj_step.
 
-    python benchmarks/bench_env.py [--env-id ID] [--episodes N] [--num-envs 8] [--base task_pi]
+    python benchmarks/bench_env.py [--env-id ID] [--episodes N] [--num-envs 8]
+                                   [--bases feedforward,task_pi,ilc] [--rounds 5]
 """
 
 import argparse
@@ -31,7 +35,8 @@ def main():
     ap.add_argument("--env-id", default="cspr_gym/Ellipse-v0")
     ap.add_argument("--episodes", type=int, default=7, help="rounds (episodes)")
     ap.add_argument("--num-envs", type=int, default=8, help="copies of the batched env (default 8)")
-    ap.add_argument("--base", default="feedforward", help="base controller of both envs (default feedforward)")
+    ap.add_argument("--bases", default="feedforward,task_pi,ilc",
+                    help="base controllers of the batched comparison, comma-separated (default: none, task_pi, ilc)")
     ap.add_argument("--rounds", type=int, default=5, help="rounds of the batched comparison (default 5)")
     args = ap.parse_args()
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_setaffinity") else None
@@ -74,44 +79,67 @@ def main():
 
 
 def batched(args, raw: float, substeps: int, n_cores: int) -> None:
-    """The batched env against the single env, side by side, the same random actions."""
+    """For each base: one env on one core, and the batched env on 1 ... n_cores threads, side by
+    side in alternation, the same random actions."""
+    from cspr_gym.control.controllers import FEEDFORWARD, unavailable
+    from cspr_gym.envs.vector import CsprVectorEnv
+
     n = args.num_envs
-    kwargs = {} if args.base == "feedforward" else {"base_controller": args.base}
-    single = gym.make(args.env_id, **kwargs).unwrapped
-    venv = gym.make_vec(args.env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-    rng = np.random.default_rng(0)
-    steps = single.n_steps  # env steps of each side per round
-    actions = rng.uniform(-0.3, 0.3, (steps, 6)).astype(np.float32)
-    batch_actions = rng.uniform(-0.3, 0.3, (steps // n + 1, n, 6)).astype(np.float32)
-    single.reset(seed=0)
-    single.step(actions[0])
-    venv.reset(seed=0)
-    venv.step(batch_actions[0])  # compile outside the timing
-    ratios, rates_single, rates_batched = [], [], []
-    for r in range(args.rounds):
-        single.reset(seed=r)
-        t0 = time.perf_counter()
-        for k in range(steps):
-            _, _, term, trunc, _ = single.step(actions[k])
-            if term or trunc:
-                single.reset()
-        t1 = time.perf_counter()
-        venv.reset(seed=r)
-        for k in range(steps // n):
-            venv.step(batch_actions[k])
-        t2 = time.perf_counter()
-        rates_single.append(steps / (t1 - t0))
-        rates_batched.append((steps // n) * n / (t2 - t1))
-        ratios.append(rates_batched[-1] / rates_single[-1])
-    venv.close()
-    single_rate, batched_rate, ratio = (float(np.median(x)) for x in (rates_single, rates_batched, ratios))
-    print(f"\nbatched env, {n} copies ({args.base} base) on {n_cores} cores, against one env on one core, "
-          f"{args.rounds} rounds of {steps} env steps each, side by side:")
-    print(f"single env:  {single_rate:10,.0f} env steps/s")
-    print(f"batched env: {batched_rate:10,.0f} env steps/s")
-    print(f"ratio per round: {', '.join(f'{x:.2f}' for x in ratios)}")
-    print(f"ratio batched / single, median = {ratio:.2f} (target >= 1.8 on 2 cores); per core {ratio / n_cores:.2f}; "
-          f"efficiency per core = {batched_rate * substeps / raw / n_cores:.2f}")
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_setaffinity") else None
+    threads = list(range(1, n_cores + 1))
+    print(f"\nbatched env, {n} copies, against one env on one core; {args.rounds} rounds, in each the same env steps "
+          f"for one env and for the batched env on {', '.join(map(str, threads))} thread(s); {n_cores} cores")
+    for base in args.bases.split(","):
+        kwargs = {} if base == FEEDFORWARD else {"base_controller": base}
+        single = gym.make(args.env_id, **kwargs).unwrapped
+        why = None if base == FEEDFORWARD else unavailable(base, single)
+        if why:
+            print(f"{base}: skipped ({why})")
+            continue
+        venvs = {t: CsprVectorEnv(num_envs=n, n_threads=t, **{**single.spec.kwargs, **kwargs}) for t in threads}
+        steps = single.n_steps - single.n_steps % n  # env steps of each side per round
+        rng = np.random.default_rng(0)
+        actions = rng.uniform(-0.3, 0.3, (steps, 6)).astype(np.float32)
+        batch_actions = rng.uniform(-0.3, 0.3, (steps // n, n, 6)).astype(np.float32)
+        single.reset(seed=0)
+        single.step(actions[0])
+        for v in venvs.values():
+            v.reset(seed=0)
+            v.step(batch_actions[0])  # compile and start the threads outside the timing
+        rates = {"single": [], **{t: [] for t in threads}}
+        for r in range(args.rounds):
+            if cores:
+                os.sched_setaffinity(0, {cores[0]})
+            single.reset(seed=r)
+            t0 = time.perf_counter()
+            for k in range(steps):
+                _, _, term, trunc, _ = single.step(actions[k])
+                if term or trunc:
+                    single.reset()
+            rates["single"].append(steps / (time.perf_counter() - t0))
+            for t, v in venvs.items():
+                if cores:
+                    os.sched_setaffinity(0, set(cores[:t]))
+                v.reset(seed=r)
+                t0 = time.perf_counter()
+                for k in range(steps // n):
+                    v.step(batch_actions[k])
+                rates[t].append(steps / (time.perf_counter() - t0))
+        if cores:
+            os.sched_setaffinity(0, set(cores))
+        for v in venvs.values():
+            v.close()
+        one = float(np.median(rates["single"]))
+        print(f"{args.env_id} base {base}: one env {one:8,.0f} env steps/s (per round "
+              f"{', '.join(f'{x:,.0f}' for x in rates['single'])})")
+        print("  threads  env steps/s  x one env  x 1 thread  serial fraction  steps/s per core  efficiency per core")
+        for t in threads:
+            ratio = float(np.median([b / s for b, s in zip(rates[t], rates["single"])]))
+            speedup = float(np.median([b / s for b, s in zip(rates[t], rates[1])]))
+            serial = (t / speedup - 1) / (t - 1) if t > 1 else float("nan")
+            rate = float(np.median(rates[t]))
+            print(f"  {t:7d}  {rate:11,.0f}  {ratio:9.2f}  {speedup:10.2f}  "
+                  f"{'' if t == 1 else f'{serial:15.1%}':>15}  {rate / t:16,.0f}  {rate * substeps / raw / t:19.2f}")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
-"""Where one env step's time goes: the compiled drive loop (`CablePlant.servo_unchecked`, numba
-with the GIL released) against the rest of the step, the Python that runs under the GIL for each
-copy of a batched env (issue 33: what a batched step over arrays would remove). One env on one
-core, three episodes per base controller, each episode's figures printed, with the speed-up
-Amdahl's law allows two threads when that rest is serial.
+"""Where one env step's time goes: the compiled drive loop (`CablePlant.drive`, numba
+with the GIL released) against the rest of the step, what runs under the GIL: the step's Python and
+its small compiled kernels (observation, reward, base controller). A copy of the batched env holds
+the GIL for that rest less the action check and the info dict of step(), which the batched env
+makes once per batch. One env on one core, three episodes per base controller, each episode's
+figures printed, with the speed-up Amdahl's law allows two threads when that rest is serial.
 
     python benchmarks/profile_step.py [--bases feedforward,task_pi,repetitive]
 """
@@ -27,7 +28,7 @@ def main():
         env = gym.make(args.env_id, base_controller=base).unwrapped
         env.reset(seed=0)
         env.step(zero)  # compile outside the timing
-        servo = env.plant.servo_unchecked
+        servo = env.plant.drive
         spent = [0.0]
 
         def timed(*a, servo=servo, spent=spent, **k):
@@ -36,7 +37,7 @@ def main():
             spent[0] += time.perf_counter() - t0
             return out
 
-        env.plant.servo_unchecked = timed
+        env.plant.drive = timed
         for ep in range(args.episodes):
             env.reset(seed=ep)
             spent[0], n, done = 0.0, 0, False

@@ -23,15 +23,15 @@ def main():
     ap.add_argument("--plants", type=int, default=8)
     args = ap.parse_args()
     env = gym.make(args.env_id).unwrapped
-    servo = env.plant.servo_unchecked
+    drive = env.plant.drive  # the drive loop the env's step calls
     last = {}
 
     def recording(*a, **k):  # the drive steps' tensions and the length correction they were given
-        res = servo(*a, **k)
-        last["tension"], last["dl"] = res.tension.copy(), None if a[5] is None else a[5].copy()
+        res = drive(*a, **k)
+        last["tension"], last["dl"] = res[0].copy(), None if a[5] is None else a[5].copy()
         return res
 
-    env.plant.servo_unchecked = recording
+    env.plant.drive = recording
     for name in ("feedforward", "task_pi", "repetitive"):
         slack_steps, paying_out, ff_at_slack, by_cable = 0, 0, [], np.zeros(6, int)
         for i, seed in enumerate(training_plants(args.plants)):

@@ -254,3 +254,39 @@ def test_a_repetitive_controller_with_a_q_filter_holds_over_20_periods():
         assert ep["termination_reason"] is None
         last = ep["position_error_mm"][-123:]
         assert math.sqrt(np.mean(last**2)) < 10.0
+
+
+@pytest.mark.parametrize("name, gains", [
+    ("task_pi", {"kp": 0.3, "ki": 5.0, "kd": 0.02, "rate_filter": 0.5, "tension_floor_N": 0.05}),
+    ("repetitive", {"gain": 0.3, "forget": 0.9, "lead_steps": 2}),
+    ("repetitive", {"gain": 0.3, "forget": 0.9, "lead_steps": 2, "smoothing": 2.0}),
+])
+def test_the_compiled_step_is_the_numpy_formulas_bit_for_bit(name, gains):
+    """A controller's call (one compiled kernel, what every env step runs) against its formulas
+    in numpy, step by step over two periods of random observations: cable_errors, the memory
+    update (RepetitiveControl.update_memory), upper_bound and pi_correction, on a twin."""
+    from cspr_gym.control.classical import RepetitiveControl
+
+    env = gym.make("cspr_gym/Ellipse-v0").unwrapped
+    ctx = env.control_context()
+    c, twin = make_controller(name, ctx, **gains), make_controller(name, ctx, **gains)
+    rng = np.random.default_rng(1)
+    k0 = int(np.argmax(ctx.periodic)) - 3  # from before the periodic phase into it
+    c.k = twin.k = k0
+    for k in range(k0, k0 + 2 * c.bins if name == "repetitive" else k0 + 60):
+        obs = (rng.normal(size=env.observation_space.shape) * 2).astype(np.float32)
+        got = c(obs)
+        dl, rate = twin.cable_errors(obs)
+        extra = 0.0
+        if isinstance(twin, RepetitiveControl) and ctx.periodic[k]:
+            if k >= twin.lead_steps and ctx.periodic[k - twin.lead_steps]:
+                twin.update_memory(int(twin.bin[k - twin.lead_steps]), dl)
+            extra = twin.memory[twin.bin[k]]
+        u = twin.pi_correction(dl, rate, upper=twin.upper_bound(obs), extra=extra)
+        twin.k += 1
+        want = np.clip(u / twin.bound, -1.0, 1.0)
+        assert np.array_equal(got, want), (k, got - want)
+        assert np.array_equal(c.integral, twin.integral) and np.array_equal(c.filtered_rate, twin.filtered_rate)
+        if name == "repetitive":
+            assert np.array_equal(c.memory, twin.memory), k
+    assert np.abs(c.integral).max() > 0 and (name != "repetitive" or np.abs(c.memory).max() > 0)

@@ -369,13 +369,13 @@ def test_the_correction_is_ramped_over_the_env_step():
     env = gym.make("cspr_gym/Ellipse-v0", periods=1, action_scale_mm=8.0).unwrapped
     env.reset(seed=0)
     seen = []
-    servo = env.plant.servo_unchecked
+    drive = env.plant.drive  # the drive loop the env's step calls
 
     def spy(ff, length, rate, kp, kd, dl=None, dr=None, floor=-np.inf):
         seen.append(None if dl is None else (dl.copy(), dr.copy()))
-        return servo(ff, length, rate, kp, kd, dl, dr, floor)
+        return drive(ff, length, rate, kp, kd, dl, dr, floor)
 
-    env.plant.servo_unchecked = spy
+    env.plant.drive = spy
     a1 = np.array([1, -1, 0.5, 0, 0.25, -0.5], np.float32)
     a2 = np.array([-1, 0, 0.5, 1, 0, 0], np.float32)
     for a in (np.zeros(6, np.float32), a1, a2):

@@ -24,14 +24,17 @@ def _assert_infos_equal(a: dict, b: dict, where: str) -> None:
             for u, v in zip(x, y):
                 assert (u is None and v is None) or np.array_equal(np.asarray(u), np.asarray(v)), (where, key, u, v)
         else:
+            assert np.asarray(x).dtype == np.asarray(y).dtype, (where, key, np.asarray(x).dtype, np.asarray(y).dtype)
             assert np.array_equal(np.asarray(x), np.asarray(y)), (where, key, x, y)
 
 
 def _run_pair(env_id: str, kwargs: dict, n: int, steps: int, action_scale: float, seed: int = 3,
-              reset_options=None) -> int:
+              reset_options=None, autoreset_mode=None) -> int:
     """Both vectorisations side by side, the same actions; returns how many copies ended."""
-    batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", **kwargs)
+    modes = {} if autoreset_mode is None else {"vector_kwargs": {"autoreset_mode": autoreset_mode}}
+    batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs,
+                           **({} if autoreset_mode is None else {"autoreset_mode": autoreset_mode}))
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", **modes, **kwargs)
     assert isinstance(batched.unwrapped, CsprVectorEnv)
     assert batched.single_observation_space == sync.single_observation_space
     assert batched.single_action_space == sync.single_action_space
@@ -65,6 +68,93 @@ def test_batched_env_equals_sync_vector_env_bit_for_bit_through_truncation_and_a
     assert ended >= 3  # every copy ended and was reset
 
 
+# every keyword that changes what a step computes, a few at a time (SHORT episodes; a tight
+# divergence limit ends copies at different steps, so resets fall mid-batch)
+KEYWORD_CASES = [
+    ("cspr_gym/Ellipse-v0", {"observe_last_period": True, "preview_steps": [1, 5], "action_delay_steps": 2}),
+    ("cspr_gym/Ellipse-v0", {"w_tension_margin": 0.5, "tension_margin_N": 2.0, "residual_tension_floor_N": 0.5,
+                             "residual_scale": 0.5, "w_action_rate": 0.3, "max_slack_s": 0.05}),
+    ("cspr_gym/Ellipse-v0", {"trajectory_distribution": {"mu1": [0.6, 1.2], "alpha": [0.0, 3.14159]},
+                             "base_controller": "task_pi"}),
+    ("cspr_gym/Ellipse-v0", {"elasticity": False, "pulleys": False, "position_noise_mm": 1.0,
+                             "base_controller": "repetitive", "base_controller_kwargs": {"smoothing": 1.0}}),
+    ("cspr_gym/Ellipse-v0", {"fidelity": "ideal", "randomize": False, "control_rate_hz": 25.0,
+                             "divergence_mm": 6.0}),
+    ("cspr_gym/Ellipse-v0", {"plant_seeds": "validation", "randomization": {"EA": [0.5, 1.5]},
+                             "divergence_mm": 6.0}),
+]
+
+
+@pytest.mark.parametrize("env_id, kwargs", KEYWORD_CASES)
+def test_batched_env_equals_sync_vector_env_for_every_keyword(env_id, kwargs):
+    assert _run_pair(env_id, {**SHORT, **kwargs}, n=3, steps=520, action_scale=0.6) >= 3
+
+
+def test_batched_env_on_the_ilc_base_equals_sync_vector_env():
+    """The ILC's shipped table fits the combined recipe's own episode (not SHORT's)."""
+    kwargs = {"base_controller": "ilc", "residual_scale": 0.2, "divergence_mm": 4.0}
+    assert _run_pair("cspr_gym/Combined-v1", kwargs, n=3, steps=150, action_scale=1.0) >= 3
+
+
+@pytest.mark.parametrize("mode", ["same_step", "disabled"])
+def test_autoreset_modes_same_step_and_disabled_equal_sync_vector_env(mode):
+    from gymnasium.vector import AutoresetMode
+
+    kwargs = {**SHORT, "divergence_mm": 4.0}
+    if mode == "same_step":
+        assert _run_pair("cspr_gym/Ellipse-v0", kwargs, n=3, steps=120, action_scale=1.0,
+                         autoreset_mode=AutoresetMode.SAME_STEP) >= 3
+        return
+    venv = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                        autoreset_mode=AutoresetMode.DISABLED, **kwargs)
+    sync = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=2, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED}, **kwargs)
+    for v in (venv, sync):
+        v.reset(seed=1)
+    ones = np.ones((2, 6), np.float32)
+    for _ in range(200):
+        rb, rs = venv.step(ones), sync.step(ones)
+        for x, y in zip(rb[:4], rs[:4]):
+            assert np.array_equal(x, y)
+        _assert_infos_equal(rb[4], rs[4], "disabled")
+        if (rb[2] | rb[3]).any():
+            break
+    assert (rb[2] | rb[3]).any()
+    with pytest.raises(RuntimeError, match="autoreset_mode DISABLED"):
+        venv.step(ones)
+    done = rb[2] | rb[3]
+    ob, _ = venv.reset(options={"reset_mask": done})
+    os_, _ = sync.reset(options={"reset_mask": done})
+    assert np.array_equal(ob, os_)
+    rb, rs = venv.step(ones), sync.step(ones)
+    assert np.array_equal(rb[0], rs[0]) and np.array_equal(rb[1], rs[1])
+    venv.close()
+    sync.close()
+
+
+def test_a_copy_that_raises_stops_the_batch_and_the_threads_end_at_close():
+    from cspr_gym.envs.vector import Stepper
+
+    stepper = Stepper(5, 2)
+    seen = []
+
+    def fn(i):
+        if i == 3:
+            raise ValueError("copy 3 failed")
+        seen.append(i)
+
+    with pytest.raises(ValueError, match="copy 3 failed"):
+        stepper.run(fn)
+    assert sorted(seen) == [0, 1, 2, 4]  # the other copies stepped; the error came out of the worker
+    stepper.run(lambda i: seen.append(10 + i))
+    assert sorted(seen[4:]) == [10, 11, 12, 13, 14]
+    stepper.close()
+    assert not any(t.is_alive() for t in stepper._threads)
+    with pytest.raises(RuntimeError, match="close"):
+        stepper.run(fn)
+    stepper.close()  # again: harmless
+
+
 def test_terminations_mid_batch_are_equal_and_autoreset_as_gymnasium_does():
     """A tight divergence limit and large actions end copies at different steps."""
     kwargs = {**SHORT, "divergence_mm": 4.0}
@@ -87,10 +177,10 @@ def test_sb3_threaded_vec_env_equals_dummy_vec_env():
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    kwargs = {**SHORT, "divergence_mm": 6.0}
+    kwargs = {**SHORT, "divergence_mm": 6.0, "base_controller": "task_pi", "observe_last_period": True}
     envs = [make_vec_env("cspr_gym:cspr_gym/Ellipse-v0", n_envs=3, seed=5, env_kwargs=kwargs, vec_env_cls=cls)
             for cls in (ThreadedVecEnv, DummyVecEnv)]
-    assert isinstance(envs[0], ThreadedVecEnv)
+    assert isinstance(envs[0], ThreadedVecEnv) and envs[0]._direct  # the batched step, not the wrappers
     obs = [e.reset() for e in envs]
     assert np.array_equal(*obs)
     rng = np.random.default_rng(0)
@@ -108,6 +198,9 @@ def test_sb3_threaded_vec_env_equals_dummy_vec_env():
                     assert np.array_equal(np.asarray(x[key]), np.asarray(y[key])), key
         dones += int(d1.sum())
     assert dones >= 3
+    for m1, m2 in zip(*(e.envs for e in envs)):  # Monitor's own record, kept by monitor_step
+        assert (m1.episode_returns, m1.episode_lengths, m1.total_steps, m1.rewards) == (
+            m2.episode_returns, m2.episode_lengths, m2.total_steps, m2.rewards)
     for e in envs:
         e.close()
 

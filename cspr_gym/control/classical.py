@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from cspr_gym.control.observation import observation_slice
@@ -64,6 +65,72 @@ _POSE = slice(observation_slice("position_error").start, observation_slice("orie
 _RATE = slice(observation_slice("velocity_error").start, observation_slice("angular_velocity_error").stop)
 assert _POSE.stop - _POSE.start == 6 and _RATE.stop - _RATE.start == 6, "the layout must keep them adjacent"
 _FEEDFORWARD = observation_slice("feedforward_tension")
+_P0, _R0, _F0 = _POSE.start, _RATE.start, _FEEDFORWARD.start  # numba compiles module constants in
+_NO_MEMORY = np.zeros((1, 6))  # the memory argument of a controller that keeps none
+_NO_INDEX = np.zeros(1, np.int64)
+
+
+@numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
+def _cable_errors(obs, J, pose_scale, a, filtered, dl):
+    """filtered <- a filtered + (1 - a) J rate_error, then dl = J pose_error [m]: each sum over
+    the six entries in order (one code path for the single env and the batched env)."""
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += J[i, j] * float(obs[_R0 + j])
+        filtered[i] = a * filtered[i] + (1.0 - a) * s
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += J[i, j] * (float(obs[_P0 + j]) * pose_scale[j])
+        dl[i] = s
+
+
+@numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
+def _controller_step(obs, J, pose_scale, a, filtered, dl, integral, dt, kp, ki, kd, bound, use_floor, floor,
+                     drive_kp, update_bin, memory, forget_w, gain_w, q_offsets, q_weights, forget, gain, smooth,
+                     extra_bin, extra, out):
+    """One step of the task-space PI family, compiled: the cable errors; for a repetitive
+    controller the update of bin `update_bin` of its memory (-1: none) and the memory's row
+    `extra_bin` as the extra correction (-1: `extra` itself); the PI correction with its
+    anti-windup; out = the action in [-1, 1]. The same arithmetic, in the same order, as
+    cable_errors, the memory update and pi_correction below."""
+    _cable_errors(obs, J, pose_scale, a, filtered, dl)
+    if update_bin >= 0:
+        bins = memory.shape[0]
+        i = update_bin
+        if smooth:
+            row = np.zeros(6)
+            for c in range(6):
+                s = 0.0
+                for m in range(len(q_offsets)):
+                    s += q_weights[m] * memory[(i + q_offsets[m]) % bins, c]
+                row[c] = s
+            for c in range(6):
+                memory[i, c] = forget * row[c] - gain * dl[c]
+        else:
+            for n in range(3):
+                r = (i + n - 1) % bins
+                for c in range(6):
+                    memory[r, c] = memory[r, c] * forget_w[n] - gain_w[n] * dl[c]
+        for r in range(bins):
+            for c in range(6):
+                memory[r, c] = min(max(memory[r, c], -bound), bound)
+    lo = -bound / ki if ki > 0 else 0.0
+    hi = bound / ki if ki > 0 else 0.0
+    for j in range(6):
+        e = memory[extra_bin, j] if extra_bin >= 0 else extra[j]
+        upper = bound
+        if use_floor:
+            upper = min(max((float(obs[_F0 + j]) - floor) / drive_kp, 0.0), bound)
+        trial = integral[j] + dl[j] * dt
+        if ki > 0:
+            trial = min(max(trial, lo), hi)
+        u = -(kp * dl[j] + ki * trial + kd * filtered[j]) + e
+        if not ((u > upper and trial < integral[j]) or (u < -bound and trial > integral[j])):
+            integral[j] = trial
+        u = min(-(kp * dl[j] + ki * integral[j] + kd * filtered[j]) + e, upper)
+        out[j] = min(max(u / bound, -1.0), 1.0)
 
 
 class TaskSpacePI:
@@ -93,6 +160,7 @@ class TaskSpacePI:
         self.jacobian = pose_jacobian(context.robot, context.p_ref, context.Q_ref)
         self.bound = context.action_scale_m
         self.integral = np.zeros(6)  # int dl dt [m s]
+        self._dl = np.zeros(6)  # the last step's cable-length error [m]
         self.k = 0
 
     def reset(self) -> None:
@@ -104,10 +172,9 @@ class TaskSpacePI:
     def cable_errors(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cable-length error [m] and its rate [m/s] implied by the observed pose error at step k."""
         J = self.jacobian[min(self.k, len(self.jacobian) - 1)]
-        o = np.asarray(obs, dtype=float)
-        a = self.rate_filter
-        self.filtered_rate = a * self.filtered_rate + (1.0 - a) * (J @ o[_RATE])
-        return J @ (o[_POSE] * _POSE_SCALE), self.filtered_rate
+        dl = np.empty(6)
+        _cable_errors(np.asarray(obs, dtype=float), J, _POSE_SCALE, self.rate_filter, self.filtered_rate, dl)
+        return dl, self.filtered_rate
 
     def pi_correction(self, dl: np.ndarray, dl_rate: np.ndarray, upper: np.ndarray,
                       extra: np.ndarray | float = 0.0) -> np.ndarray:
@@ -120,7 +187,7 @@ class TaskSpacePI:
         u = -(self.kp * dl + ki * trial + self.kd * dl_rate) + extra
         # conditional integration: no winding up on a cable saturated the way the integral pushes
         wind = ((u > upper) & (trial < self.integral)) | ((u < -b) & (trial > self.integral))
-        self.integral = np.where(wind, self.integral, trial)
+        self.integral[:] = np.where(wind, self.integral, trial)
         u = -(self.kp * dl + ki * self.integral + self.kd * dl_rate) + extra
         return np.minimum(u, upper)
 
@@ -132,11 +199,32 @@ class TaskSpacePI:
         ff = np.asarray(obs[_FEEDFORWARD], dtype=float)
         return np.clip((ff - self.tension_floor) / self.context.drive_kp, 0.0, self.bound)
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        dl, dl_rate = self.cable_errors(obs)
-        u = self.pi_correction(dl, dl_rate, upper=self.upper_bound(obs))
+    def _step(self, obs, update_bin: int = -1, extra_bin: int = -1, extra: np.ndarray | None = None) -> np.ndarray:
+        """The compiled step (_controller_step) at this step's Jacobian; advances the clock."""
+        o = obs if isinstance(obs, np.ndarray) and obs.ndim == 1 else np.asarray(obs, dtype=float)
+        out = np.empty(6)
+        floor = self.tension_floor
+        _controller_step(o, self.jacobian[min(self.k, len(self.jacobian) - 1)], _POSE_SCALE, self.rate_filter,
+                         self.filtered_rate, self._dl, self.integral, self.context.dt, self.kp, self.ki, self.kd,
+                         self.bound, floor is not None, 0.0 if floor is None else floor, self.context.drive_kp,
+                         update_bin, self._memory_array(), self._forget_w, self._gain_w, self._q_index,
+                         self._q_w, self._forget, self._gain, self._smooth, extra_bin,
+                         self._no_extra if extra is None else extra, out)
         self.k += 1
-        return np.clip(u / self.bound, -1.0, 1.0)
+        return out
+
+    # what a controller without a period memory passes the compiled step
+    _forget_w = _gain_w = _q_w = np.zeros(3)
+    _q_index = _NO_INDEX
+    _forget = _gain = 0.0
+    _smooth = False
+    _no_extra = np.zeros(6)
+
+    def _memory_array(self) -> np.ndarray:
+        return _NO_MEMORY
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self._step(obs)
 
 
 class RepetitiveControl(TaskSpacePI):
@@ -176,6 +264,14 @@ class RepetitiveControl(TaskSpacePI):
         offsets = np.arange(-half, half + 1)
         w = np.exp(-0.5 * (offsets / self.smoothing) ** 2) if self.smoothing > 0 else np.ones(1)
         self._q_offsets, self._q_weights = offsets, w / w.sum()
+        # the compiled step's arguments: the three-bin update's factors, or the Q filter's
+        self._forget_w = np.array([self.forget ** 0.25, self.forget ** 0.5, self.forget ** 0.25])
+        self._gain_w = np.array([0.25 * self.gain, 0.5 * self.gain, 0.25 * self.gain])
+        self._q_index, self._q_w = offsets.astype(np.int64), self._q_weights
+        self._forget, self._gain, self._smooth = float(self.forget), float(self.gain), self.smoothing > 0
+
+    def _memory_array(self) -> np.ndarray:
+        return self.memory
 
     def reset(self) -> None:
         """Forget the integral and the learned period memory (a new episode)."""
@@ -184,21 +280,24 @@ class RepetitiveControl(TaskSpacePI):
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         ctx, k = self.context, min(self.k, len(self.bin) - 1)
-        dl, dl_rate = self.cable_errors(obs)
-        rc = np.zeros(6)
+        update = extra = -1
         if ctx.periodic[k]:
             if k >= self.lead_steps and ctx.periodic[k - self.lead_steps]:
-                i = self.bin[k - self.lead_steps]
-                if self.smoothing > 0:
-                    near = self.memory[(i + self._q_offsets) % self.bins]
-                    self.memory[i] = self.forget * (self._q_weights @ near) - self.gain * dl
-                else:
-                    for di, w in ((-1, 0.25), (0, 0.5), (1, 0.25)):
-                        m = self.memory[(i + di) % self.bins]
-                        m *= self.forget ** w
-                        m -= w * self.gain * dl
-                np.clip(self.memory, -self.bound, self.bound, out=self.memory)
-            rc = self.memory[self.bin[k]]
-        u = self.pi_correction(dl, dl_rate, upper=self.upper_bound(obs), extra=rc)
-        self.k += 1
-        return np.clip(u / self.bound, -1.0, 1.0)
+                update = int(self.bin[k - self.lead_steps])
+            extra = int(self.bin[k])
+        return self._step(obs, update_bin=update, extra_bin=extra)
+
+    def update_memory(self, i: int, dl: np.ndarray) -> None:
+        """The memory update at bin i from the cable-length error dl, in numpy: what the compiled
+        step does (tests/test_classical.py checks the one against the other)."""
+        if self.smoothing > 0:
+            smoothed = np.zeros(6)
+            for w, offset in zip(self._q_weights, self._q_offsets):  # the neighbours in order, as compiled
+                smoothed = smoothed + w * self.memory[(i + offset) % self.bins]
+            self.memory[i] = self.forget * smoothed - self.gain * dl
+        else:
+            for di, w in ((-1, 0.25), (0, 0.5), (1, 0.25)):
+                m = self.memory[(i + di) % self.bins]
+                m *= self.forget ** w
+                m -= w * self.gain * dl
+        np.clip(self.memory, -self.bound, self.bound, out=self.memory)

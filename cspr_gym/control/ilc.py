@@ -34,7 +34,7 @@ import pathlib
 
 import numpy as np
 
-from cspr_gym.control.classical import _POSE, _POSE_SCALE, ControlContext, TaskSpacePI
+from cspr_gym.control.classical import _POSE_SCALE, ControlContext, TaskSpacePI, _cable_errors
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.core.errors import check_int, check_range
 
@@ -234,19 +234,19 @@ class IterativeLearningControl(TaskSpacePI):
         self.errors[:] = 0.0
 
     def record_error(self, obs: np.ndarray) -> np.ndarray:
-        """The cable-length error [m] the observation at step k implies, kept in `errors[k]`."""
+        """The cable-length error [m] the observation at step k implies, kept in `errors[k]`
+        (the rate filter's state untouched)."""
         J = self.jacobian[min(self.k, len(self.jacobian) - 1)]
-        dl = J @ (np.asarray(obs, float)[_POSE] * _POSE_SCALE)
+        dl = np.empty(6)
+        _cable_errors(np.asarray(obs, float), J, _POSE_SCALE, 1.0, np.zeros(6), dl)
         self.errors[min(self.k, len(self.errors) - 1)] = dl
         return dl
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        dl, dl_rate = self.cable_errors(obs)
         k = min(self.k, len(self.correction) - 1)
-        self.errors[k] = dl
-        u = self.pi_correction(dl, dl_rate, upper=self.upper_bound(obs), extra=self.correction[k])
-        self.k += 1
-        return np.clip(u / self.bound, -1.0, 1.0)
+        out = self._step(obs, extra=self.correction[k])
+        self.errors[k] = self._dl
+        return out
 
 
 # ------------------------------------------------------------------ learning laws

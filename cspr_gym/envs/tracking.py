@@ -46,6 +46,7 @@ from cspr_gym.envs.keywords import (  # noqa: F401  (PLANT_SEED_SETS, MAX_*: the
 )
 from cspr_gym.plant.config import SOURCE_NAMES, PlantConfig, randomization_ranges, randomize
 from cspr_gym.plant.mjcf import TIMESTEP
+from cspr_gym.plant import drive_loop
 from cspr_gym.plant.plant import CablePlant, command_floor
 
 MAX_TABLE_ROWS = 2_000_000  # drive steps of an episode's reference table
@@ -135,7 +136,7 @@ def preview_table(p: np.ndarray, quat: np.ndarray, tension: np.ndarray, preview_
 _rotation_vector = numba.njit(relative_rotation_vector, nogil=True, cache=True)  # the core's formula, compiled
 
 
-@numba.njit(nogil=True, cache=True)
+@numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
 def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, phase, blend, ff, length,
                       length_ref, prev_action, noise):
     """The observation (OBSERVATION_LAYOUT) into obs; returns the true position error [mm] and
@@ -161,6 +162,155 @@ def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, ph
         obs[_LE + j] = 1000.0 * (lm - length_ref[j])
         obs[_PA + j] = prev_action[j]
     return 1000.0 * math.sqrt(e2), math.degrees(math.sqrt(rx * rx + ry * ry + rz * rz))
+
+
+# the scalars of one step, in the row that _after_drive fills (the info's numbers, one place)
+(R_REWARD, R_POSITION, R_ORIENTATION, R_ACTION_RATE, R_SLACK, R_TENSION_MARGIN, R_P_ERR, R_O_ERR, R_T_MIN, R_T_MAX,
+ R_SLACK_TIME, R_SATURATED, R_LIMITED, R_EFFORT, R_WARNINGS, R_T, R_TRUNCATED) = range(17)
+R_TENSION, R_CABLE_SLACK = 17, 23
+ROW = 29
+# info key -> its column of the row (the numbers; tension_N and cable_slack_time_s are 6 columns each)
+INFO_COLUMNS = {"reward_position": R_POSITION, "reward_orientation": R_ORIENTATION,
+                "reward_action_rate": R_ACTION_RATE, "reward_slack": R_SLACK,
+                "reward_tension_margin": R_TENSION_MARGIN, "position_error_mm": R_P_ERR,
+                "orientation_error_deg": R_O_ERR, "tension_min_N": R_T_MIN, "tension_max_N": R_T_MAX,
+                "tension_N": R_TENSION, "slack_time_s": R_SLACK_TIME, "cable_slack_time_s": R_CABLE_SLACK,
+                "saturated_time_s": R_SATURATED, "residual_limited_time_s": R_LIMITED,
+                "control_effort_N": R_EFFORT, "mujoco_warnings": R_WARNINGS}
+REASONS = (None, "nan", "diverged", "sustained_slack")  # _status's codes
+
+
+@numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
+def _applied(a, residual_scale, base_action, has_base, out):
+    """The drives' correction in action units: the residual's share of the bound times the
+    action, on top of the base's correction (clipped to [-1, 1]) where there is a base."""
+    for j in range(6):
+        r = a[j] if residual_scale == 1.0 else residual_scale * a[j]
+        out[j] = min(max(base_action[j] + r, -1.0), 1.0) if has_base else r
+
+
+@numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
+def _ramp(applied, prev_applied, scale, ramp, dt, dl, dr):
+    """The length set-point offset over one env step, ramped from the previous correction to
+    this one, and its rate, into dl and dr (drive steps, 6) [m, m/s]; False (dl, dr untouched)
+    where both corrections are zero: the drives then get exactly the baseline's set-points."""
+    nonzero = False
+    for j in range(6):
+        if applied[j] * scale != 0.0 or prev_applied[j] * scale != 0.0:
+            nonzero = True
+    if not nonzero:
+        return False
+    for j in range(6):
+        prev, corr = prev_applied[j] * scale, applied[j] * scale
+        for s in range(ramp.shape[0]):
+            dl[s, j] = ramp[s, 0] * (corr - prev) + prev
+            dr[s, j] = (corr - prev) / dt
+    return True
+
+
+@numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
+def _after_drive(idx, par, scal, qpos, qvel, b, a_pts, q_state, q_scratch, length, rate, r_eff, ref_p, ref_q, ref_v,
+                 ref_w, ref_phase, ref_blend, ref_ff, ref_len, k, action, prev_action, draws, noise_scale, obs, tension,
+                 flags,
+                 command, slack_run, warnings, warnings_seen, weights, position_scale, orientation_scale,
+                 drive_steps, tension_margin, drive_dt, dt, last_tension, row):
+    """Everything of one env step after the drive loop, compiled (no Python per copy of a batched
+    env): the drives' measurement, the observation's own entries (OBSERVATION_LAYOUT) into obs,
+    the step's tensions, slack (and each cable's slack run), saturation and effort, MuJoCo's new
+    warnings, and the reward and its terms, into `row` (R_*). weights: position, orientation,
+    action rate, slack, tension margin; draws: the observation noise's 18 standard normal draws,
+    scaled here by noise_scale. Every sum runs in one fixed order."""
+    noise = np.empty(18)
+    for i in range(18):
+        noise[i] = draws[i] * noise_scale[i]
+    for j in range(6):
+        q_scratch[j] = q_state[j]  # reading the encoders must not change the drives' state
+    drive_loop.measure(idx, par, scal, qpos, qvel, b, a_pts, q_scratch, length, rate, r_eff)
+    qp, qv = idx[drive_loop.I_QP], idx[drive_loop.I_QV]
+    p_err, o_err = _fill_observation(obs, qpos[qp:qp + 3], qpos[qp + 3:qp + 7], qvel[qv:qv + 3],
+                                     qvel[qv + 3:qv + 6], ref_p[k], ref_q[k], ref_v[k], ref_w[k], ref_phase[k],
+                                     ref_blend[k], ref_ff[k], length, ref_len[k], action, noise)
+    n = tension.shape[0]
+    slack_steps = saturated = limited = 0
+    t_min, t_max, u2, margin = np.inf, -np.inf, 0.0, 0.0
+    for s in range(n):
+        slack_steps += flags[s, 0] > 0
+        saturated += flags[s, 1] > 0
+        limited += flags[s, 2] > 0
+        low = np.inf
+        for j in range(6):
+            t = tension[s, j]
+            t_min = min(t_min, t)
+            t_max = max(t_max, t)
+            low = min(low, t)
+            u2 += command[s, j] * command[s, j]
+        margin += max(0.0, 1.0 - low / tension_margin)
+    for j in range(6):
+        count = 0
+        trailing = 0
+        for s in range(n):
+            if flags[s, 3 + j] > 0:
+                count += 1
+                trailing += 1
+            else:
+                trailing = 0
+        row[R_CABLE_SLACK + j] = count * drive_dt
+        if slack_steps == 0:
+            slack_run[j] = 0
+        elif count == n:
+            slack_run[j] += n
+        else:
+            slack_run[j] = trailing
+        row[R_TENSION + j] = tension[n - 1, j] + 0.0
+        last_tension[j] = tension[n - 1, j]
+    total = 0
+    for w in range(warnings.shape[0]):
+        total += warnings[w]
+    rate2 = 0.0
+    for j in range(6):
+        d = action[j] - prev_action[j]
+        rate2 += d * d
+    row[R_POSITION] = weights[0] * math.exp(-(p_err / position_scale) ** 2)
+    row[R_ORIENTATION] = weights[1] * math.exp(-(o_err / orientation_scale) ** 2)
+    row[R_ACTION_RATE] = -weights[2] * rate2
+    row[R_SLACK] = -weights[3] * slack_steps / drive_steps
+    row[R_TENSION_MARGIN] = 0.0 if weights[4] == 0.0 else -weights[4] * (margin / n)
+    row[R_REWARD] = row[R_POSITION] + row[R_ORIENTATION] + row[R_ACTION_RATE] + row[R_SLACK] + row[R_TENSION_MARGIN]
+    row[R_P_ERR], row[R_O_ERR] = p_err, o_err
+    row[R_T_MIN], row[R_T_MAX] = t_min, t_max
+    row[R_SLACK_TIME] = slack_steps * drive_dt
+    row[R_SATURATED] = saturated * drive_dt
+    row[R_LIMITED] = limited * drive_dt
+    row[R_EFFORT] = math.sqrt(u2 / (n * 6))
+    row[R_WARNINGS] = total - warnings_seen
+    row[R_T] = k * dt
+    for j in range(6):
+        prev_action[j] = action[j]
+
+
+@numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
+def _status(obs, bound, p_err, divergence, new_warnings, slack_run, max_slack_steps):
+    """The termination rules in order (docs/environment.md, "Termination"), an index of REASONS:
+    1 nan (obs zeroed), 2 diverged (obs clipped to the bound), 3 sustained slack, 0 none."""
+    finite = math.isfinite(p_err)
+    inside = True
+    for i in range(obs.shape[0]):
+        x = obs[i]
+        if not math.isfinite(x):
+            finite = False
+        if not abs(x) <= bound[i]:
+            inside = False
+    if new_warnings or not finite:
+        obs[:] = 0.0
+        return 1
+    if p_err > divergence or not inside:
+        for i in range(obs.shape[0]):
+            obs[i] = min(max(obs[i], -bound[i]), bound[i])
+        return 2
+    for j in range(6):
+        if slack_run[j] >= max_slack_steps:
+            return 3
+    return 0
 
 
 def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
@@ -285,6 +435,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._slack_run = np.zeros(6, np.int64)
         self._episode_over = "before reset()"
         self._last_tension = None
+        self._row = np.zeros(ROW)  # the last step's numbers (advance)
         self.plant_seed = None
 
     def _set_reference(self, trajectory, trajectory_params, trajectory_distribution, trajectory_seeds,
@@ -347,6 +498,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         """The reward's weights and widths and the termination limits (checked by KEYWORDS)."""
         self.weights = dict(position=w_position, orientation=w_orientation, action_rate=w_action_rate,
                             slack=w_slack, tension_margin=w_tension_margin)
+        self._weights = np.array(list(self.weights.values()), float)  # the compiled step's, in that order
         self.tension_margin = float(tension_margin_N)
         self.position_scale = float(position_scale_mm)
         self.orientation_scale = float(orientation_scale_deg)
@@ -461,48 +613,66 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         """Apply the residual action for one control step; observation, reward, termination, truncation, info."""
         if self._episode_over is not None:
             raise RuntimeError(f"step() called {self._episode_over}; call reset()")
-        a = self._check_action(action)
-        r = a if self.residual_scale == 1.0 else self.residual_scale * a
-        applied = r if self.base is None else np.clip(self._base_action + r, -1.0, 1.0)
+        obs = np.empty(self.obs_dim, np.float32)
+        reason = self.advance(self._check_action(action), obs, self._row)
+        if self.render_mode == "human":
+            self.render()
+        row = self._row
+        return (obs, float(row[R_REWARD]), reason is not None, bool(row[R_TRUNCATED]),
+                self.step_info(row, reason))
+
+    def advance(self, a: np.ndarray, obs: np.ndarray, row: np.ndarray, noise: np.ndarray | None = None) -> str | None:
+        """The step itself, for step() and the batched env: a, the checked action (float64, 6);
+        the observation into obs (float32, obs_dim) and the step's numbers into row (float64,
+        ROW: the reward, its terms and the info's numbers, R_*); returns the termination reason
+        (None: none). noise: this step's 18 standard normal draws of the observation noise, from
+        this env's np_random (None: drawn here); the batched env draws them for its copies
+        before their steps, as nothing else draws from a copy's generator in between, so that a
+        copy's step never releases the GIL but in the drive loop. Python only where a keyword
+        asks for it; the rest is compiled."""
+        applied = np.empty(6)
+        _applied(a, self.residual_scale, self._base_action, self.base is not None, applied)
         if self.action_delay:  # latency: deliver the oldest correction pending, queue this one
             chosen, applied = applied, self._pending[0].copy()
             self._pending[:-1] = self._pending[1:]
             self._pending[-1] = chosen
-        res = self._drive(applied)
+        tension, flags, command = self._drive(applied)
         self._k += 1
-        self._last_tension = res.tension[-1].copy()
-        new_warnings = self._new_mujoco_warnings()
-        slack_steps = int(res.slack.sum())
-        if slack_steps:
-            self._slack_run = slack_runs(self._slack_run, res.cable_slack)
-        else:
-            self._slack_run[:] = 0
-        da = a - self._prev_action
-        self._prev_action = a
         self._prev_applied = applied
-        obs, p_err_mm, o_err_deg = self._observe()
-        reward, terms = self._get_rew(p_err_mm, o_err_deg, float(da @ da), slack_steps, res.tension)
-        obs, reward, reason = self._termination(obs, reward, p_err_mm, new_warnings)
-        terminated = reason is not None
-        truncated = (not terminated) and self._k >= self.n_steps
-        if terminated:
+        pl, k, o = self.plant, self._k, obs[:OBS_DIM]
+        if noise is None:
+            noise = self.np_random.normal(0.0, 1.0, 18)
+        _after_drive(pl._idx, pl._par, pl._scal, self.data.qpos, self.data.qvel, pl._b, pl._a, pl._q_state,
+                     pl._q_scratch, pl._length, pl._rate, pl._r_eff, self._ref_p, self._ref_quat, self._ref_v,
+                     self._ref_omega, self._ref_phase, self._ref_blend, self._ref_ff, self._ref_len, k, a,
+                     self._prev_action, noise, self._noise_scale, o, tension, flags, command, self._slack_run, self._warning_counts,
+                     self._warnings_seen, self._weights, self.position_scale, self.orientation_scale,
+                     self.drive_steps, self.tension_margin, pl.control_dt, self.dt, self._last_tension, row)
+        new_warnings = int(row[R_WARNINGS])
+        if new_warnings:
+            self._log_mujoco_warnings(new_warnings)
+        self._extend_observation(obs)
+        code = _status(obs, self.obs_bound, row[R_P_ERR], self.divergence_mm, new_warnings, self._slack_run,
+                       self.max_slack_steps)
+        reason = REASONS[code]
+        if code == 1:
+            row[R_REWARD] = -1.0
+        truncated = code == 0 and k >= self.n_steps
+        row[R_TRUNCATED] = truncated
+        if code:
             self._episode_over = f"after the episode terminated ({reason})"
         elif truncated:
             self._episode_over = "after the episode ended (truncated at its last period)"
-        dt = self.plant.control_dt
-        info = {**terms, "position_error_mm": p_err_mm, "orientation_error_deg": o_err_deg,
-                "tension_min_N": float(res.tension.min()), "tension_max_N": float(res.tension.max()),
-                "tension_N": res.tension[-1].copy(),
-                "slack_time_s": slack_steps * dt,
-                "cable_slack_time_s": res.cable_slack.sum(axis=0) * dt if slack_steps else np.zeros(6),
-                "saturated_time_s": int(res.saturated.sum()) * dt,
-                "residual_limited_time_s": int(res.offset_limited.sum()) * dt,
-                "control_effort_N": float(np.sqrt(np.mean(res.command**2))),
-                "mujoco_warnings": new_warnings,
-                "plant_seed": self.plant_seed, "termination_reason": reason, "t": self._k * self.dt}
-        if self.render_mode == "human":
-            self.render()
-        return obs, reward, bool(terminated), bool(truncated), info
+        return reason
+
+    def step_info(self, row: np.ndarray, reason: str | None) -> dict:
+        """The info of a step from its row (advance)."""
+        info = {key: float(row[c]) for key, c in INFO_COLUMNS.items()}
+        info["tension_N"] = row[R_TENSION:R_TENSION + 6].copy()
+        info["cable_slack_time_s"] = row[R_CABLE_SLACK:R_CABLE_SLACK + 6].copy()
+        info["mujoco_warnings"] = int(row[R_WARNINGS])
+        info.update(plant_seed=self.plant_seed, termination_reason=reason, t=float(row[R_T]))
+        return info
 
     def _check_action(self, action) -> np.ndarray:
         """The action as float64, refused unless six finite real numbers with |a_j| <= 1."""
@@ -523,51 +693,18 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         from the previous one over the step (none at all: exactly the baseline's)."""
         sp, n = self.setpoints, self.drive_steps
         i0 = self._k * n
-        prev = self._prev_applied * self.action_scale
-        corr = applied * self.action_scale
-        if corr.any() or prev.any():
-            dl, dr = self._dl, self._dr
-            np.multiply(self._ramp, corr - prev, out=dl)
-            dl += prev
-            dr[:] = (corr - prev) / self.dt
-        else:
+        dl, dr = self._dl, self._dr
+        if not _ramp(applied, self._prev_applied, self.action_scale, self._ramp, self.dt, dl, dr):
             dl = dr = None
-        return self.plant.servo_unchecked(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp, sp.kd,
-                                          dl, dr, self.residual_floor)
+        out_t, out_f, out_u, _ = self.plant.drive(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp,
+                                                  sp.kd, dl, dr, self.residual_floor)
+        return out_t, out_f, out_u
 
-    def _new_mujoco_warnings(self) -> int:
-        """MuJoCo's warnings since the last step, each batch logged."""
-        now = self._mujoco_warnings()
-        if now > self._warnings_seen:
-            gym.logger.warn(f"MuJoCo warned {now - self._warnings_seen} time(s) in step {self._k} "
-                            f"(t = {self._k * self.dt:.2f} s, plant seed {self.plant_seed}): "
-                            f"{self._warning_names()}; the simulation may be unstable")
-        new, self._warnings_seen = now - self._warnings_seen, now
-        return new
-
-    def _get_rew(self, p_err_mm: float, o_err_deg: float, action_rate: float, slack_steps: int,
-                 tension: np.ndarray) -> tuple[float, dict]:
-        """The reward (docs/environment.md, "Reward") and its terms."""
-        w = self.weights
-        terms = {
-            "reward_position": w["position"] * math.exp(-(p_err_mm / self.position_scale) ** 2),
-            "reward_orientation": w["orientation"] * math.exp(-(o_err_deg / self.orientation_scale) ** 2),
-            "reward_action_rate": -w["action_rate"] * action_rate,
-            "reward_slack": -w["slack"] * slack_steps / self.drive_steps,
-            "reward_tension_margin": 0.0 if not w["tension_margin"] else -w["tension_margin"]
-            * float(np.maximum(0.0, 1.0 - tension.min(axis=1) / self.tension_margin).mean()),
-        }
-        return float(sum(terms.values())), terms
-
-    def _termination(self, obs: np.ndarray, reward: float, p_err_mm: float, new_warnings: int):
-        """(obs, reward, reason): the termination rules in order (docs/environment.md, "Termination")."""
-        if new_warnings or not np.isfinite(obs).all() or not np.isfinite(p_err_mm):
-            return np.zeros(self.obs_dim, np.float32), -1.0, "nan"  # MuJoCo resets a state gone non-finite
-        if p_err_mm > self.divergence_mm or not (np.abs(obs) <= self.obs_bound).all():
-            return np.clip(obs, -self.obs_bound, self.obs_bound), reward, "diverged"
-        if self._slack_run.max() >= self.max_slack_steps:
-            return obs, reward, "sustained_slack"
-        return obs, reward, None
+    def _log_mujoco_warnings(self, new: int) -> None:
+        """Log MuJoCo's new warnings of this step, and count them as seen."""
+        gym.logger.warn(f"MuJoCo warned {new} time(s) in step {self._k} (t = {self._k * self.dt:.2f} s, plant seed "
+                        f"{self.plant_seed}): {self._warning_names()}; the simulation may be unstable")
+        self._warnings_seen += new
 
     def _mujoco_warnings(self) -> int:
         """MuJoCo's warning count since the plant's reset (mj_resetData clears it)."""
@@ -580,31 +717,37 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         return ", ".join(names.get(i, str(i)) for i in range(len(self.data.warning)) if self.data.warning[i].number)
 
     def _observation(self) -> np.ndarray:
-        return self._observe()[0]
-
-    def _observe(self):
-        """Observation (noisy) and the true position [mm] and orientation [deg] errors."""
+        """The observation at reset (noisy), as advance() makes it at a step."""
         k, pl = self._k, self.plant
         noise = self.np_random.normal(0.0, 1.0, 18) * self._noise_scale
         length, _ = pl.measured_cable_length()
-        obs = np.empty(OBS_DIM, np.float32)
-        p_err, o_err = _fill_observation(obs, pl.position, pl.quaternion, pl.velocity, pl.angular_velocity,
-                                         self._ref_p[k], self._ref_quat[k], self._ref_v[k], self._ref_omega[k],
-                                         self._ref_phase[k], self._ref_blend[k], self._ref_ff[k], length,
-                                         self._ref_len[k], self._prev_action, noise)
-        if self.base is not None:  # the base acts on what the policy sees, noise included
-            self._base_action = self.base(obs)
-            obs = np.concatenate([obs, self._base_action.astype(np.float32)])
-        if self.observe_last_period:  # the errors and action of one period earlier (zeros before)
+        obs = np.empty(self.obs_dim, np.float32)
+        _fill_observation(obs[:OBS_DIM], pl.position, pl.quaternion, pl.velocity, pl.angular_velocity,
+                          self._ref_p[k], self._ref_quat[k], self._ref_v[k], self._ref_omega[k], self._ref_phase[k],
+                          self._ref_blend[k], self._ref_ff[k], length, self._ref_len[k], self._prev_action, noise)
+        self._extend_observation(obs)
+        return obs
+
+    def _extend_observation(self, obs: np.ndarray) -> None:
+        """The entries after OBSERVATION_LAYOUT's, in place: the base's correction (the base acts
+        on what the policy sees, noise included), the errors and action of one period earlier
+        (zeros before), the reference preview, the drawn trajectory's parameters."""
+        k, i = self._k, OBS_DIM
+        if self.base is not None:
+            self._base_action = self.base(obs[:OBS_DIM])
+            obs[i:i + 6] = self._base_action
+            i += 6
+        if self.observe_last_period:
             self._history[k] = obs[_LAST_PERIOD_INDEX]
-            j = k - self._period_steps
-            past = self._history[j] if j >= 0 else np.zeros(len(_LAST_PERIOD_INDEX), np.float32)
-            obs = np.concatenate([obs, past])
+            j, n = k - self._period_steps, len(_LAST_PERIOD_INDEX)
+            obs[i:i + n] = self._history[j] if j >= 0 else 0.0
+            i += n
         if self._preview is not None:
-            obs = np.concatenate([obs, self._preview[k]])
+            n = self._preview.shape[1]
+            obs[i:i + n] = self._preview[k]
+            i += n
         if self.distribution is not None:
-            obs = np.concatenate([obs, self._trajectory_obs])
-        return obs, p_err, o_err
+            obs[i:] = self._trajectory_obs
 
     # ------------------------------------------------------------------ rendering
 

@@ -20,16 +20,35 @@ batched` in a config); this module imports no learning library.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
+import threading
 
+import numba
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from gymnasium.vector.utils import concatenate
 
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.core.files import physical_memory
-from cspr_gym.envs.tracking import CsprTrackingEnv
+from cspr_gym.envs.tracking import (
+    INFO_COLUMNS,
+    R_CABLE_SLACK,
+    R_REWARD,
+    R_T,
+    R_TENSION,
+    R_TRUNCATED,
+    R_WARNINGS,
+    ROW,
+    CsprTrackingEnv,
+)
 
+# the keys of a step's info (CsprTrackingEnv.step_info), their masks' keys, and the rows of the
+# batch's numbers that hold each plain number
+_INFO_KEYS = (*INFO_COLUMNS, "plant_seed", "termination_reason", "t")
+_NUMBER_KEYS = tuple((key, "_" + key, c) for key, c in {**INFO_COLUMNS, "t": R_T}.items()
+                     if key not in ("tension_N", "cable_slack_time_s", "mujoco_warnings"))
+_MASK_KEYS = tuple(k for _, k, _ in _NUMBER_KEYS) + tuple("_" + k for k in _INFO_KEYS if k not in
+                                                          {key for key, _, _ in _NUMBER_KEYS})
 MAX_ENVS = 1024  # copies of one batched env (each holds its own MuJoCo model and tables)
 TABLE_ROW_BYTES = 900  # what one drive step of a copy's reference tables holds (measured: 880 bytes)
 MEMORY_SHARE = 0.25  # the batch's tables may take at most this share of the machine's memory
@@ -51,33 +70,139 @@ def default_threads(num_envs: int) -> int:
     return max(1, min(num_envs, cores))
 
 
+def check_actions(actions, num_envs: int) -> np.ndarray:
+    """The batch of actions as float64, refused as a whole (before any copy steps) unless real
+    numbers of shape (num_envs, 6), finite and in [-1, 1]."""
+    arr = np.asarray(actions)
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"actions must be real numbers (float or int); got {short_repr(actions)} of dtype "
+                         f"{arr.dtype}")
+    if arr.shape != (num_envs, 6):
+        raise ValueError(f"actions must have shape (num_envs, 6) = ({num_envs}, 6); got {arr.shape}")
+    a = arr.astype(np.float64)
+    bad = ~(np.abs(a) <= 1.0).all(axis=1)  # True for NaN too
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        what = "finite" if not np.isfinite(a[i]).all() else "in the action space [-1, 1]^6"
+        raise ValueError(f"actions of copies {np.flatnonzero(bad).tolist()[:10]} must be {what}; copy {i} got "
+                         f"{arr[i].tolist()} (no copy was stepped)")
+    return a
+
+
+def draw_noise(copies, out: np.ndarray, which) -> None:
+    """Each copy's observation-noise draws for its next step, from its own generator (what
+    CsprTrackingEnv.advance would draw), here in the calling thread: a draw releases the GIL,
+    which within a copy's step on a worker thread would cost a hand-over."""
+    for i in which:
+        out[i] = copies[i].np_random.normal(0.0, 1.0, 18)  # the generator reset() made (or np_random makes)
+
+
+@intrinsic
+def _load_acquire(typingctx, array, index):
+    """array[index] (int64) read with an atomic acquire load: a spin on it sees the other
+    thread's store, where a plain load could be hoisted out of the loop."""
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.load_atomic(builder.gep(ary.data, [args[1]]), ordering="acquire", align=8)
+
+    return types.int64(array, index), codegen
+
+
+@numba.njit(nogil=True)
+def _spin(flags, index, value, equal, spins):
+    """Wait, without the GIL, until flags[index] == value (equal) or != value (not equal), for at
+    most `spins` reads; whether it came."""
+    for _ in range(spins):
+        if (_load_acquire(flags, index) == value) == equal:
+            return True
+    return False
+
+
+SPINS = 2_000_000  # reads a waiting thread spins for (about a millisecond) before it sleeps
+
+
 class Stepper:
     """Runs fn(i) for every copy i, thread k taking copies k, k + T, k + 2T, ... in order: a
-    fixed split, so a copy is always stepped by the same code in the same order."""
+    fixed split, so that a copy stays with one thread (and its MuJoCo data in that core's
+    caches: taking copies in turn from a shared counter measured slower). The copies' steps are
+    independent (each copy has its own MuJoCo data, tables and random generator), so the thread
+    that steps a copy changes nothing in its result.
+
+    The T - 1 worker threads live as long as the stepper. Between batches a worker waits for
+    the next one spinning without the GIL for about a millisecond (SPINS), then asleep; the
+    calling thread waits for the workers the same way. A sleeping thread takes tens of
+    microseconds to wake on a virtual machine, once per batch per thread, which the spin saves
+    while batches come back to back (docs/benchmarks.md)."""
 
     def __init__(self, num_envs: int, n_threads: int):
         self.groups = [list(range(k, num_envs, n_threads)) for k in range(n_threads)]
-        self.pool = ThreadPoolExecutor(n_threads - 1, thread_name_prefix="cspr-vector") if n_threads > 1 else None
+        self._go = np.zeros(n_threads, np.int64)  # the batch each worker is to step (-1: end)
+        self._done = np.zeros(n_threads, np.int64)  # the last batch each worker finished
+        self._errors: list = [None] * n_threads
+        self._cond = threading.Condition()
+        self._fn = None
+        self._batch = 0
+        self._threads = [threading.Thread(target=self._work, args=(k,), name=f"cspr-vector-{k}", daemon=True)
+                         for k in range(1, n_threads)]
+        for t in self._threads:
+            t.start()
+
+    def _work(self, k: int) -> None:
+        seen = 0
+        while True:
+            if not _spin(self._go, k, seen, False, SPINS):
+                with self._cond:
+                    while self._go[k] == seen:
+                        self._cond.wait()
+            seen = int(self._go[k])
+            if seen < 0:
+                return
+            try:
+                for i in self.groups[k]:
+                    self._fn(i)
+            except BaseException as e:  # raised by run() in the calling thread
+                self._errors[k] = e
+            self._done[k] = seen
+            with self._cond:
+                self._cond.notify_all()
 
     def run(self, fn) -> None:
         """fn(i) for every copy, the groups at once; a copy's exception is raised here."""
-        if self.pool is None:
+        if self._batch < 0:
+            raise RuntimeError("the batched env's threads have ended (close() was called)")
+        if not self._threads:
             for i in self.groups[0]:
                 fn(i)
             return
-        futures = [self.pool.submit(lambda g=g: [fn(i) for i in g]) for g in self.groups[1:]]
+        self._fn, self._batch = fn, self._batch + 1
+        b = self._batch
+        self._go[1:] = b
+        with self._cond:
+            self._cond.notify_all()  # a worker that fell asleep
         try:
-            for i in self.groups[0]:  # the calling thread steps the first group: one wake-up fewer
+            for i in self.groups[0]:  # the calling thread steps the first group
                 fn(i)
         finally:
-            for f in futures:
-                f.result()  # re-raises a copy's exception (a bad action, say) here
+            for k in range(1, len(self.groups)):
+                if not _spin(self._done, k, b, True, SPINS):
+                    with self._cond:
+                        while self._done[k] != b:
+                            self._cond.wait()
+            self._fn = None
+        errors = [e for e in self._errors if e is not None]
+        self._errors = [None] * len(self.groups)
+        if errors:
+            raise errors[0]  # a copy's exception (a bad action, say)
 
     def close(self) -> None:
         """End the threads (again is harmless)."""
-        if self.pool is not None:
-            self.pool.shutdown(wait=True)
-            self.pool = None
+        if self._batch >= 0 and self._threads:
+            self._go[1:] = -1
+            with self._cond:
+                self._cond.notify_all()
+            for t in self._threads:
+                t.join()
+        self._batch = -1
 
 
 class CsprVectorEnv(SyncVectorEnv):
@@ -99,23 +224,15 @@ class CsprVectorEnv(SyncVectorEnv):
         fns = [lambda: first] + [lambda: CsprTrackingEnv(**env_kwargs) for _ in range(num_envs - 1)]
         super().__init__(fns, copy=True, autoreset_mode=autoreset_mode)
         self._stepper = Stepper(num_envs, n_threads or default_threads(num_envs))
-        self._results: list = [None] * num_envs
+        self._copies = [env.unwrapped for env in self.envs]
+        self._rows = np.zeros((num_envs, ROW))  # each copy's numbers of the last step (CsprTrackingEnv.advance)
+        self._reasons: list = [None] * num_envs
+        self._noise = np.zeros((num_envs, 18))  # each copy's draws of observation noise for the step
+        self._plant_seeds: list = [None] * num_envs  # each copy's plant, kept at its resets
 
     def _check_actions(self, actions) -> np.ndarray:
-        """The batch of actions, refused as a whole (before any copy steps) unless real numbers of
-        shape (num_envs, 6), finite and in [-1, 1]."""
-        arr = np.asarray(actions)
-        if arr.dtype.kind not in "fiu":
-            raise ValueError(f"actions must be real numbers (float or int); got {short_repr(actions)} of dtype "
-                             f"{arr.dtype}")
-        if arr.shape != (self.num_envs, 6):
-            raise ValueError(f"actions must have shape (num_envs, 6) = ({self.num_envs}, 6); got {arr.shape}")
-        bad = ~(np.abs(arr.astype(np.float64)) <= 1.0).all(axis=1)  # True for NaN too
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            what = "finite" if not np.isfinite(arr[i]).all() else "in the action space [-1, 1]^6"
-            raise ValueError(f"actions of copies {np.flatnonzero(bad).tolist()[:10]} must be {what}; copy {i} got "
-                             f"{arr[i].tolist()} (no copy was stepped)")
+        """check_actions, and no step while a copy's episode is over with autoreset DISABLED."""
+        arr = check_actions(actions, self.num_envs)
         if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset_envs.any():
             raise RuntimeError(f"step() with autoreset_mode DISABLED while copies "
                                f"{np.flatnonzero(self._autoreset_envs).tolist()[:10]} have ended their episodes; "
@@ -178,45 +295,84 @@ class CsprVectorEnv(SyncVectorEnv):
         seeds, per_copy, mask = self._check_reset(seed, options)
         infos = {}
         for i in np.flatnonzero(mask):
-            self._env_obs[i], info = self.envs[i].reset(seed=seeds[i], options=per_copy[i] or None)
+            self._observations[i], info = self._copies[i].reset(seed=seeds[i], options=per_copy[i] or None)
+            self._env_obs[i] = self._observations[i]
+            self._plant_seeds[i] = self._copies[i].plant_seed
             infos = self._add_info(infos, info, i)
         self._terminations[mask] = self._truncations[mask] = self._autoreset_envs[mask] = False
-        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
         return self._observations.copy(), infos
 
     def step(self, actions):
-        """Every copy's step at once (NEXT_STEP: a copy whose episode ended is reset instead)."""
+        """Every copy's step at once (NEXT_STEP: a copy whose episode ended is reset instead).
+
+        Each copy's step (CsprTrackingEnv.advance: compiled but for a few lines of Python) writes
+        its observation and its numbers into row i of the batch's arrays, on the threads; the
+        reward, termination, truncation and info are then read off those arrays once for the
+        batch. Only a copy that resets goes through Gymnasium's per-copy merging of its info."""
         actions = self._check_actions(actions)
-        next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
-        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        results = self._results
+        mode = self.autoreset_mode
+        obs, rows, reasons, special = self._observations, self._rows, self._reasons, {}
+        resetting = self._autoreset_envs if mode == AutoresetMode.NEXT_STEP else None
+        noise = self._noise
+        draw_noise(self._copies, noise, np.flatnonzero(~resetting) if resetting is not None else range(self.num_envs))
 
         def one(i):
-            if next_step and self._autoreset_envs[i]:
-                obs, info = self.envs[i].reset()
-                results[i] = (obs, 0.0, False, False, info, None)
+            env = self._copies[i]
+            if resetting is not None and resetting[i]:
+                obs[i], info = env.reset()
+                self._plant_seeds[i] = env.plant_seed
+                rows[i, R_REWARD] = rows[i, R_TRUNCATED] = 0.0
+                reasons[i] = None
+                special[i] = (None, info)
                 return
-            if self.autoreset_mode == AutoresetMode.DISABLED:
-                assert not self._autoreset_envs[i], f"{self._autoreset_envs=}"
-            obs, reward, terminated, truncated, info = self.envs[i].step(actions[i])
-            final = None
-            if same_step and (terminated or truncated):
-                final = {"final_obs": obs, "final_info": info}
-                obs, info = self.envs[i].reset()
-            results[i] = (obs, reward, terminated, truncated, info, final)
+            reason = reasons[i] = env.advance(actions[i], obs[i], rows[i], noise[i])
+            if env.render_mode == "human":
+                env.render()
+            if mode == AutoresetMode.SAME_STEP and (reason is not None or rows[i, R_TRUNCATED]):
+                final = {"final_obs": obs[i].copy(), "final_info": env.step_info(rows[i], reason)}
+                obs[i], info = env.reset()
+                self._plant_seeds[i] = env.plant_seed
+                special[i] = (final, info)
 
         self._stepper.run(one)
-        infos = {}
-        for i, (obs, reward, terminated, truncated, info, final) in enumerate(results):
-            self._env_obs[i] = obs
-            self._rewards[i], self._terminations[i], self._truncations[i] = reward, terminated, truncated
+        self._rewards[:] = rows[:, R_REWARD]
+        self._terminations[:] = [r is not None for r in reasons]
+        self._truncations[:] = rows[:, R_TRUNCATED] > 0
+        stepped = np.ones(self.num_envs, np.bool_)
+        stepped[list(special)] = False
+        infos = self._step_infos(stepped) if stepped.any() else {}
+        for i in sorted(special):
+            final, info = special[i]
             if final is not None:
                 infos = self._add_info(infos, final, i)
             infos = self._add_info(infos, info, i)
-        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
         self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
-        return (self._observations.copy(), np.copy(self._rewards), np.copy(self._terminations),
-                np.copy(self._truncations), infos)
+        return (obs.copy(), np.copy(self._rewards), np.copy(self._terminations), np.copy(self._truncations), infos)
+
+    def _step_infos(self, stepped: np.ndarray) -> dict:
+        """The step infos of the copies in `stepped`, as Gymnasium's merging of their dicts makes
+        them (an array per key, zero or None where a copy has none, and its mask), from the rows."""
+        whole = bool(stepped.all())
+        rows = self._rows if whole else np.where(stepped[:, None], self._rows, 0.0)
+        cols = list(rows.T.copy())  # one array for the batch; each number a row of it
+        masks = list(np.repeat(stepped[None], len(_INFO_KEYS), axis=0))
+        infos = {}
+        for (key, mkey, c), mask in zip(_NUMBER_KEYS, masks):
+            infos[key], infos[mkey] = cols[c], mask
+        for key, c in (("tension_N", R_TENSION), ("cable_slack_time_s", R_CABLE_SLACK)):
+            infos[key] = rows[:, c:c + 6].copy()
+        infos["mujoco_warnings"] = cols[R_WARNINGS].astype(np.int64)
+        seeds = self._plant_seeds
+        if all(type(v) is int for v in seeds):
+            infos["plant_seed"] = np.array(seeds, np.int64) if whole else np.where(stepped, np.array(seeds, np.int64), 0)
+        else:
+            infos["plant_seed"] = np.full(self.num_envs, None, object)
+            infos["plant_seed"][stepped] = [v for v, s in zip(seeds, stepped) if s]
+        infos["termination_reason"] = np.full(self.num_envs, None, object)
+        if any(self._reasons):
+            infos["termination_reason"][stepped] = [v for v, s in zip(self._reasons, stepped) if s]
+        infos.update(zip(_MASK_KEYS[len(_NUMBER_KEYS):], masks[len(_NUMBER_KEYS):]))
+        return infos
 
     def close_extras(self, **kwargs):
         """Close the copies and end the threads."""

@@ -296,6 +296,17 @@ class CablePlant:
         """servo() for callers that pass C-contiguous float64 (n, 6) arrays they have checked
         (None offsets: zero) and a float floor (-inf: none); the result's arrays are buffers
         reused by the next call of the same length."""
+        out_t, out_f, out_u, out_p = self.drive(ff, length_ref, rate_ref, kp, kd, length_offset, rate_offset,
+                                                command_floor_N)
+        return ServoResult(tension=out_t, slack=out_f[:, 0] > 0, cable_slack=out_f[:, 3:] > 0,
+                           saturated=out_f[:, 1] > 0, command=out_u,
+                           pose=out_p, offset_limited=out_f[:, 2] > 0)
+
+    def drive(self, ff, length_ref, rate_ref, kp: float, kd: float, length_offset=None, rate_offset=None,
+              command_floor_N: float = -math.inf) -> tuple:
+        """servo_unchecked's drive loop alone: its buffers (tension (n, 6), flags (n, 9): any
+        cable slack, any drum torque-limited, any offset limited, each cable slack; command
+        (n, 6); pose (n, 7)), reused by the next call of the same length."""
         n = ff.shape[0]
         buf = self._buffers.get(n)
         if buf is None:
@@ -309,9 +320,7 @@ class CablePlant:
                         d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a, self._q_state,
                         self._swivel, ff, length_ref, rate_ref, dl, dr, float(command_floor_N), kp, kd,
                         out_t, out_f, out_u, out_p)
-        return ServoResult(tension=out_t, slack=out_f[:, 0] > 0, cable_slack=out_f[:, 3:] > 0,
-                           saturated=out_f[:, 1] > 0, command=out_u,
-                           pose=out_p, offset_limited=out_f[:, 2] > 0)
+        return out_t, out_f, out_u, out_p
 
     def step(self, command) -> ServoResult:
         """Hold six drive commands [N] for one control period, with no feedback."""

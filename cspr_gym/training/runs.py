@@ -222,27 +222,102 @@ def is_run_folder(folder: pathlib.Path) -> bool:
     return any((folder / m).exists() for m in RUN_MARKERS)
 
 
+def monitor_step(monitor, reward: float, done: bool, info: dict) -> None:
+    """What SB3's Monitor.step records of a step that did not pass through it (the batched
+    step calls the env's own step directly): its rewards, and at an episode's end its record,
+    in info['episode'] as Monitor puts it (tests/test_vector.py checks the two agree)."""
+    monitor.rewards.append(float(reward))
+    if done:
+        monitor.needs_reset = True
+        ep_rew, ep_len = sum(monitor.rewards), len(monitor.rewards)
+        ep_info = {"r": round(ep_rew, 6), "l": ep_len, "t": round(time.time() - monitor.t_start, 6)}
+        for key in monitor.info_keywords:
+            ep_info[key] = info[key]
+        monitor.episode_returns.append(ep_rew)
+        monitor.episode_lengths.append(ep_len)
+        monitor.episode_times.append(time.time() - monitor.t_start)
+        ep_info.update(monitor.current_reset_info)
+        if monitor.results_writer:
+            monitor.results_writer.write_row(ep_info)
+        info["episode"] = ep_info
+    monitor.total_steps += 1
+
+
 class ThreadedVecEnv(DummyVecEnv):
-    """SB3's DummyVecEnv with its envs stepped by threads over the cores (`vec_env: batched`):
-    each env's step, and its reset when its episode ends, exactly as DummyVecEnv does them."""
+    """SB3's DummyVecEnv with its envs stepped by threads over the cores (`vec_env: batched`),
+    with the same results (tests/test_vector.py).
+
+    Each env's first step goes through its wrappers (SB3's Monitor, Gymnasium's order and
+    passive checks); after that a step is the env's own (CsprTrackingEnv.advance: its
+    observation into the batch's buffer, its numbers into a row), Monitor's record kept by
+    monitor_step, the actions checked once for the batch and the observation noise drawn in
+    the calling thread, so that a thread holds the GIL only for a few lines of Python around
+    the compiled step. An env that is not a cspr_gym tracking env under those wrappers is
+    stepped through its wrappers, by the threads, as DummyVecEnv steps it."""
+
+    _KNOWN_WRAPPERS = ("Monitor", "OrderEnforcing", "PassiveEnvChecker")
 
     def __init__(self, env_fns, n_threads: int | None = None):
+        from cspr_gym.envs.tracking import ROW, CsprTrackingEnv
+
         super().__init__(env_fns)
         self._stepper = Stepper(self.num_envs, n_threads or default_threads(self.num_envs))
+        self._copies = [e.unwrapped for e in self.envs]
+        self._monitors = [self._monitor(e) for e in self.envs]
+        self._direct = self.keys == [None] and all(
+            isinstance(c, CsprTrackingEnv) and m is not None for c, m in zip(self._copies, self._monitors))
+        self._stepped_once = np.zeros(self.num_envs, np.bool_)  # its first step went through the wrappers
+        self._rows = np.zeros((self.num_envs, ROW))
+        self._noise = np.zeros((self.num_envs, 18))
+
+    def _monitor(self, env):
+        """The env's Monitor if its wrappers are only the known ones (else None)."""
+        monitor = None
+        while env is not env.unwrapped:
+            name = type(env).__name__
+            if name not in self._KNOWN_WRAPPERS:
+                return None
+            if name == "Monitor":
+                monitor = env
+            env = env.env
+        return monitor
 
     def step_wait(self):
-        """Every env's step (and its reset at an episode's end), by the threads."""
+        """Every env's step (and its reset when its episode ends), by the threads."""
+        from cspr_gym.envs.tracking import R_REWARD, R_TRUNCATED
+        from cspr_gym.envs.vector import check_actions, draw_noise
+
+        direct = self._direct
+        if direct:
+            actions = check_actions(self.actions, self.num_envs)
+            for i, c in enumerate(self._copies):
+                if c._episode_over is not None:
+                    raise RuntimeError(f"env {i}: step() called {c._episode_over}; call reset()")
+            draw_noise(self._copies, self._noise, np.flatnonzero(self._stepped_once))
+        buf, rows = self.buf_obs[None] if direct else None, self._rows
+
         def one(i):
-            obs, self.buf_rews[i], terminated, truncated, self.buf_infos[i] = self.envs[i].step(self.actions[i])
+            if direct and self._stepped_once[i]:
+                c = self._copies[i]
+                reason = c.advance(actions[i], buf[i], rows[i], self._noise[i])
+                obs, reward, terminated, truncated = buf[i], float(rows[i, R_REWARD]), reason is not None, bool(
+                    rows[i, R_TRUNCATED])
+                info = c.step_info(rows[i], reason)
+                monitor_step(self._monitors[i], reward, terminated or truncated, info)
+            else:
+                obs, reward, terminated, truncated, info = self.envs[i].step(self.actions[i])
+                self._stepped_once[i] = True
+            self.buf_rews[i], self.buf_infos[i] = reward, info
             self.buf_dones[i] = terminated or truncated
-            self.buf_infos[i]["TimeLimit.truncated"] = truncated and not terminated
+            info["TimeLimit.truncated"] = truncated and not terminated
             if self.buf_dones[i]:
-                self.buf_infos[i]["terminal_observation"] = obs
+                info["terminal_observation"] = np.array(obs)
                 obs, self.reset_infos[i] = self.envs[i].reset()
             self._save_obs(i, obs)
 
         self._stepper.run(one)
-        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), self.buf_infos.copy()
+        # every info is the step's own dict (none is reused by the next step): a list of them
+        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
 
     def close(self):
         """Close the envs and end the threads."""
