@@ -10,7 +10,7 @@ timed apart measures the load as much as the code. Efficiency: the median over e
 Then the batched env (cspr_gym.envs.vector) beside the single env, for each base controller
 (none, the task-space PI, the ILC): one env on one core, and the batched env (N copies) on 1, 2,
 ... threads up to the cores this process may use, all in alternation round by round, the same
-random actions, each for the same env steps per round. Printed per base (medians of the
+random actions, each for the same env steps per round, after one untimed round. Printed per base (medians of the
 rounds): env steps/s, the ratio to one env, the speed-up over the batched env on one thread,
 the serial fraction that speed-up implies by Amdahl's law (s = (T / speed-up - 1) / (T - 1)),
 env steps/s per core, and the efficiency per core against raw mj_step.
@@ -38,6 +38,8 @@ def main():
     ap.add_argument("--bases", default="feedforward,task_pi,ilc",
                     help="base controllers of the batched comparison, comma-separated (default: none, task_pi, ilc)")
     ap.add_argument("--rounds", type=int, default=5, help="rounds of the batched comparison (default 5)")
+    ap.add_argument("--episodes-per-round", type=int, default=4,
+                    help="env steps of each side per round, in episodes of the env (default 4; resets included)")
     args = ap.parse_args()
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_setaffinity") else None
     if cores:
@@ -87,8 +89,9 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
     n = args.num_envs
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_setaffinity") else None
     threads = list(range(1, n_cores + 1))
-    print(f"\nbatched env, {n} copies, against one env on one core; {args.rounds} rounds, in each the same env steps "
-          f"for one env and for the batched env on {', '.join(map(str, threads))} thread(s); {n_cores} cores")
+    print(f"\nbatched env, {n} copies, against one env on one core; {args.rounds} rounds, in each "
+          f"{args.episodes_per_round} episodes' env steps for one env and for the batched env on "
+          f"{', '.join(map(str, threads))} thread(s); {n_cores} cores")
     for base in args.bases.split(","):
         kwargs = {} if base == FEEDFORWARD else {"base_controller": base}
         single = gym.make(args.env_id, **kwargs).unwrapped
@@ -97,7 +100,8 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
             print(f"{base}: skipped ({why})")
             continue
         venvs = {t: CsprVectorEnv(num_envs=n, n_threads=t, **{**single.spec.kwargs, **kwargs}) for t in threads}
-        steps = single.n_steps - single.n_steps % n  # env steps of each side per round
+        steps = args.episodes_per_round * single.n_steps
+        steps -= steps % n  # env steps of each side per round
         rng = np.random.default_rng(0)
         actions = rng.uniform(-0.3, 0.3, (steps, 6)).astype(np.float32)
         batch_actions = rng.uniform(-0.3, 0.3, (steps // n, n, 6)).astype(np.float32)
@@ -107,29 +111,32 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
             v.reset(seed=0)
             v.step(batch_actions[0])  # compile and start the threads outside the timing
         rates = {"single": [], **{t: [] for t in threads}}
-        for r in range(args.rounds):
+        for r in range(-1, args.rounds):  # round -1 warms the caches and the threads up, untimed
             if cores:
                 os.sched_setaffinity(0, {cores[0]})
-            single.reset(seed=r)
+            single.reset(seed=max(r, 0))
             t0 = time.perf_counter()
             for k in range(steps):
                 _, _, term, trunc, _ = single.step(actions[k])
                 if term or trunc:
                     single.reset()
-            rates["single"].append(steps / (time.perf_counter() - t0))
+            if r >= 0:
+                rates["single"].append(steps / (time.perf_counter() - t0))
             for t, v in venvs.items():
                 if cores:
                     os.sched_setaffinity(0, set(cores[:t]))
-                v.reset(seed=r)
+                v.reset(seed=max(r, 0))
                 t0 = time.perf_counter()
                 for k in range(steps // n):
                     v.step(batch_actions[k])
-                rates[t].append(steps / (time.perf_counter() - t0))
+                if r >= 0:
+                    rates[t].append(steps / (time.perf_counter() - t0))
         if cores:
             os.sched_setaffinity(0, set(cores))
         for v in venvs.values():
             v.close()
         one = float(np.median(rates["single"]))
+        top = threads[-1]
         print(f"{args.env_id} base {base}: one env {one:8,.0f} env steps/s (per round "
               f"{', '.join(f'{x:,.0f}' for x in rates['single'])})")
         print("  threads  env steps/s  x one env  x 1 thread  serial fraction  steps/s per core  efficiency per core")
@@ -140,6 +147,8 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
             rate = float(np.median(rates[t]))
             print(f"  {t:7d}  {rate:11,.0f}  {ratio:9.2f}  {speedup:10.2f}  "
                   f"{'' if t == 1 else f'{serial:15.1%}':>15}  {rate / t:16,.0f}  {rate * substeps / raw / t:19.2f}")
+        print(f"  per round, {top} thread(s) against one env: "
+              f"{', '.join(f'{b / s:.2f}' for b, s in zip(rates[top], rates['single']))}")
 
 
 if __name__ == "__main__":

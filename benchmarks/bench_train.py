@@ -9,7 +9,8 @@
    - subproc:     vec_env subproc: each env in its own process, the learner in the main one;
    - 2 x dummy:   two runs at once (what `cspr sweep` does with two cores), summed;
    - batched:     vec_env batched: the envs stepped by threads over the cores, the learner in the
-                  main thread (cspr_gym.envs.vector.ThreadedVecEnv).
+                  main thread (cspr_gym.training.runs.ThreadedVecEnv), in alternation with dummy
+                  runs, and the most the learner's serial share lets it reach (Amdahl).
 3. The learner's share on the batched env at n_envs 4, 8, 16, 32 (n_steps scaled so a rollout
    keeps the config's n_envs x n_steps samples): env, update and the rest per env step.
 
@@ -123,10 +124,15 @@ def main():
     n = s["steps"]
     print(f"   per env step: {1e6 * s['env_s'] / n:.0f} us in the env, {1e6 * s['update_s'] / n:.0f} us in the "
           f"update, {1e6 * s['rest_s'] / n:.0f} us in the rest")
-    batched = _rate(args.config, "batched", steps, 0)
-    dummy2 = _rate(args.config, "dummy", steps, 0)
-    print(f"   batched {batched:.0f} env steps/s ({batched / dummy:.2f}x the dummy run above; a dummy run again "
-          f"just after: {dummy2:.0f}, so {batched / dummy2:.2f}x)")
+    pairs = [(_rate(args.config, "dummy", steps, 0), _rate(args.config, "batched", steps, 0)) for _ in range(2)]
+    ratio = sorted(b / d for d, b in pairs)
+    env_us, learner_us = 1e6 * s["env_s"] / n, 1e6 * (s["update_s"] + s["rest_s"]) / n
+    cores = len(os.sched_getaffinity(0))
+    bound = (env_us + learner_us) / (env_us / cores + learner_us)
+    print(f"   batched against dummy, in alternation: {', '.join(f'dummy {d:.0f}, batched {b:.0f}' for d, b in pairs)} "
+          f"env steps/s; ratio {ratio[0]:.2f} and {ratio[1]:.2f}")
+    print(f"   the learner ({learner_us:.0f} us per env step) is serial: with the env {cores}x faster on {cores} cores "
+          f"a run can be at most {bound:.2f}x the dummy run (Amdahl, from the split of 1.)")
     print("3. the learner's share on the batched env, per env step (us):")
     print(f"   {'n_envs':>6} {'n_steps':>7} {'steps/s':>8} {'env':>6} {'update':>7} {'rest':>6}")
     for n_envs in (int(x) for x in args.n_envs.split(",")):

@@ -153,6 +153,15 @@ def test_a_copy_that_raises_stops_the_batch_and_the_threads_end_at_close():
     with pytest.raises(RuntimeError, match="close"):
         stepper.run(fn)
     stepper.close()  # again: harmless
+    import gc
+    import threading
+
+    forgotten = Stepper(3, 2)  # never closed: collected, it ends its thread
+    forgotten.run(lambda i: None)
+    names = {t.name for t in forgotten._threads}
+    del forgotten
+    gc.collect()
+    assert not names & {t.name for t in threading.enumerate() if t.is_alive()}
 
 
 def test_terminations_mid_batch_are_equal_and_autoreset_as_gymnasium_does():
@@ -218,6 +227,38 @@ def test_cspr_train_with_vec_env_batched(tmp_path):
     meta = json.loads((run / "agent.json").read_text())
     assert meta["vec_env"] == "batched" and meta["n_envs"] == 2 and meta["num_timesteps"] == 512
     assert (run / "best" / "agent.json").is_file()
+
+
+def test_a_training_run_on_the_batched_env_is_the_dummy_run_bit_for_bit(tmp_path):
+    """vec_env batched changes a run's speed, not its result: the same config trained on SB3's
+    DummyVecEnv and on the batched env (2 envs, an episode end and a validation inside) ends
+    with the same weights, normalisation and validation record."""
+    import json
+
+    import torch
+    from conftest import TINY
+
+    from cspr_gym.training.train import train
+
+    runs = {}
+    for vec in ("dummy", "batched"):
+        cfg = tmp_path / f"{vec}.yaml"
+        cfg.write_text(TINY.replace("n_envs: 1", "n_envs: 2").replace("cspr:\n", f"cspr:\n  vec_env: {vec}\n"))
+        runs[vec] = train(str(cfg), timesteps=1024, out=str(tmp_path / vec), progress_bar=False)
+    from stable_baselines3 import PPO
+
+    a, b = (PPO.load(run / "model.zip", device="cpu").policy.state_dict() for run in runs.values())
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    for name in ("vecnormalize.npz", "eval/evaluations.npz"):
+        x, y = (np.load(run / name) for run in runs.values())
+        assert x.files == y.files and all(np.array_equal(x[k], y[k]) for k in x.files if k != "wall_time_s"), name
+    curves = [[line.split(",") for line in (run / "learning_curve.csv").read_text().splitlines()]
+              for run in runs.values()]
+    wall = curves[0][0].index("wall_time_s")
+    assert len(curves[0]) >= 3 and [[c for j, c in enumerate(row) if j != wall] for row in curves[0]] == [
+        [c for j, c in enumerate(row) if j != wall] for row in curves[1]]  # the validations' figures
+    records = [json.loads((run / "agent.json").read_text()) for run in runs.values()]
+    assert (records[0]["vec_env"], records[1]["vec_env"]) == ("dummy", "batched")
 
 
 @pytest.fixture(scope="module")

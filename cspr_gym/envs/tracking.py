@@ -44,9 +44,9 @@ from cspr_gym.envs.keywords import (  # noqa: F401  (PLANT_SEED_SETS, MAX_*: the
     check_keywords,
     keyword_docstring,
 )
+from cspr_gym.plant import drive_loop
 from cspr_gym.plant.config import SOURCE_NAMES, PlantConfig, randomization_ranges, randomize
 from cspr_gym.plant.mjcf import TIMESTEP
-from cspr_gym.plant import drive_loop
 from cspr_gym.plant.plant import CablePlant, command_floor
 
 MAX_TABLE_ROWS = 2_000_000  # drive steps of an episode's reference table
@@ -645,9 +645,10 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         _after_drive(pl._idx, pl._par, pl._scal, self.data.qpos, self.data.qvel, pl._b, pl._a, pl._q_state,
                      pl._q_scratch, pl._length, pl._rate, pl._r_eff, self._ref_p, self._ref_quat, self._ref_v,
                      self._ref_omega, self._ref_phase, self._ref_blend, self._ref_ff, self._ref_len, k, a,
-                     self._prev_action, noise, self._noise_scale, o, tension, flags, command, self._slack_run, self._warning_counts,
-                     self._warnings_seen, self._weights, self.position_scale, self.orientation_scale,
-                     self.drive_steps, self.tension_margin, pl.control_dt, self.dt, self._last_tension, row)
+                     self._prev_action, noise, self._noise_scale, o, tension, flags, command, self._slack_run,
+                     self._warning_counts, self._warnings_seen, self._weights, self.position_scale,
+                     self.orientation_scale, self.drive_steps, self.tension_margin, pl.control_dt, self.dt,
+                     self._last_tension, row)
         new_warnings = int(row[R_WARNINGS])
         if new_warnings:
             self._log_mujoco_warnings(new_warnings)

@@ -24,9 +24,9 @@ import threading
 
 import numba
 import numpy as np
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from numba import types
 from numba.extending import intrinsic
-from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.core.files import physical_memory
@@ -118,7 +118,41 @@ def _spin(flags, index, value, equal, spins):
     return False
 
 
-SPINS = 2_000_000  # reads a waiting thread spins for (about a millisecond) before it sleeps
+SPINS = 250_000  # reads a waiting thread spins for (0.2 ms on the 2-core machine of docs/benchmarks.md)
+
+
+class _Batches:
+    """What the calling thread and the workers share (and not the Stepper, so that a stepper
+    nobody holds is collected, and its __del__ ends the threads)."""
+
+    def __init__(self, groups):
+        self.groups = groups
+        self.go = np.zeros(len(groups), np.int64)  # the batch each worker is to step (-1: end)
+        self.done = np.zeros(len(groups), np.int64)  # the last batch each worker finished
+        self.errors: list = [None] * len(groups)
+        self.cond = threading.Condition()
+        self.fn = None
+
+
+def _work(shared: _Batches, k: int) -> None:
+    """Worker k: wait for a batch (spinning, then asleep), step its group, say it is done."""
+    seen = 0
+    while True:
+        if not _spin(shared.go, k, seen, False, SPINS):
+            with shared.cond:
+                while shared.go[k] == seen:
+                    shared.cond.wait()
+        seen = int(shared.go[k])
+        if seen < 0:
+            return
+        try:
+            for i in shared.groups[k]:
+                shared.fn(i)
+        except BaseException as e:  # raised by Stepper.run in the calling thread
+            shared.errors[k] = e
+        shared.done[k] = seen
+        with shared.cond:
+            shared.cond.notify_all()
 
 
 class Stepper:
@@ -129,42 +163,19 @@ class Stepper:
     that steps a copy changes nothing in its result.
 
     The T - 1 worker threads live as long as the stepper. Between batches a worker waits for
-    the next one spinning without the GIL for about a millisecond (SPINS), then asleep; the
+    the next one spinning without the GIL (SPINS reads, a fifth of a millisecond), then asleep; the
     calling thread waits for the workers the same way. A sleeping thread takes tens of
     microseconds to wake on a virtual machine, once per batch per thread, which the spin saves
     while batches come back to back (docs/benchmarks.md)."""
 
     def __init__(self, num_envs: int, n_threads: int):
         self.groups = [list(range(k, num_envs, n_threads)) for k in range(n_threads)]
-        self._go = np.zeros(n_threads, np.int64)  # the batch each worker is to step (-1: end)
-        self._done = np.zeros(n_threads, np.int64)  # the last batch each worker finished
-        self._errors: list = [None] * n_threads
-        self._cond = threading.Condition()
-        self._fn = None
+        self._shared = _Batches(self.groups)
         self._batch = 0
-        self._threads = [threading.Thread(target=self._work, args=(k,), name=f"cspr-vector-{k}", daemon=True)
+        self._threads = [threading.Thread(target=_work, args=(self._shared, k), name=f"cspr-vector-{k}", daemon=True)
                          for k in range(1, n_threads)]
         for t in self._threads:
             t.start()
-
-    def _work(self, k: int) -> None:
-        seen = 0
-        while True:
-            if not _spin(self._go, k, seen, False, SPINS):
-                with self._cond:
-                    while self._go[k] == seen:
-                        self._cond.wait()
-            seen = int(self._go[k])
-            if seen < 0:
-                return
-            try:
-                for i in self.groups[k]:
-                    self._fn(i)
-            except BaseException as e:  # raised by run() in the calling thread
-                self._errors[k] = e
-            self._done[k] = seen
-            with self._cond:
-                self._cond.notify_all()
 
     def run(self, fn) -> None:
         """fn(i) for every copy, the groups at once; a copy's exception is raised here."""
@@ -174,35 +185,39 @@ class Stepper:
             for i in self.groups[0]:
                 fn(i)
             return
-        self._fn, self._batch = fn, self._batch + 1
-        b = self._batch
-        self._go[1:] = b
-        with self._cond:
-            self._cond.notify_all()  # a worker that fell asleep
+        shared = self._shared
+        self._batch += 1
+        b, shared.fn = self._batch, fn
+        shared.go[1:] = b
+        with shared.cond:
+            shared.cond.notify_all()  # a worker that fell asleep
         try:
             for i in self.groups[0]:  # the calling thread steps the first group
                 fn(i)
         finally:
             for k in range(1, len(self.groups)):
-                if not _spin(self._done, k, b, True, SPINS):
-                    with self._cond:
-                        while self._done[k] != b:
-                            self._cond.wait()
-            self._fn = None
-        errors = [e for e in self._errors if e is not None]
-        self._errors = [None] * len(self.groups)
+                if not _spin(shared.done, k, b, True, SPINS):
+                    with shared.cond:
+                        while shared.done[k] != b:
+                            shared.cond.wait()
+            shared.fn = None
+        errors = [e for e in shared.errors if e is not None]
+        shared.errors = [None] * len(self.groups)
         if errors:
             raise errors[0]  # a copy's exception (a bad action, say)
 
     def close(self) -> None:
         """End the threads (again is harmless)."""
         if self._batch >= 0 and self._threads:
-            self._go[1:] = -1
-            with self._cond:
-                self._cond.notify_all()
+            self._shared.go[1:] = -1
+            with self._shared.cond:
+                self._shared.cond.notify_all()
             for t in self._threads:
                 t.join()
         self._batch = -1
+
+    def __del__(self):
+        self.close()
 
 
 class CsprVectorEnv(SyncVectorEnv):
@@ -364,7 +379,8 @@ class CsprVectorEnv(SyncVectorEnv):
         infos["mujoco_warnings"] = cols[R_WARNINGS].astype(np.int64)
         seeds = self._plant_seeds
         if all(type(v) is int for v in seeds):
-            infos["plant_seed"] = np.array(seeds, np.int64) if whole else np.where(stepped, np.array(seeds, np.int64), 0)
+            values = np.array(seeds, np.int64)
+            infos["plant_seed"] = values if whole else np.where(stepped, values, 0)
         else:
             infos["plant_seed"] = np.full(self.num_envs, None, object)
             infos["plant_seed"][stepped] = [v for v, s in zip(seeds, stepped) if s]
