@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 
 import numba
 import numpy as np
@@ -108,7 +109,7 @@ def _load_acquire(typingctx, array, index):
     return types.int64(array, index), codegen
 
 
-@numba.njit(nogil=True)
+@numba.njit(nogil=True, cache=True)
 def _spin(flags, index, value, equal, spins):
     """Wait, without the GIL, until flags[index] == value (equal) or != value (not equal), for at
     most `spins` reads; whether it came."""
@@ -119,6 +120,20 @@ def _spin(flags, index, value, equal, spins):
 
 
 SPINS = 250_000  # reads a waiting thread spins for (0.2 ms on the 2-core machine of docs/benchmarks.md)
+
+
+_SPIN_SECONDS: list = []
+
+
+def _spin_seconds() -> float:
+    """How long SPINS reads take on this machine (timed once per process)."""
+    if not _SPIN_SECONDS:
+        flags = np.zeros(1, np.int64)
+        _spin(flags, 0, 1, True, 10)  # compiled
+        t0 = time.perf_counter()
+        _spin(flags, 0, 1, True, SPINS)
+        _SPIN_SECONDS.append(time.perf_counter() - t0)
+    return _SPIN_SECONDS[0]
 
 
 class _Batches:
@@ -135,13 +150,20 @@ class _Batches:
 
 
 def _work(shared: _Batches, k: int) -> None:
-    """Worker k: wait for a batch (spinning, then asleep), step its group, say it is done."""
-    seen = 0
+    """Worker k: wait for a batch (spinning, then asleep), step its group, say it is done. It
+    spins only while batches come back to back: once it has slept longer than a spin would have
+    lasted (a training run's learner between two steps, say), it sleeps straight away until a
+    batch comes within that time again, so that it takes no core from the learner or another run."""
+    seen, spins, spin_s = 0, SPINS, None
     while True:
-        if not _spin(shared.go, k, seen, False, SPINS):
+        if not (spins and _spin(shared.go, k, seen, False, spins)):
+            t0 = time.perf_counter()
             with shared.cond:
                 while shared.go[k] == seen:
                     shared.cond.wait()
+            slept = time.perf_counter() - t0
+            spin_s = spin_s or _spin_seconds()
+            spins = SPINS if slept < spin_s else 0
         seen = int(shared.go[k])
         if seen < 0:
             return
@@ -163,10 +185,10 @@ class Stepper:
     that steps a copy changes nothing in its result.
 
     The T - 1 worker threads live as long as the stepper. Between batches a worker waits for
-    the next one spinning without the GIL (SPINS reads, a fifth of a millisecond), then asleep; the
-    calling thread waits for the workers the same way. A sleeping thread takes tens of
-    microseconds to wake on a virtual machine, once per batch per thread, which the spin saves
-    while batches come back to back (docs/benchmarks.md)."""
+    the next one spinning without the GIL (SPINS reads, a fifth of a millisecond), then asleep,
+    and spins only while batches come back to back (_work); the calling thread waits for the
+    workers the same way. A sleeping thread takes tens of microseconds to wake on a virtual
+    machine, once per batch per thread, which the spin saves (docs/benchmarks.md)."""
 
     def __init__(self, num_envs: int, n_threads: int):
         self.groups = [list(range(k, num_envs, n_threads)) for k in range(n_threads)]
