@@ -226,6 +226,9 @@ def test_cspr_train_with_vec_env_batched(tmp_path):
     run = train(str(cfg), timesteps=512, out=str(tmp_path / "run"), progress_bar=False)
     meta = json.loads((run / "agent.json").read_text())
     assert meta["vec_env"] == "batched" and meta["n_envs"] == 2 and meta["num_timesteps"] == 512
+    from cspr_gym.envs.vector import default_threads
+
+    assert meta["vec_env_threads"] == default_threads(2)  # one per core this process may use, at most one per env
     assert (run / "best" / "agent.json").is_file()
 
 

@@ -233,6 +233,16 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
     return interrupted, time.time() - t0
 
 
+def vec_env_threads(venv) -> int | None:
+    """The threads a batched run's envs step on (one per core it may use, at most one per env);
+    None for dummy and subproc."""
+    from cspr_gym.training.runs import ThreadedVecEnv
+
+    while not isinstance(venv, ThreadedVecEnv) and hasattr(venv, "venv"):
+        venv = venv.venv
+    return len(venv._stepper.groups) if isinstance(venv, ThreadedVecEnv) else None
+
+
 def train(config_path: str | None, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
           resume: str | None = None, progress_bar: bool = True, init_from: str | None = None,
           own_files: tuple = ()) -> pathlib.Path:
@@ -261,6 +271,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         "total_timesteps": total, "interrupted": interrupted, "wall_time_s": clock(),
         "env_steps_per_s": done_steps / segment if done_steps > 0 and segment > 0 else None,
         "machine": machine(), "n_envs": int(cfg["zoo"].get("n_envs", 1)), "vec_env": cfg["cspr"]["vec_env"],
+        "vec_env_threads": vec_env_threads(venv),
         "stopped_by_wall_time_limit": stopped_by_wall_time,
     }
     if (out_dir / "init_from.json").is_file():
