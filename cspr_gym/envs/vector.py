@@ -1,14 +1,19 @@
 """The batched env: N copies of the tracking env stepped together, spread over the machine's
 cores by threads.
 
-Each copy's step is a short stretch of Python (the drive set-points, the observation, the
-reward) around the compiled drive loop, which runs MuJoCo's mj_step with the GIL released
-(`cspr_gym.plant.drive_loop`, numba `nogil`). So threads overlap one copy's physics with
-another's Python, and on two cores the physics of two copies runs at once. Each thread steps a
-fixed set of copies in order, and every copy is the single env itself, so the batched env
-equals N single envs bit for bit (tests/test_vector.py): same keywords, spaces, reward terms,
-info, termination, seeding (`reset(seed=s)` seeds copy i with s + i) and autoreset
-(Gymnasium's NEXT_STEP: the step after a copy's episode ends resets it, with reward 0).
+A copy's step is `CsprTrackingEnv.advance`: a few lines of Python around compiled kernels (the
+correction and its ramp; the drive loop, which runs MuJoCo's mj_step with the GIL released,
+`cspr_gym.plant.drive_loop`; then the observation, the reward, the info's numbers, the
+termination rules and the base controller's step). It writes the copy's observation and its
+numbers into row i of the batch's arrays, and the batch reads the rewards, terminations,
+truncations and the info (Gymnasium's dict of arrays) off them once. The actions are checked
+and the observation noise drawn from each copy's own generator once per batch in the calling
+thread. Threads overlap one copy's Python with another's physics, and on two cores the physics
+of two copies runs at once. Each thread steps a fixed set of copies in order, and every copy is
+the single env itself, so the batched env equals N single envs bit for bit
+(tests/test_vector.py): same keywords, spaces, reward terms, info, termination, seeding
+(`reset(seed=s)` seeds copy i with s + i) and autoreset (Gymnasium's NEXT_STEP by default: the
+step after a copy's episode ends resets it, with reward 0; SAME_STEP and DISABLED too).
 
     gym.make_vec("cspr_gym/Combined-v0", num_envs=8, vectorization_mode="vector_entry_point",
                  base_controller="task_pi")
