@@ -362,6 +362,27 @@ def test_closed_form_feedforward_on_the_periodic_phase():
         assert (rel < 1e-9) if exact_cf else (1e-4 < rel < 0.02), (traj, rel)
 
 
+def test_the_compiled_slack_runs_are_slack_runs():
+    """The env's step counts each cable's slack run in a kernel (_cable_slack); slack_runs, in
+    numpy, is its reference: the same runs and per-cable counts over random slack flags."""
+    from cspr_gym.envs.tracking import _cable_slack, slack_runs
+
+    rng = np.random.default_rng(4)
+    runs, compiled = np.zeros(6, np.int64), np.zeros(6, np.int64)
+    for _ in range(300):
+        cable = rng.random((10, 6)) < rng.choice([0.0, 0.3, 0.9, 1.0])
+        flags = np.zeros((10, 9))
+        flags[:, 3:] = cable
+        flags[:, 0] = cable.any(axis=1)
+        steps = int(flags[:, 0].sum())
+        want = slack_runs(runs, cable) if steps else np.zeros(6, np.int64)
+        counts = _cable_slack(flags, steps, compiled)
+        np.testing.assert_array_equal(compiled, want)
+        np.testing.assert_array_equal(counts, cable.sum(axis=0))
+        runs = want
+    assert runs.max() > 10  # runs carried over whole slack env steps
+
+
 def test_the_correction_is_ramped_over_the_env_step():
     """The README's ramp: over the n drive steps of an env step the length correction goes
     linearly from the previous action's to this one's, dl_i = prev + (i+1)/n (now - prev) (in m,

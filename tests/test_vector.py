@@ -264,6 +264,26 @@ def test_a_training_run_on_the_batched_env_is_the_dummy_run_bit_for_bit(tmp_path
     assert (records[0]["vec_env"], records[1]["vec_env"]) == ("dummy", "batched")
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--rollouts", "0"], "--rollouts must be a whole number >= 1; got 0"),
+    (["--out", "EXISTS"], "exists; name a folder for this script to make"),
+])
+def test_train_configs_refuses_bad_arguments_by_name(tmp_path, monkeypatch, argv, message):
+    import importlib.util
+    import pathlib
+    import sys
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "train_configs.py"
+    spec = importlib.util.spec_from_file_location("train_configs", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    argv = [str(tmp_path) if a == "EXISTS" else a for a in argv]
+    monkeypatch.setattr(sys, "argv", ["train_configs.py", *argv])
+    with pytest.raises(SystemExit, match=message.replace("(", r"\(")):
+        module.main()
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
 @pytest.fixture(scope="module")
 def venv():
     v = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=2, vectorization_mode="vector_entry_point", **SHORT)

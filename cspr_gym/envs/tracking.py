@@ -209,6 +209,30 @@ def _ramp(applied, prev_applied, scale, ramp, dt, dl, dr):
 
 
 @numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
+def _cable_slack(flags, slack_steps, slack_run):
+    """Each cable's slack drive steps in this env step (flags (n, 9), columns 3.. per cable), and
+    its run of consecutive slack drive steps updated in place: slack_runs, compiled (the numpy
+    function is its reference, tests/test_envs.py)."""
+    n = flags.shape[0]
+    counts = np.zeros(6, np.int64)
+    for j in range(6):
+        trailing = 0
+        for s in range(n):
+            if flags[s, 3 + j] > 0:
+                counts[j] += 1
+                trailing += 1
+            else:
+                trailing = 0
+        if slack_steps == 0:
+            slack_run[j] = 0
+        elif counts[j] == n:
+            slack_run[j] += n
+        else:
+            slack_run[j] = trailing
+    return counts
+
+
+@numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
 def _after_drive(idx, par, scal, qpos, qvel, b, a_pts, q_state, q_scratch, length, rate, r_eff, ref_p, ref_q, ref_v,
                  ref_w, ref_phase, ref_blend, ref_ff, ref_len, k, action, prev_action, draws, noise_scale, obs, tension,
                  flags,
@@ -245,22 +269,9 @@ def _after_drive(idx, par, scal, qpos, qvel, b, a_pts, q_state, q_scratch, lengt
             low = min(low, t)
             u2 += command[s, j] * command[s, j]
         margin += max(0.0, 1.0 - low / tension_margin)
+    counts = _cable_slack(flags, slack_steps, slack_run)
     for j in range(6):
-        count = 0
-        trailing = 0
-        for s in range(n):
-            if flags[s, 3 + j] > 0:
-                count += 1
-                trailing += 1
-            else:
-                trailing = 0
-        row[R_CABLE_SLACK + j] = count * drive_dt
-        if slack_steps == 0:
-            slack_run[j] = 0
-        elif count == n:
-            slack_run[j] += n
-        else:
-            slack_run[j] = trailing
+        row[R_CABLE_SLACK + j] = counts[j] * drive_dt
         row[R_TENSION + j] = tension[n - 1, j] + 0.0
         last_tension[j] = tension[n - 1, j]
     total = 0

@@ -24,6 +24,7 @@ batched` in a config); this module imports no learning library.
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
 import time
@@ -127,18 +128,14 @@ def _spin(flags, index, value, equal, spins):
 SPINS = 250_000  # reads a waiting thread spins for (0.2 ms on the 2-core machine of docs/benchmarks.md)
 
 
-_SPIN_SECONDS: list = []
-
-
+@functools.cache
 def _spin_seconds() -> float:
     """How long SPINS reads take on this machine (timed once per process)."""
-    if not _SPIN_SECONDS:
-        flags = np.zeros(1, np.int64)
-        _spin(flags, 0, 1, True, 10)  # compiled
-        t0 = time.perf_counter()
-        _spin(flags, 0, 1, True, SPINS)
-        _SPIN_SECONDS.append(time.perf_counter() - t0)
-    return _SPIN_SECONDS[0]
+    flags = np.zeros(1, np.int64)
+    _spin(flags, 0, 1, True, 10)  # compiled
+    t0 = time.perf_counter()
+    _spin(flags, 0, 1, True, SPINS)
+    return time.perf_counter() - t0
 
 
 class _Batches:
@@ -159,16 +156,14 @@ def _work(shared: _Batches, k: int) -> None:
     spins only while batches come back to back: once it has slept longer than a spin would have
     lasted (a training run's learner between two steps, say), it sleeps straight away until a
     batch comes within that time again, so that it takes no core from the learner or another run."""
-    seen, spins, spin_s = 0, SPINS, None
+    seen, spins = 0, SPINS
     while True:
         if not (spins and _spin(shared.go, k, seen, False, spins)):
             t0 = time.perf_counter()
             with shared.cond:
                 while shared.go[k] == seen:
                     shared.cond.wait()
-            slept = time.perf_counter() - t0
-            spin_s = spin_s or _spin_seconds()
-            spins = SPINS if slept < spin_s else 0
+            spins = SPINS if time.perf_counter() - t0 < _spin_seconds() else 0
         seen = int(shared.go[k])
         if seen < 0:
             return
@@ -270,7 +265,9 @@ class CsprVectorEnv(SyncVectorEnv):
         self._rows = np.zeros((num_envs, ROW))  # each copy's numbers of the last step (CsprTrackingEnv.advance)
         self._reasons: list = [None] * num_envs
         self._noise = np.zeros((num_envs, 18))  # each copy's draws of observation noise for the step
-        self._plant_seeds: list = [None] * num_envs  # each copy's plant, kept at its resets
+        # each copy's plant seed, kept at its resets (None throughout where plants are not randomised)
+        self._seeded = self._copies[0].randomize
+        self._plant_seeds = np.zeros(num_envs, np.int64) if self._seeded else np.full(num_envs, None, object)
 
     def _check_actions(self, actions) -> np.ndarray:
         """check_actions, and no step while a copy's episode is over with autoreset DISABLED."""
@@ -404,13 +401,10 @@ class CsprVectorEnv(SyncVectorEnv):
         for key, c in (("tension_N", R_TENSION), ("cable_slack_time_s", R_CABLE_SLACK)):
             infos[key] = rows[:, c:c + 6].copy()
         infos["mujoco_warnings"] = cols[R_WARNINGS].astype(np.int64)
-        seeds = self._plant_seeds
-        if all(type(v) is int for v in seeds):
-            values = np.array(seeds, np.int64)
-            infos["plant_seed"] = values if whole else np.where(stepped, values, 0)
+        if self._seeded:
+            infos["plant_seed"] = self._plant_seeds.copy() if whole else np.where(stepped, self._plant_seeds, 0)
         else:
             infos["plant_seed"] = np.full(self.num_envs, None, object)
-            infos["plant_seed"][stepped] = [v for v, s in zip(seeds, stepped) if s]
         infos["termination_reason"] = np.full(self.num_envs, None, object)
         if any(self._reasons):
             infos["termination_reason"][stepped] = [v for v, s in zip(self._reasons, stepped) if s]

@@ -28,7 +28,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from cspr_gym.core.atomic import TEMP_PREFIX, atomic_json, atomic_write
 from cspr_gym.core.files import check_named_file, load_npz, read_json
 from cspr_gym.core.outputs import RUN_MARKERS
-from cspr_gym.envs.vector import Stepper, default_threads
+from cspr_gym.envs.tracking import R_REWARD, R_TRUNCATED, ROW, CsprTrackingEnv
+from cspr_gym.envs.vector import Stepper, check_actions, default_threads, draw_noise
 from cspr_gym.training.agent_files import NormStats, save_model
 
 PROGRESS = "progress.json"
@@ -258,8 +259,6 @@ class ThreadedVecEnv(DummyVecEnv):
     _KNOWN_WRAPPERS = ("Monitor", "OrderEnforcing", "PassiveEnvChecker")
 
     def __init__(self, env_fns, n_threads: int | None = None):
-        from cspr_gym.envs.tracking import ROW, CsprTrackingEnv
-
         super().__init__(env_fns)
         self._stepper = Stepper(self.num_envs, n_threads or default_threads(self.num_envs))
         self._copies = [e.unwrapped for e in self.envs]
@@ -284,9 +283,6 @@ class ThreadedVecEnv(DummyVecEnv):
 
     def step_wait(self):
         """Every env's step (and its reset when its episode ends), by the threads."""
-        from cspr_gym.envs.tracking import R_REWARD, R_TRUNCATED
-        from cspr_gym.envs.vector import check_actions, draw_noise
-
         direct = self._direct
         if direct:
             actions = check_actions(self.actions, self.num_envs)
