@@ -34,6 +34,10 @@ def main():
     if args.out is not None and os.path.exists(args.out):
         raise SystemExit(f"--out {args.out!r} exists; name a folder for this script to make")
     configs = args.configs.split(",") if args.configs else sorted(glob.glob("configs/*.yaml"))
+    texts = {path: pathlib.Path(path).read_text() for path in configs}
+    for path, text in texts.items():  # every config checked before anything is written
+        if not re.search(r"^\s+vec_env:\s*\w+", text, re.M):
+            raise SystemExit(f"{path}: no cspr.vec_env line to set")
     out = pathlib.Path(args.out) if args.out else pathlib.Path(tempfile.mkdtemp(prefix="cspr-train-configs-"))
     out.mkdir(parents=True, exist_ok=args.out is None)
 
@@ -47,9 +51,7 @@ def main():
     print(f"{len(configs)} configs, {args.rollouts} rollouts each, {len(os.sched_getaffinity(0))} cores; runs in {out}")
     print(f"{'config':28} {'n_envs':>6} {'steps':>6} {'dummy s':>8} {'batched s':>9}  same weights")
     for path in configs:
-        text = pathlib.Path(path).read_text()
-        if not re.search(r"^\s+vec_env:\s*\w+", text, re.M):
-            raise SystemExit(f"{path}: no cspr.vec_env line to set")
+        text = texts[path]
         zoo = load_config(path)["zoo"]
         n_envs = int(zoo.get("n_envs", 1))
         steps = args.rollouts * int(zoo["n_steps"]) * n_envs

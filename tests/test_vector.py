@@ -214,6 +214,16 @@ def test_sb3_threaded_vec_env_equals_dummy_vec_env():
         e.close()
 
 
+def test_sb3_threaded_vec_env_refuses_a_step_before_reset():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = make_vec_env("cspr_gym:cspr_gym/Ellipse-v0", n_envs=2, env_kwargs=SHORT, vec_env_cls=ThreadedVecEnv)
+    venv._stepped_once[:] = True  # past the wrappers' first step: the batched step itself
+    with pytest.raises(RuntimeError, match=r"env 0: step\(\) called before reset\(\); call reset\(\)"):
+        venv.step(np.zeros((2, 6), np.float32))
+    venv.close()
+
+
 def test_cspr_train_with_vec_env_batched(tmp_path):
     import json
 
@@ -267,6 +277,7 @@ def test_a_training_run_on_the_batched_env_is_the_dummy_run_bit_for_bit(tmp_path
 @pytest.mark.parametrize("argv, message", [
     (["--rollouts", "0"], "--rollouts must be a whole number >= 1; got 0"),
     (["--out", "EXISTS"], "exists; name a folder for this script to make"),
+    (["--configs", "NO_VEC_ENV", "--out", "NEW"], "no cspr.vec_env line to set"),
 ])
 def test_train_configs_refuses_bad_arguments_by_name(tmp_path, monkeypatch, argv, message):
     import importlib.util
@@ -277,11 +288,15 @@ def test_train_configs_refuses_bad_arguments_by_name(tmp_path, monkeypatch, argv
     spec = importlib.util.spec_from_file_location("train_configs", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    argv = [str(tmp_path) if a == "EXISTS" else a for a in argv]
+    (tmp_path / "given").mkdir()
+    bare = tmp_path / "given" / "bare.yaml"
+    bare.write_text("cspr_gym/Ellipse-v0:\n  n_steps: 8\ncspr:\n  seed: 0\n")
+    names = {"EXISTS": str(tmp_path), "NO_VEC_ENV": str(bare), "NEW": str(tmp_path / "new")}
+    argv = [names.get(a, a) for a in argv]
     monkeypatch.setattr(sys, "argv", ["train_configs.py", *argv])
     with pytest.raises(SystemExit, match=message.replace("(", r"\(")):
         module.main()
-    assert list(tmp_path.iterdir()) == []  # nothing written
+    assert [p.name for p in tmp_path.iterdir()] == ["given"]  # nothing written
 
 
 @pytest.fixture(scope="module")
