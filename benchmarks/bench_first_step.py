@@ -1,15 +1,18 @@
 """What a fresh process pays before its env runs at speed: import, make, the first reset and
 the first step (numba compiles there), against a later reset and step; three fresh processes
-in a row, so the second and third show what numba's on-disk cache saves (the feedforward and
-observation kernels are cached; the drive loop cannot be, see cspr_gym/plant/drive_loop.py).
+in a row, with a numba cache folder of their own that starts empty (made here, removed after):
+the first process compiles every kernel, the second and third show what numba's on-disk cache
+saves (every kernel is cached, the drive loop too: cspr_gym/plant/drive_loop.py).
 
     python benchmarks/bench_first_step.py [--env-id ID]
 """
 
 import argparse
 import json
+import os
 import subprocess
 import sys
+import tempfile
 
 CHILD = r"""
 import json, sys, time
@@ -38,10 +41,13 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--env-id", default="cspr_gym/Ellipse-v0")
     args = ap.parse_args()
-    print(f"{args.env_id}: three fresh processes in a row, seconds")
+    print(f"{args.env_id}: three fresh processes in a row, seconds (a numba cache empty before the first)")
     print(f"{'process':>8} {'import':>8} {'make':>8} {'1st reset':>10} {'1st step':>9} {'reset':>8} {'step':>9}")
-    for i in range(3):
-        out = subprocess.run([sys.executable, "-c", CHILD, args.env_id], capture_output=True, text=True, check=True)
+    with tempfile.TemporaryDirectory(prefix="cspr-numba-cache-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        runs = [subprocess.run([sys.executable, "-c", CHILD, args.env_id], capture_output=True, text=True,
+                               check=True, env=env) for _ in range(3)]
+    for i, out in enumerate(runs):
         t = json.loads(out.stdout.strip().splitlines()[-1])
         print(f"{i + 1:>8} {t['import']:8.2f} {t['make']:8.2f} {t['first_reset']:10.2f} {t['first_step']:9.2f} "
               f"{t['later_reset']:8.3f} {t['later_step']:9.5f}")

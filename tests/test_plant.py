@@ -315,3 +315,34 @@ def test_residual_tension_floor_cuts_only_the_residual():
         plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl, dr, float("nan"))
     with pytest.raises(ValueError, match=r"length_offset must have shape \(1, 6\)"):
         plant.servo(ff, lengths, np.zeros((1, 6)), kp, kd, dl[:, :3], dr, None)
+
+
+_CACHED_STEP = r"""
+import json
+import numpy as np
+import gymnasium as gym
+import cspr_gym
+from cspr_gym.plant import drive_loop
+env = gym.make("cspr_gym/Ellipse-v0", periods=1, transition_periods=3)
+env.reset(seed=0)
+obs = env.step(np.zeros(6, np.float32))[0]
+stats = drive_loop.run_servo.stats
+print(json.dumps({"hits": sum(stats.cache_hits.values()), "misses": sum(stats.cache_misses.values()),
+                  "obs": obs.tolist()}))
+"""
+
+
+def test_the_drive_loop_is_cached_on_disk_and_a_cached_kernel_steps_the_same(tmp_path):
+    """The drive loop calls mj_step through an address it is given, not one compiled in, so a
+    second process loads it from numba's cache, and the loaded kernel steps as the compiled one."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    runs = [json.loads(subprocess.run([sys.executable, "-c", _CACHED_STEP], capture_output=True, text=True,
+                                      check=True, env=env).stdout.strip().splitlines()[-1]) for _ in range(2)]
+    assert runs[0]["misses"] == 1 and runs[0]["hits"] == 0  # compiled in the first process
+    assert runs[1]["hits"] == 1 and runs[1]["misses"] == 0  # loaded from the cache in the second
+    assert runs[0]["obs"] == runs[1]["obs"]

@@ -18,10 +18,10 @@ Why the kernel calls mj_step itself: the drives update every substep group (500 
 MuJoCo's 2 kHz), and a Python round trip per drive step would cost more than the physics
 (benchmarks/bench_plant.py: the loop runs at 0.95x raw mj_step). It takes MuJoCo's C mj_step
 from the library the binding loaded, checked against the binding's version at import, and the
-model and data pointers of the binding's objects. That address is fixed when the kernel
-compiles, so these kernels cannot use numba's cache=True (a cached kernel would call a stale
-address in the next process). A fresh process pays for it once: its first reset and first step
-take about 0.8 s and 0.6 s (benchmarks/bench_first_step.py), a later step under 0.5 ms.
+model and data pointers of the binding's objects. The kernel gets mj_step's address as an
+argument (MJ_STEP, read in this process) and calls through it (`_call_c`), so the compiled
+code holds no address of one process and numba's on-disk cache can keep it
+(benchmarks/bench_first_step.py: what a fresh process pays for its first reset and step).
 """
 
 from __future__ import annotations
@@ -34,6 +34,9 @@ import os
 import mujoco
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 
 def _mj_step_c():
@@ -56,7 +59,24 @@ def _mj_step_c():
     raise ImportError(f"cannot find the MuJoCo shared library in {folder}")
 
 
-_MJ_STEP = _mj_step_c()
+_MJ_STEP_FN = _mj_step_c()  # kept: the library stays loaded while this module lives
+MJ_STEP = ctypes.cast(_MJ_STEP_FN, ctypes.c_void_p).value  # its address, for the kernels' `fn` argument
+
+
+@intrinsic
+def _call_c(typingctx, fn, m, d):
+    """The C function void f(void *, void *) at address fn, called with the pointers m and d
+    (all three integers): a call through an address the kernel receives, not one compiled in."""
+    if not all(isinstance(t, types.Integer) for t in (fn, m, d)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ptr = ir.IntType(8).as_pointer()
+        f = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [ptr, ptr]).as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], ptr), builder.inttoptr(args[2], ptr)])
+        return context.get_dummy_value()
+
+    return types.none(fn, m, d), codegen
 
 # integer layout of the `idx` array passed to the kernel
 I_QP, I_QV, I_NSUB, I_IDEAL, I_PULLEYS, I_SPOOLS, I_ELASTIC = range(7)
@@ -67,7 +87,7 @@ P_EA, P_DAMP, P_WSCALE, P_WAMP, P_WPHASE, P_TLIM, P_SIGMA_HOME, P_ENC_HOME = ran
 N_PAR = 8
 
 
-@numba.njit(nogil=True)
+@numba.njit(nogil=True, cache=True)
 def _quat_rotate(q, v):
     w, x, y, z = q[0], q[1], q[2], q[3]
     # v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
@@ -79,7 +99,7 @@ def _quat_rotate(q, v):
             v[2] + 2 * (w * cz + x * cy - y * cx))
 
 
-@numba.njit(nogil=True)
+@numba.njit(nogil=True, cache=True)
 def _drum_angle(ds, rs, a, psi, q0):
     """Encoder angle q with rs q + a (sin(q + psi) - sin psi) = ds, Newton from q0."""
     q = q0
@@ -89,7 +109,7 @@ def _drum_angle(ds, rs, a, psi, q0):
     return q, rs + a * math.cos(q + psi)
 
 
-@numba.njit(nogil=True)
+@numba.njit(nogil=True, cache=True)
 def measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate, r_eff_out):
     """Cable lengths and rates as the drives measure them (see CablePlant.measured_cable_length)."""
     qp, qv = idx[I_QP], idx[I_QV]
@@ -120,11 +140,12 @@ def measure(idx, par, scal, qpos, qvel, b, a, q_state, length, rate, r_eff_out):
         rate[j] = r * sigma_dot / r_eff
 
 
-@numba.njit(nogil=True)
-def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biasprm, act_force,
+@numba.njit(nogil=True, cache=True)
+def run_servo(fn, m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biasprm, act_force,
               b, a, q_state, swivel, ff, l_ref, r_ref, dl, dr, u_floor, kp, kd, out_tension, out_flags,
               out_command, out_pose):
-    """n = len(ff) control steps. dl, dr (n, 6): length set-point offset and its rate;
+    """n = len(ff) control steps, mj_step (its address fn, MJ_STEP) on the model and data at
+    m_ptr and d_ptr. dl, dr (n, 6): length set-point offset and its rate;
     u_floor: command floor (-inf: none). out_tension (n, 6): tensions after each step;
     out_flags (n, 9): any cable slack, any drum torque-limited, any offset limited by the
     floor, then each cable slack; out_command (n, 6): the drive commands u;
@@ -170,7 +191,7 @@ def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biaspr
             if idx[I_PULLEYS] == 1:
                 swivel_pulleys(idx, qpos, b, a, swivel, mocap_quat)
         for _ in range(nsub):
-            _MJ_STEP(m_ptr, d_ptr)
+            _call_c(fn, m_ptr, d_ptr)
         slack = False
         for j in range(6):
             f = act_force[idx[I_CABLE_ACT + j]]
@@ -188,7 +209,7 @@ def run_servo(m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biaspr
             out_pose[k, i] = qpos[qp + i]
 
 
-@numba.njit(nogil=True)
+@numba.njit(nogil=True, cache=True)
 def set_elastics(idx, par, scal, qpos, biasprm):
     """Cable j: force = -k (L - rest) - c L_dot, k = EA / s, c = EA_damping / s (rigid cable: c
     as given), s the free length; L - rest is the stretch, so c damps the stretch rate only."""
@@ -205,7 +226,7 @@ def set_elastics(idx, par, scal, qpos, biasprm):
         biasprm[ia, 2] = -c
 
 
-@numba.njit(nogil=True)
+@numba.njit(nogil=True, cache=True)
 def swivel_pulleys(idx, qpos, b, a, swivel, mocap_quat):
     """Turn each pulley about the vertical through B_j to face its attachment point A_j.
     swivel (12,): each pulley's heading as (cos, sin)."""

@@ -316,10 +316,10 @@ class CablePlant:
         dl = zeros if length_offset is None else length_offset
         dr = zeros if rate_offset is None else rate_offset
         m, d = self.model, self.data
-        drive_loop.run_servo(m._address, d._address, self._idx, self._par, self._scal, d.qpos, d.qvel, d.ctrl,
-                        d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a, self._q_state,
-                        self._swivel, ff, length_ref, rate_ref, dl, dr, float(command_floor_N), kp, kd,
-                        out_t, out_f, out_u, out_p)
+        drive_loop.run_servo(drive_loop.MJ_STEP, m._address, d._address, self._idx, self._par, self._scal, d.qpos,
+                             d.qvel, d.ctrl, d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a,
+                             self._q_state, self._swivel, ff, length_ref, rate_ref, dl, dr, float(command_floor_N),
+                             kp, kd, out_t, out_f, out_u, out_p)
         return out_t, out_f, out_u, out_p
 
     def step(self, command) -> ServoResult:
