@@ -15,12 +15,20 @@ rounds): env steps/s, the ratio to one env, the speed-up over the batched env on
 the serial fraction that speed-up implies by Amdahl's law (s = (T / speed-up - 1) / (T - 1)),
 env steps/s per core, and the efficiency per core against raw mj_step.
 
+On a machine shared with other work (a virtual machine whose cores the host also gives to
+others), what two cores give changes by the minute. So each round also times what the machine
+gives right then: the drive loop alone (compiled, no Python, no GIL, no batch), on one thread
+and on T threads with a plant each, and the script prints that ratio (the machine's ceiling
+for T threads) beside the batched env's, and the share of CPU time the host took from this
+machine during the comparison (steal, from /proc/stat, where there is one).
+
     python benchmarks/bench_env.py [--env-id ID] [--episodes N] [--num-envs 8]
                                    [--bases feedforward,task_pi,ilc] [--rounds 5]
 """
 
 import argparse
 import os
+import threading
 import time
 
 import gymnasium as gym
@@ -80,6 +88,36 @@ def main():
     batched(args, raw, substeps, len(cores) if cores else (os.cpu_count() or 1))
 
 
+def ceiling(envs, calls: int) -> float:
+    """What len(envs) threads make against one right now, each running the drive loop alone (one
+    env step's drive steps, compiled, without the GIL) on a plant of its own."""
+    def loop(e):
+        sp, k = e.setpoints, e.drive_steps
+        for _ in range(calls):
+            e.plant.drive(sp.ff[:k], sp.length[:k], sp.rate[:k], sp.kp, sp.kd)
+
+    t0 = time.perf_counter()
+    loop(envs[0])
+    one = time.perf_counter() - t0
+    threads = [threading.Thread(target=loop, args=(e,)) for e in envs]
+    t0 = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return len(envs) * one / (time.perf_counter() - t0)
+
+
+def cpu_times():
+    """(steal, total) jiffies of the whole machine since boot (None where /proc/stat is not)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+    except OSError:
+        return None
+    return fields[7], sum(fields[:8])
+
+
 def batched(args, raw: float, substeps: int, n_cores: int) -> None:
     """For each base: one env on one core, and the batched env on 1 ... n_cores threads, side by
     side in alternation, the same random actions."""
@@ -111,6 +149,11 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
             v.reset(seed=0)
             v.step(batch_actions[0])  # compile and start the threads outside the timing
         rates = {"single": [], **{t: [] for t in threads}}
+        probes = [gym.make(args.env_id).unwrapped for _ in range(n_cores)]
+        for e in probes:
+            e.reset(seed=0)
+        machine = []
+        stat0 = cpu_times()
         for r in range(-1, args.rounds):  # round -1 warms the caches and the threads up, untimed
             if cores:
                 os.sched_setaffinity(0, {cores[0]})
@@ -131,6 +174,11 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
                     v.step(batch_actions[k])
                 if r >= 0:
                     rates[t].append(steps / (time.perf_counter() - t0))
+            if cores:
+                os.sched_setaffinity(0, set(cores))
+            if r >= 0 and n_cores > 1:
+                machine.append(ceiling(probes, max(50, steps // (4 * n_cores))))
+        stat1 = cpu_times()
         if cores:
             os.sched_setaffinity(0, set(cores))
         for v in venvs.values():
@@ -149,6 +197,14 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
                   f"{'' if t == 1 else f'{serial:15.1%}':>15}  {rate / t:16,.0f}  {rate * substeps / raw / t:19.2f}")
         print(f"  per round, {top} thread(s) against one env: "
               f"{', '.join(f'{b / s:.2f}' for b, s in zip(rates[top], rates['single']))}")
+        if machine:
+            share = [b / s / c for b, s, c in zip(rates[top], rates["single"], machine)]
+            print(f"  the machine, per round: {top} threads of the drive loop alone made "
+                  f"{', '.join(f'{c:.2f}' for c in machine)}x one thread; the batched env on {top} threads made "
+                  f"{', '.join(f'{x:.0%}' for x in share)} of that (median {float(np.median(share)):.0%})")
+        if stat0 and stat1 and stat1[1] > stat0[1]:
+            print(f"  steal: the host took {(stat1[0] - stat0[0]) / (stat1[1] - stat0[1]):.1%} of this machine's CPU "
+                  "time during the comparison")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,10 @@
-"""Where one env step's time goes: the compiled drive loop (`CablePlant.drive`, numba
-with the GIL released) against the rest of the step, what runs under the GIL: the step's Python and
-its small compiled kernels (observation, reward, base controller). A copy of the batched env holds
-the GIL for that rest less the action check and the info dict of step(), which the batched env
-makes once per batch. One env on one core, three episodes per base controller, each episode's
-figures printed. Threads overlap one copy's rest with another's drive loop; what they cannot
-overlap is two copies' rests at once, so this rest, not Amdahl's law over the whole step, is
-what the GIL costs a batched env (docs/benchmarks.md, "The batched env").
+"""Where one env step's time goes: the compiled step (`tracking._advance`, numba with the GIL
+released: the drive loop, observation, reward, base controller, termination), its call included,
+against the rest of step(), what runs under the GIL (the action check, the info dict, the
+Python of advance). A copy of the batched env holds the GIL for the call of its compiled step
+and the few lines of advance; the action check and the info dict the batched env makes once
+per batch. One env on one core, three episodes per base controller, each episode's figures
+printed (docs/benchmarks.md, "The batched env").
 
 Then two threads, each stepping an env of its own with no batch to wait for (the drive loop
 alone, then the whole step, CsprTrackingEnv.advance), beside one thread: wall and CPU time per
@@ -23,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 import cspr_gym  # noqa: F401  (registers the ids)
+from cspr_gym.envs import tracking
 
 
 def main():
@@ -37,16 +37,17 @@ def main():
         env = gym.make(args.env_id, base_controller=base).unwrapped
         env.reset(seed=0)
         env.step(zero)  # compile outside the timing
-        servo = env.plant.drive
         spent = [0.0]
 
-        def timed(*a, servo=servo, spent=spent, **k):
+        kernel = tracking._advance
+
+        def timed(*a, kernel=kernel, spent=spent):
             t0 = time.perf_counter()
-            out = servo(*a, **k)
+            out = kernel(*a)
             spent[0] += time.perf_counter() - t0
             return out
 
-        env.plant.drive = timed
+        tracking._advance = timed
         for ep in range(args.episodes):
             env.reset(seed=ep)
             spent[0], n, done = 0.0, 0, False
@@ -56,9 +57,10 @@ def main():
                 done, n = term or trunc, n + 1
             total = time.perf_counter() - t0
             serial = (total - spent[0]) / total
-            print(f"{base:>12}: {total / n * 1e6:5.0f} us per step; drive loop {spent[0] / n * 1e6:4.0f} us "
+            print(f"{base:>12}: {total / n * 1e6:5.0f} us per step; compiled step {spent[0] / n * 1e6:4.0f} us "
                   f"({spent[0] / total:.0%}), the rest (under the GIL) {(total - spent[0]) / n * 1e6:4.0f} us "
                   f"({serial:.0%})", flush=True)
+        tracking._advance = kernel
         env.close()
     if args.free_steps:
         free_threads(args.env_id, args.bases.split(",")[-1], args.free_steps)

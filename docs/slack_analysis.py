@@ -23,15 +23,6 @@ def main():
     ap.add_argument("--plants", type=int, default=8)
     args = ap.parse_args()
     env = gym.make(args.env_id).unwrapped
-    drive = env.plant.drive  # the drive loop the env's step calls
-    last = {}
-
-    def recording(*a, **k):  # the drive steps' tensions and the length correction they were given
-        res = drive(*a, **k)
-        last["tension"], last["dl"] = res[0].copy(), None if a[5] is None else a[5].copy()
-        return res
-
-    env.plant.drive = recording
     for name in ("feedforward", "task_pi", "repetitive"):
         slack_steps, paying_out, ff_at_slack, by_cable = 0, 0, [], np.zeros(6, int)
         for i, seed in enumerate(training_plants(args.plants)):
@@ -43,12 +34,14 @@ def main():
             while not done:
                 obs, _, term, trunc, _ = env.step(policy(obs))
                 done = term or trunc
+                drives = env.last_drive_steps()  # the drive steps' tensions and the length correction they were given
+                last = {"tension": drives["tension_N"], "dl": drives["length_offset_m"]}
                 i0 = k * env.drive_steps
                 ff = env.setpoints.ff[i0:i0 + env.drive_steps]
                 for step, cable in zip(*np.nonzero(last["tension"] <= 0.0)):
                     slack_steps += 1
                     by_cable[cable] += 1
-                    paying_out += int(last["dl"] is not None and last["dl"][step, cable] > 0)
+                    paying_out += int(last["dl"][step, cable] > 0)
                     ff_at_slack.append(ff[step, cable])
                 k += 1
         ff_at_slack = np.array(ff_at_slack)

@@ -390,21 +390,115 @@ def test_the_correction_is_ramped_over_the_env_step():
     env = gym.make("cspr_gym/Ellipse-v0", periods=1, action_scale_mm=8.0).unwrapped
     env.reset(seed=0)
     seen = []
-    drive = env.plant.drive  # the drive loop the env's step calls
-
-    def spy(ff, length, rate, kp, kd, dl=None, dr=None, floor=-np.inf):
-        seen.append(None if dl is None else (dl.copy(), dr.copy()))
-        return drive(ff, length, rate, kp, kd, dl, dr, floor)
-
-    env.plant.drive = spy
     a1 = np.array([1, -1, 0.5, 0, 0.25, -0.5], np.float32)
     a2 = np.array([-1, 0, 0.5, 1, 0, 0], np.float32)
     for a in (np.zeros(6, np.float32), a1, a2):
         env.step(a)
+        drives = env.last_drive_steps()  # what the drive loop was given
+        seen.append((drives["length_offset_m"], drives["rate_offset_m_s"]))
     n, scale = env.drive_steps, 0.008
     frac = (np.arange(1, n + 1) / n)[:, None]
-    assert seen[0] is None
+    assert not seen[0][0].any() and not seen[0][1].any()
     for (dl, dr), prev, now in ((seen[1], np.zeros(6), a1), (seen[2], a1, a2)):
         prev, now = prev.astype(float) * scale, now.astype(float) * scale
         np.testing.assert_allclose(dl, prev + frac * (now - prev), rtol=0, atol=1e-15)
         np.testing.assert_allclose(dr, np.broadcast_to((now - prev) / 0.02, (n, 6)), rtol=1e-12)
+
+
+def _advance_in_parts(env, a, obs, row, noise):
+    """CsprTrackingEnv.advance composed step by step in Python from the kernels it is made of
+    (the correction, the ramp, the plant's drive(), _after_drive, the base controller's own
+    __call__, the observation's extensions, the termination rules): the reference that the
+    one-call compiled step must equal bit for bit."""
+    from cspr_gym.envs import tracking as T
+
+    applied = np.empty(6)
+    T._applied(a, env.residual_scale, env._base_action, env.base is not None, applied)
+    if env.action_delay:
+        chosen, applied = applied, env._pending[0].copy()
+        env._pending[:-1] = env._pending[1:]
+        env._pending[-1] = chosen
+    sp, n, k0 = env.setpoints, env.drive_steps, env._k
+    dl = dr = None
+    ramp_dl, ramp_dr = np.zeros((n, 6)), np.zeros((n, 6))
+    if T._ramp(applied, env._prev_applied, env.action_scale, env._ramp, env.dt, ramp_dl, ramp_dr):
+        dl, dr = ramp_dl, ramp_dr
+    i0 = k0 * n
+    tension, flags, command, _ = env.plant.drive(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp,
+                                                 sp.kd, dl, dr, env.residual_floor)
+    env._k = k = k0 + 1
+    env._prev_applied[:] = applied
+    pl = env.plant
+    T._after_drive(pl._idx, pl._par, pl._scal, env.data.qpos, env.data.qvel, pl._b, pl._a, pl._q_state,
+                   pl._q_scratch, pl._length, pl._rate, pl._r_eff, env._ref_p, env._ref_quat, env._ref_v,
+                   env._ref_omega, env._ref_phase, env._ref_blend, env._ref_ff, env._ref_len, k, a,
+                   env._prev_action, noise, env._noise_scale, obs[:T.OBS_DIM], tension, flags, command,
+                   env._slack_run, env._warning_counts, env._warnings_seen, env._weights, env.position_scale,
+                   env.orientation_scale, env.drive_steps, env.tension_margin, pl.control_dt, env.dt,
+                   env._last_tension, row)
+    i = T.OBS_DIM
+    if env.base is not None:
+        env._base_action[:] = env.base(obs[:T.OBS_DIM])  # the controller's Python __call__
+        obs[i:i + 6] = env._base_action
+        i += 6
+    if env.observe_last_period:
+        env._history[k] = obs[T._LAST_PERIOD_INDEX]
+        j, m = k - env._period_steps, len(T._LAST_PERIOD_INDEX)
+        obs[i:i + m] = env._history[j] if j >= 0 else 0.0
+        i += m
+    if env._preview is not None:
+        m = env._preview.shape[1]
+        obs[i:i + m] = env._preview[k]
+        i += m
+    if env.distribution is not None:
+        obs[i:] = env._trajectory_obs
+    code = T._status(obs, env.obs_bound, row[T.R_P_ERR], env.divergence_mm, int(row[T.R_WARNINGS]), env._slack_run,
+                     env.max_slack_steps)
+    if code == 1:
+        row[T.R_REWARD] = -1.0
+    row[T.R_TRUNCATED] = code == 0 and k >= env.n_steps
+    return code
+
+
+@pytest.mark.parametrize("env_id, kwargs", [
+    ("cspr_gym/Ellipse-v0", {"base_controller": "task_pi", "action_delay_steps": 2, "observe_last_period": True,
+                             "preview_steps": [1, 5], "base_controller_kwargs": {"tension_floor_N": 0.05}}),
+    ("cspr_gym/Ellipse-v0", {"base_controller": "repetitive", "base_controller_kwargs": {"smoothing": 1.0},
+                             "residual_tension_floor_N": 0.5, "w_tension_margin": 0.5}),
+    ("cspr_gym/Ellipse-v0", {"base_controller": "repetitive", "fidelity": "ideal", "divergence_mm": 6.0}),
+    ("cspr_gym/Ellipse-v0", {"trajectory_distribution": {"mu1": [0.6, 1.2]}, "residual_scale": 0.5}),
+    ("cspr_gym/Combined-v1", {"base_controller": "ilc", "divergence_mm": 4.0}),
+])
+def test_the_one_call_step_is_its_parts_composed_in_python_bit_for_bit(env_id, kwargs):
+    """advance() (one compiled call: _advance) against the same step composed in Python of its
+    kernels and the base controller's own __call__ (_advance_in_parts), on two envs of the same
+    seed, through episodes' ends: observations, rows, reasons and the base's state identical."""
+    # the ILC runs its table's own episode
+    short = {} if kwargs.get("base_controller") == "ilc" else {"periods": 1, "transition_periods": 3}
+    one, parts = (gym.make(env_id, **short, **kwargs).unwrapped for _ in range(2))
+    rng = np.random.default_rng(7)
+    ends = 0
+    for env in (one, parts):
+        env.reset(seed=5)
+    for _ in range(700):
+        a = rng.uniform(-1.0, 1.0, 6)
+        noise = rng.normal(0.0, 1.0, 18)
+        obs1, obs2 = np.empty(one.obs_dim, np.float32), np.empty(parts.obs_dim, np.float32)
+        row1, row2 = np.zeros(len(one._row)), np.zeros(len(parts._row))
+        reason = one.advance(a, obs1, row1, noise.copy())
+        code = _advance_in_parts(parts, a, obs2, row2, noise.copy())
+        np.testing.assert_array_equal(obs1, obs2)
+        np.testing.assert_array_equal(row1, row2)
+        assert reason == cspr_gym.envs.tracking.REASONS[code]
+        if one.base is not None:
+            for name in ("integral", "filtered_rate", "_dl"):
+                np.testing.assert_array_equal(getattr(one.base, name), getattr(parts.base, name))
+            assert one.base.k == parts.base.k
+            for name in ("memory", "errors"):
+                if hasattr(one.base, name):
+                    np.testing.assert_array_equal(getattr(one.base, name), getattr(parts.base, name))
+        if code or row1[cspr_gym.envs.tracking.R_TRUNCATED]:
+            ends += 1
+            s = int(rng.integers(1000))
+            np.testing.assert_array_equal(one.reset(seed=s)[0], parts.reset(seed=s)[0])
+    assert ends >= 1

@@ -322,13 +322,16 @@ import json
 import numpy as np
 import gymnasium as gym
 import cspr_gym
+from cspr_gym.envs import tracking
 from cspr_gym.plant import drive_loop
 env = gym.make("cspr_gym/Ellipse-v0", periods=1, transition_periods=3)
 env.reset(seed=0)
-obs = env.step(np.zeros(6, np.float32))[0]
-stats = drive_loop.run_servo.stats
-print(json.dumps({"hits": sum(stats.cache_hits.values()), "misses": sum(stats.cache_misses.values()),
-                  "obs": obs.tolist()}))
+obs = env.step(np.zeros(6, np.float32))[0]  # the env's one-call step, the drive loop inside
+tension = env.unwrapped.plant.step(np.full(6, 1.0)).tension  # the drive loop's own kernel
+kernels = (tracking._advance, drive_loop.run_servo)
+print(json.dumps({"hits": [sum(k.stats.cache_hits.values()) for k in kernels],
+                  "misses": [sum(k.stats.cache_misses.values()) for k in kernels],
+                  "obs": obs.tolist(), "tension": tension.tolist()}))
 """
 
 
@@ -343,6 +346,28 @@ def test_the_drive_loop_is_cached_on_disk_and_a_cached_kernel_steps_the_same(tmp
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
     runs = [json.loads(subprocess.run([sys.executable, "-c", _CACHED_STEP], capture_output=True, text=True,
                                       check=True, env=env).stdout.strip().splitlines()[-1]) for _ in range(2)]
-    assert runs[0]["misses"] == 1 and runs[0]["hits"] == 0  # compiled in the first process
-    assert runs[1]["hits"] == 1 and runs[1]["misses"] == 0  # loaded from the cache in the second
-    assert runs[0]["obs"] == runs[1]["obs"]
+    assert runs[0]["misses"] == [1, 1] and runs[0]["hits"] == [0, 0]  # compiled in the first process
+    assert runs[1]["hits"] == [1, 1] and runs[1]["misses"] == [0, 0]  # loaded from the cache in the second
+    assert runs[0]["obs"] == runs[1]["obs"] and runs[0]["tension"] == runs[1]["tension"]
+
+
+def test_every_kernel_of_the_package_is_checked_against_the_whole_package():
+    """A cached kernel keeps its compiled copy of the kernels it calls in other files, so numba's
+    check of its own file alone would keep a stale copy after an edit elsewhere: every kernel of
+    cspr_gym is stamped with the digest of all the package's files (core/kernel_cache.py)."""
+    from cspr_gym.control import classical
+    from cspr_gym.core import feedforward, kernel_cache
+    from cspr_gym.envs import tracking, vector
+    from cspr_gym.plant import drive_loop
+
+    kernels = [tracking._advance, tracking._after_drive, classical.base_step, drive_loop.run_servo,
+               vector._spin, feedforward._inverse_dynamics_kernel]
+    for kernel in kernels:
+        assert kernel._cache._impl.locator.get_source_stamp() == kernel_cache.package_digest(), kernel
+    import numba
+
+    @numba.njit(cache=True)
+    def elsewhere(x):  # a kernel of another file (this test's): numba's own check, its file's hash
+        return x
+
+    assert elsewhere._cache._impl.locator.get_source_stamp() != kernel_cache.package_digest()

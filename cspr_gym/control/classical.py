@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 from cspr_gym.control.observation import observation_slice
+from cspr_gym.core import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.core.errors import check_range
 from cspr_gym.core.robot import Robot
 
@@ -68,6 +69,12 @@ _FEEDFORWARD = observation_slice("feedforward_tension")
 _P0, _R0, _F0 = _POSE.start, _RATE.start, _FEEDFORWARD.start  # numba compiles module constants in
 _NO_MEMORY = np.zeros((1, 6))  # the memory argument of a controller that keeps none
 _NO_INDEX = np.zeros(1, np.int64)
+_NO_PERIODIC = np.zeros(1, np.bool_)
+# what a base is to the env's compiled step (CsprTrackingEnv.advance): its kind, and the layout
+# of the float constants it gets (TaskSpacePI.compiled_step)
+BASE_NONE, BASE_PI, BASE_REPETITIVE, BASE_ILC = range(4)
+(C_RATE_FILTER, C_DT, C_KP, C_KI, C_KD, C_BOUND, C_USE_FLOOR, C_FLOOR, C_DRIVE_KP, C_FORGET, C_GAIN, C_SMOOTH,
+ C_LEAD) = range(13)
 
 
 @numba.njit(cache=True)  # keeps the GIL: microseconds, where a release costs the batched env a hand-over
@@ -226,6 +233,57 @@ class TaskSpacePI:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self._step(obs)
 
+    kind = BASE_PI  # what the env's compiled step does around _controller_step (base_step)
+
+    def compiled_step(self) -> tuple:
+        """This controller's step as the env's compiled step takes it (base_step): its kind, its
+        clock, its tables and state arrays (updated in place), and its constants (C_*), read now."""
+        floor = self.tension_floor
+        consts = np.array([self.rate_filter, self.context.dt, self.kp, self.ki, self.kd, self.bound,
+                           floor is not None, 0.0 if floor is None else floor, self.context.drive_kp,
+                           self._forget, self._gain, self._smooth, getattr(self, "lead_steps", 0)], float)
+        return (self.kind, self.k, self.jacobian, _POSE_SCALE, consts, self.filtered_rate, self._dl, self.integral,
+                self._memory_array(), self._forget_w, self._gain_w, self._q_index, self._q_w, *self._schedule())
+
+    def _schedule(self) -> tuple:
+        """The phase tables of a repetitive controller (periodic, bin), the ILC's table and its
+        errors; dummies here."""
+        return _NO_PERIODIC, _NO_INDEX, _NO_MEMORY, _NO_MEMORY
+
+
+# TaskSpacePI.compiled_step of no base at all (the feedforward baseline): nothing is written
+NO_BASE_STEP = (BASE_NONE, 0, np.zeros((1, 6, 6)), _POSE_SCALE, np.zeros(13), np.zeros(6), np.zeros(6), np.zeros(6),
+                _NO_MEMORY, np.zeros(3), np.zeros(3), _NO_INDEX, np.zeros(3), _NO_PERIODIC, _NO_INDEX, _NO_MEMORY,
+                _NO_MEMORY)
+
+
+@numba.njit(nogil=True, cache=True)
+def base_step(obs, kind, k, jacobian, pose_scale, c, filtered, dl, integral, memory, forget_w, gain_w, q_offsets,
+              q_weights, periodic, bins, correction, errors, out):
+    """A base controller's step (TaskSpacePI.compiled_step's arguments) inside the env's
+    compiled step: what RepetitiveControl.__call__ and IterativeLearningControl.__call__ do in
+    Python around _controller_step, at clock k (the caller advances it)."""
+    update = extra_bin = -1
+    extra = correction[0]  # zeros but for the ILC
+    kr = 0
+    if kind == BASE_REPETITIVE:
+        kr = min(k, bins.shape[0] - 1)
+        if periodic[kr]:
+            lead = int(c[C_LEAD])
+            if kr >= lead and periodic[kr - lead]:
+                update = bins[kr - lead]
+            extra_bin = bins[kr]
+    elif kind == BASE_ILC:
+        kr = min(k, correction.shape[0] - 1)
+        extra = correction[kr]
+    _controller_step(obs, jacobian[min(k, jacobian.shape[0] - 1)], pose_scale, c[C_RATE_FILTER], filtered, dl,
+                     integral, c[C_DT], c[C_KP], c[C_KI], c[C_KD], c[C_BOUND], c[C_USE_FLOOR] != 0.0, c[C_FLOOR],
+                     c[C_DRIVE_KP], update, memory, forget_w, gain_w, q_offsets, q_weights, c[C_FORGET], c[C_GAIN],
+                     c[C_SMOOTH] != 0.0, extra_bin, extra, out)
+    if kind == BASE_ILC:
+        for j in range(6):
+            errors[kr, j] = dl[j]
+
 
 class RepetitiveControl(TaskSpacePI):
     """Task-space PI plus a repetitive correction for the periodic phase.
@@ -272,6 +330,11 @@ class RepetitiveControl(TaskSpacePI):
 
     def _memory_array(self) -> np.ndarray:
         return self.memory
+
+    kind = BASE_REPETITIVE
+
+    def _schedule(self) -> tuple:
+        return self.context.periodic, self.bin, _NO_MEMORY, _NO_MEMORY
 
     def reset(self) -> None:
         """Forget the integral and the learned period memory (a new episode)."""

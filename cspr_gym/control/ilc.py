@@ -34,7 +34,15 @@ import pathlib
 
 import numpy as np
 
-from cspr_gym.control.classical import _POSE_SCALE, ControlContext, TaskSpacePI, _cable_errors
+from cspr_gym.control.classical import (
+    _NO_INDEX,
+    _NO_PERIODIC,
+    _POSE_SCALE,
+    BASE_ILC,
+    ControlContext,
+    TaskSpacePI,
+    _cable_errors,
+)
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.core.errors import check_int, check_range
 
@@ -241,6 +249,11 @@ class IterativeLearningControl(TaskSpacePI):
         _cable_errors(np.asarray(obs, float), J, _POSE_SCALE, 1.0, np.zeros(6), dl)
         self.errors[min(self.k, len(self.errors) - 1)] = dl
         return dl
+
+    kind = BASE_ILC
+
+    def _schedule(self) -> tuple:
+        return _NO_PERIODIC, _NO_INDEX, self.correction, self.errors
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         k = min(self.k, len(self.correction) - 1)

@@ -19,7 +19,8 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
-from cspr_gym.control.classical import ControlContext
+from cspr_gym.control.classical import NO_BASE_STEP as _NO_BASE
+from cspr_gym.control.classical import ControlContext, base_step
 from cspr_gym.control.controllers import CONTROLLERS, FEEDFORWARD, base_controllers, default_gains, make_controller
 from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, observation_bound: the env's public names)
     BASE_CORRECTION_ENTRY,
@@ -30,6 +31,7 @@ from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, o
     observation_bound,
 )
 from cspr_gym.control.rollout import reset_plant_to_reference
+from cspr_gym.core import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.core.distributions import TRAJECTORY_SEED_SETS, TrajectoryDistribution, trajectory_seed
 from cspr_gym.core.errors import check_int
 from cspr_gym.core.feasibility import assert_feasible
@@ -322,6 +324,90 @@ def _status(obs, bound, p_err, divergence, new_warnings, slack_run, max_slack_st
         if slack_run[j] >= max_slack_steps:
             return 3
     return 0
+
+
+_NO_TABLE = np.zeros((1, 1), np.float32)  # the preview of an env without one
+_NO_ROW = np.zeros(1, np.float32)  # the trajectory parameters of an env that draws none
+
+
+# the env's constants as the compiled step takes them (CsprTrackingEnv._step_arguments)
+(F_RESIDUAL_SCALE, F_ACTION_SCALE, F_DT, F_KP, F_KD, F_FLOOR, F_POSITION_SCALE, F_ORIENTATION_SCALE,
+ F_TENSION_MARGIN, F_DRIVE_DT, F_DIVERGENCE) = range(11)
+(I_DELAY, I_DRIVE_STEPS, I_N_STEPS, I_MAX_SLACK, I_PERIOD_STEPS, I_LAST_PERIOD, I_PREVIEW, I_TRAJECTORY) = range(8)
+
+
+@numba.njit(nogil=True, cache=True)
+def _advance(a, obs, row, draws, k, warnings_seen,
+             fn, m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biasprm, act_force, b, a_pts, q_state,
+             swivel, q_scratch, length, rate, r_eff, out_t, out_f, out_u, out_p,
+             sp_ff, sp_len, sp_rate, fc, ic, noise_scale, weights, obs_bound, ramp, dl, dr,
+             prev_applied, base_action, pending, prev_action, slack_run, warning_counts, last_tension,
+             ref_p, ref_q, ref_v, ref_w, ref_phase, ref_blend, ref_ff, ref_len, history, last_index, preview, traj_obs,
+             kind, bk, jacobian, pose_scale, bc, filtered, bdl, integral, memory, forget_w, gain_w, q_offsets,
+             q_weights, periodic, bins, correction, errors):
+    """One env step, compiled and without the GIL: the correction on its base (action delay
+    included) and its ramp, the drive loop (MuJoCo's mj_step inside), everything after it
+    (_after_drive), the base controller's step on the new observation (classical.base_step),
+    the observation's extensions (the base's correction, the last period, the preview, the
+    trajectory's parameters) and the termination rules. k: the step's clock after it; the
+    arguments after the draws are CsprTrackingEnv._step_arguments (the plant's, the tables',
+    the constants F_*/I_*) and the base's (TaskSpacePI.compiled_step; kind BASE_NONE: no base).
+    Returns _status's code; row[R_TRUNCATED] says whether the episode reached its end. The
+    same kernels in the same order as step by step in Python (tests/test_envs.py holds that
+    composition and checks the one against the other)."""
+    applied = np.empty(6)
+    _applied(a, fc[F_RESIDUAL_SCALE], base_action, kind != 0, applied)
+    delay = ic[I_DELAY]
+    if delay > 0:  # latency: deliver the oldest correction pending, queue this one
+        oldest = pending[0].copy()
+        for r in range(delay - 1):
+            for j in range(6):
+                pending[r, j] = pending[r + 1, j]
+        for j in range(6):
+            pending[delay - 1, j] = applied[j]
+        applied = oldest
+    n = ic[I_DRIVE_STEPS]
+    i0 = (k - 1) * n
+    if not _ramp(applied, prev_applied, fc[F_ACTION_SCALE], ramp, fc[F_DT], dl, dr):
+        dl[:] = 0.0  # no correction: the drives get exactly the baseline's set-points
+        dr[:] = 0.0
+    drive_loop.run_servo(fn, m_ptr, d_ptr, idx, par, scal, qpos, qvel, ctrl, mocap_quat, biasprm, act_force, b, a_pts,
+                         q_state, swivel, sp_ff[i0:i0 + n], sp_len[i0:i0 + n], sp_rate[i0:i0 + n], dl, dr, fc[F_FLOOR],
+                         fc[F_KP], fc[F_KD], out_t, out_f, out_u, out_p)
+    for j in range(6):
+        prev_applied[j] = applied[j]
+    _after_drive(idx, par, scal, qpos, qvel, b, a_pts, q_state, q_scratch, length, rate, r_eff, ref_p, ref_q, ref_v,
+                 ref_w, ref_phase, ref_blend, ref_ff, ref_len, k, a, prev_action, draws, noise_scale, obs[:OBS_DIM],
+                 out_t, out_f, out_u, slack_run, warning_counts, warnings_seen, weights, fc[F_POSITION_SCALE],
+                 fc[F_ORIENTATION_SCALE], n, fc[F_TENSION_MARGIN], fc[F_DRIVE_DT], fc[F_DT], last_tension, row)
+    i = OBS_DIM
+    if kind != 0:
+        base_step(obs[:OBS_DIM], kind, bk, jacobian, pose_scale, bc, filtered, bdl, integral, memory, forget_w, gain_w,
+                  q_offsets, q_weights, periodic, bins, correction, errors, base_action)
+        for j in range(6):
+            obs[i + j] = base_action[j]
+        i += 6
+    if ic[I_LAST_PERIOD]:
+        m = last_index.shape[0]
+        for c in range(m):
+            history[k, c] = obs[last_index[c]]
+        back = k - ic[I_PERIOD_STEPS]
+        for c in range(m):
+            obs[i + c] = history[back, c] if back >= 0 else 0.0
+        i += m
+    if ic[I_PREVIEW]:
+        for c in range(preview.shape[1]):
+            obs[i + c] = preview[k, c]
+        i += preview.shape[1]
+    if ic[I_TRAJECTORY]:
+        for c in range(traj_obs.shape[0]):
+            obs[i + c] = traj_obs[c]
+    new_warnings = int(row[R_WARNINGS])
+    code = _status(obs, obs_bound, row[R_P_ERR], fc[F_DIVERGENCE], new_warnings, slack_run, ic[I_MAX_SLACK])
+    if code == 1:
+        row[R_REWARD] = -1.0
+    row[R_TRUNCATED] = 1.0 if code == 0 and k >= ic[I_N_STEPS] else 0.0
+    return code
 
 
 def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
@@ -618,6 +704,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         if self.base is not None:
             self.base.reset()
         obs = self._observation()
+        self._set_step_arguments()
         return obs, {"plant_seed": self.plant_seed, "base_controller": self.base_controller_name, **traj_info}
 
     def step(self, action):
@@ -638,44 +725,63 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         ROW: the reward, its terms and the info's numbers, R_*); returns the termination reason
         (None: none). noise: this step's 18 standard normal draws of the observation noise, from
         this env's np_random (None: drawn here); the batched env draws them for its copies
-        before their steps, as nothing else draws from a copy's generator in between, so that a
-        copy's step never releases the GIL but in the drive loop. Python only where a keyword
-        asks for it; the rest is compiled."""
-        applied = np.empty(6)
-        _applied(a, self.residual_scale, self._base_action, self.base is not None, applied)
-        if self.action_delay:  # latency: deliver the oldest correction pending, queue this one
-            chosen, applied = applied, self._pending[0].copy()
-            self._pending[:-1] = self._pending[1:]
-            self._pending[-1] = chosen
-        tension, flags, command = self._drive(applied)
-        self._k += 1
-        self._prev_applied = applied
-        pl, k, o = self.plant, self._k, obs[:OBS_DIM]
+        before their steps, as nothing else draws from a copy's generator in between. The step
+        is one compiled call without the GIL (_advance); Python only logs MuJoCo's warnings and
+        marks an episode's end."""
         if noise is None:
             noise = self.np_random.normal(0.0, 1.0, 18)
-        _after_drive(pl._idx, pl._par, pl._scal, self.data.qpos, self.data.qvel, pl._b, pl._a, pl._q_state,
-                     pl._q_scratch, pl._length, pl._rate, pl._r_eff, self._ref_p, self._ref_quat, self._ref_v,
-                     self._ref_omega, self._ref_phase, self._ref_blend, self._ref_ff, self._ref_len, k, a,
-                     self._prev_action, noise, self._noise_scale, o, tension, flags, command, self._slack_run,
-                     self._warning_counts, self._warnings_seen, self._weights, self.position_scale,
-                     self.orientation_scale, self.drive_steps, self.tension_margin, pl.control_dt, self.dt,
-                     self._last_tension, row)
+        if self._plant_arguments[2] != self.plant.data._address:  # a plant whose MuJoCo data was replaced
+            self._set_step_arguments()
+        k = self._k = self._k + 1
+        base = self.base
+        code = _advance(a, obs, row, noise, k, self._warnings_seen, *self._plant_arguments, *self._step_arguments,
+                        *(_NO_BASE if base is None else base.compiled_step()), )
+        if base is not None:
+            base.k += 1
         new_warnings = int(row[R_WARNINGS])
         if new_warnings:
             self._log_mujoco_warnings(new_warnings)
-        self._extend_observation(obs)
-        code = _status(obs, self.obs_bound, row[R_P_ERR], self.divergence_mm, new_warnings, self._slack_run,
-                       self.max_slack_steps)
-        reason = REASONS[code]
-        if code == 1:
-            row[R_REWARD] = -1.0
-        truncated = code == 0 and k >= self.n_steps
-        row[R_TRUNCATED] = truncated
         if code:
+            reason = REASONS[code]
             self._episode_over = f"after the episode terminated ({reason})"
-        elif truncated:
+            return reason
+        if row[R_TRUNCATED]:
             self._episode_over = "after the episode ended (truncated at its last period)"
-        return reason
+        return None
+
+    def last_drive_steps(self) -> dict:
+        """What the drives did in the last step, one row per drive step (copies): the cable
+        tensions [N], the drive commands [N], which cables were slack, and the length set-point
+        offset [m] and its rate [m/s] they were given on top of the baseline's (zero without a
+        correction)."""
+        out_t, out_f, out_u, _ = self.plant.drive_buffers(self.drive_steps)
+        return {"tension_N": out_t.copy(), "command_N": out_u.copy(), "cable_slack": out_f[:, 3:] > 0,
+                "length_offset_m": self._dl.copy(), "rate_offset_m_s": self._dr.copy()}
+
+    def _set_step_arguments(self) -> None:
+        """What _advance takes of this env besides a step's own arrays and clock: the plant's
+        (CablePlant.drive_arguments) and the tables' and constants' (F_*, I_*). Set at reset (a
+        reset may draw a new trajectory, and with it new tables); the arrays are then changed in
+        place only."""
+        sp = self.setpoints
+        fc = np.zeros(11)
+        fc[[F_RESIDUAL_SCALE, F_ACTION_SCALE, F_DT, F_KP, F_KD, F_FLOOR, F_POSITION_SCALE, F_ORIENTATION_SCALE,
+            F_TENSION_MARGIN, F_DRIVE_DT, F_DIVERGENCE]] = [
+            self.residual_scale, self.action_scale, self.dt, sp.kp, sp.kd, self.residual_floor, self.position_scale,
+            self.orientation_scale, self.tension_margin, self.plant.control_dt, self.divergence_mm]
+        ic = np.zeros(8, np.int64)
+        ic[[I_DELAY, I_DRIVE_STEPS, I_N_STEPS, I_MAX_SLACK, I_PERIOD_STEPS, I_LAST_PERIOD, I_PREVIEW,
+            I_TRAJECTORY]] = [self.action_delay, self.drive_steps, self.n_steps, self.max_slack_steps,
+                              self._period_steps, self.observe_last_period, self._preview is not None,
+                              self.distribution is not None]
+        self._plant_arguments = self.plant.drive_arguments(self.drive_steps)
+        self._step_arguments = (
+            sp.ff, sp.length, sp.rate, fc, ic, self._noise_scale, self._weights, self.obs_bound, self._ramp, self._dl,
+            self._dr, self._prev_applied, self._base_action, self._pending, self._prev_action, self._slack_run,
+            self._warning_counts, self._last_tension, self._ref_p, self._ref_quat, self._ref_v, self._ref_omega,
+            self._ref_phase, self._ref_blend, self._ref_ff, self._ref_len, self._history, _LAST_PERIOD_INDEX,
+            _NO_TABLE if self._preview is None else self._preview,
+            _NO_ROW if self.distribution is None else self._trajectory_obs)
 
     def step_info(self, row: np.ndarray, reason: str | None) -> dict:
         """The info of a step from its row (advance)."""
@@ -699,18 +805,6 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                 raise ValueError(f"action must be finite; got {a.tolist()}")
             raise ValueError(f"action must lie in the action space [-1, 1]^6; got {a.tolist()}")
         return a
-
-    def _drive(self, applied: np.ndarray):
-        """One env step of the drives: the baseline's set-points plus the correction, ramped
-        from the previous one over the step (none at all: exactly the baseline's)."""
-        sp, n = self.setpoints, self.drive_steps
-        i0 = self._k * n
-        dl, dr = self._dl, self._dr
-        if not _ramp(applied, self._prev_applied, self.action_scale, self._ramp, self.dt, dl, dr):
-            dl = dr = None
-        out_t, out_f, out_u, _ = self.plant.drive(sp.ff[i0:i0 + n], sp.length[i0:i0 + n], sp.rate[i0:i0 + n], sp.kp,
-                                                  sp.kd, dl, dr, self.residual_floor)
-        return out_t, out_f, out_u
 
     def _log_mujoco_warnings(self, new: int) -> None:
         """Log MuJoCo's new warnings of this step, and count them as seen."""

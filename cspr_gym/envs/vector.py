@@ -28,6 +28,7 @@ import functools
 import os
 import threading
 import time
+from collections import deque
 
 import numba
 import numpy as np
@@ -35,6 +36,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from numba import types
 from numba.extending import intrinsic
 
+from cspr_gym.core import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.core.files import physical_memory
 from cspr_gym.envs.tracking import (
@@ -149,6 +151,30 @@ class _Batches:
         self.errors: list = [None] * len(groups)
         self.cond = threading.Condition()
         self.fn = None
+        self.queues: list = []  # each group's copies not yet taken in this batch
+
+
+def _step_copies(shared: _Batches, k: int) -> None:
+    """Thread k's share of a batch: its own group's copies in order, then, from the back, copies
+    of groups whose threads have not taken them yet (a thread that its core lost for a while,
+    on a machine shared with other work, is not waited for). deque's popleft and pop are atomic
+    under the GIL, so every copy is taken exactly once."""
+    fn, queues = shared.fn, shared.queues
+    own = queues[k]
+    while True:
+        try:
+            i = own.popleft()
+        except IndexError:
+            break
+        fn(i)
+    for j in range(1, len(queues)):
+        other = queues[(k + j) % len(queues)]
+        while True:
+            try:
+                i = other.pop()
+            except IndexError:
+                break
+            fn(i)
 
 
 def _work(shared: _Batches, k: int) -> None:
@@ -168,8 +194,7 @@ def _work(shared: _Batches, k: int) -> None:
         if seen < 0:
             return
         try:
-            for i in shared.groups[k]:
-                shared.fn(i)
+            _step_copies(shared, k)
         except BaseException as e:  # raised by Stepper.run in the calling thread
             shared.errors[k] = e
         shared.done[k] = seen
@@ -179,10 +204,11 @@ def _work(shared: _Batches, k: int) -> None:
 
 class Stepper:
     """Runs fn(i) for every copy i, thread k taking copies k, k + T, k + 2T, ... in order: a
-    fixed split, so that a copy stays with one thread (and its MuJoCo data in that core's
-    caches: taking copies in turn from a shared counter measured slower). The copies' steps are
-    independent (each copy has its own MuJoCo data, tables and random generator), so the thread
-    that steps a copy changes nothing in its result.
+    fixed split, so that a copy mostly stays with one thread (and its MuJoCo data in that core's
+    caches: taking copies in turn from a shared counter measured slower), and a thread done
+    with its own takes the copies another has not reached yet (_step_copies). The copies' steps
+    are independent (each copy has its own MuJoCo data, tables and random generator), so the
+    thread that steps a copy changes nothing in its result.
 
     The T - 1 worker threads live as long as the stepper. Between batches a worker waits for
     the next one spinning without the GIL (SPINS reads, a fifth of a millisecond), then asleep,
@@ -210,12 +236,12 @@ class Stepper:
         shared = self._shared
         self._batch += 1
         b, shared.fn = self._batch, fn
+        shared.queues = [deque(group) for group in self.groups]
         shared.go[1:] = b
         with shared.cond:
             shared.cond.notify_all()  # a worker that fell asleep
         try:
-            for i in self.groups[0]:  # the calling thread steps the first group
-                fn(i)
+            _step_copies(shared, 0)  # the calling thread steps the first group
         finally:
             for k in range(1, len(self.groups)):
                 if not _spin(shared.done, k, b, True, SPINS):

@@ -38,6 +38,8 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
+from cspr_gym.core import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
+
 
 def _mj_step_c():
     """MuJoCo's C mj_step from the library the Python binding ships (the kernel calls it between

@@ -302,17 +302,35 @@ class CablePlant:
                            saturated=out_f[:, 1] > 0, command=out_u,
                            pose=out_p, offset_limited=out_f[:, 2] > 0)
 
+    def drive_arguments(self, n: int) -> tuple:
+        """drive()'s arguments of the drive loop but the set-points, offsets, floor and gains, for
+        a compiled caller that runs it itself (the env's one-call step): mj_step's address, the
+        model's and data's pointers and arrays, the plant's state, then the measurement's scratch
+        (q_scratch, length, rate, r_eff) and drive()'s buffers for n drive steps
+        (drive_buffers)."""
+        m, d = self.model, self.data
+        return (drive_loop.MJ_STEP, m._address, d._address, self._idx, self._par, self._scal, d.qpos, d.qvel,
+                d.ctrl, d.mocap_quat, m.actuator_biasprm, d.actuator_force, self._b, self._a, self._q_state,
+                self._swivel, self._q_scratch, self._length, self._rate, self._r_eff, *self.drive_buffers(n))
+
+    def drive_buffers(self, n: int) -> tuple:
+        """The buffers the drive loop fills over n drive steps (drive()'s result): tension (n, 6),
+        flags (n, 9), command (n, 6), pose (n, 7)."""
+        return self._buffer(n)[:4]
+
+    def _buffer(self, n: int) -> tuple:
+        buf = self._buffers.get(n)
+        if buf is None:
+            buf = self._buffers[n] = (np.empty((n, 6)), np.empty((n, 9)), np.empty((n, 6)), np.empty((n, 7)),
+                                      np.zeros((n, 6)))
+        return buf
+
     def drive(self, ff, length_ref, rate_ref, kp: float, kd: float, length_offset=None, rate_offset=None,
               command_floor_N: float = -math.inf) -> tuple:
         """servo_unchecked's drive loop alone: its buffers (tension (n, 6), flags (n, 9): any
         cable slack, any drum torque-limited, any offset limited, each cable slack; command
         (n, 6); pose (n, 7)), reused by the next call of the same length."""
-        n = ff.shape[0]
-        buf = self._buffers.get(n)
-        if buf is None:
-            buf = self._buffers[n] = (np.empty((n, 6)), np.empty((n, 9)), np.empty((n, 6)), np.empty((n, 7)),
-                                      np.zeros((n, 6)))
-        out_t, out_f, out_u, out_p, zeros = buf
+        out_t, out_f, out_u, out_p, zeros = self._buffer(ff.shape[0])
         dl = zeros if length_offset is None else length_offset
         dr = zeros if rate_offset is None else rate_offset
         m, d = self.model, self.data
