@@ -354,9 +354,10 @@ def test_the_drive_loop_is_cached_on_disk_and_a_cached_kernel_steps_the_same(tmp
 def test_every_kernel_of_the_package_is_checked_against_the_whole_package():
     """A cached kernel keeps its compiled copy of the kernels it calls in other files, so numba's
     check of its own file alone would keep a stale copy after an edit elsewhere: every kernel of
-    cspr_gym is stamped with the digest of all the package's files (core/kernel_cache.py)."""
+    cspr_gym is stamped with the digest of all the package's files (cspr_gym/kernel_cache.py)."""
+    from cspr_gym import kernel_cache
     from cspr_gym.control import classical
-    from cspr_gym.core import feedforward, kernel_cache
+    from cspr_gym.core import feedforward
     from cspr_gym.envs import tracking, vector
     from cspr_gym.plant import drive_loop
 

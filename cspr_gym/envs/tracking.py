@@ -18,6 +18,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
+from cspr_gym import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
 from cspr_gym.control.classical import NO_BASE_STEP as _NO_BASE
 from cspr_gym.control.classical import ControlContext, base_step
@@ -31,7 +32,6 @@ from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, o
     observation_bound,
 )
 from cspr_gym.control.rollout import reset_plant_to_reference
-from cspr_gym.core import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.core.distributions import TRAJECTORY_SEED_SETS, TrajectoryDistribution, trajectory_seed
 from cspr_gym.core.errors import check_int
 from cspr_gym.core.feasibility import assert_feasible

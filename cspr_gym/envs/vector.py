@@ -1,16 +1,17 @@
 """The batched env: N copies of the tracking env stepped together, spread over the machine's
 cores by threads.
 
-A copy's step is `CsprTrackingEnv.advance`: a few lines of Python around compiled kernels (the
-correction and its ramp; the drive loop, which runs MuJoCo's mj_step with the GIL released,
-`cspr_gym.plant.drive_loop`; then the observation, the reward, the info's numbers, the
-termination rules and the base controller's step). It writes the copy's observation and its
-numbers into row i of the batch's arrays, and the batch reads the rewards, terminations,
-truncations and the info (Gymnasium's dict of arrays) off them once. The actions are checked
-and the observation noise drawn from each copy's own generator once per batch in the calling
-thread. Threads overlap one copy's Python with another's physics, and on two cores the physics
-of two copies runs at once. Each thread steps a fixed set of copies in order, and every copy is
-the single env itself, so the batched env equals N single envs bit for bit
+A copy's step is `CsprTrackingEnv.advance`: one compiled call that holds no GIL (the correction
+and its ramp, the drive loop with MuJoCo's mj_step, `cspr_gym.plant.drive_loop`, the
+observation, the reward, the info's numbers, the base controller's step and the termination
+rules, `tracking._advance`). It writes the copy's observation and its numbers into row i of the
+batch's arrays, and the batch reads the rewards, terminations, truncations and the info
+(Gymnasium's dict of arrays) off them once. The actions are checked and the observation noise
+drawn from each copy's own generator once per batch in the calling thread. A thread holds the
+GIL only to start a copy's call, so on two cores two copies step at once, and a thread done
+with its copies takes those another thread has not reached. Every copy is the single env
+itself, and which thread steps it changes nothing, so the batched env equals N single envs bit
+for bit
 (tests/test_vector.py): same keywords, spaces, reward terms, info, termination, seeding
 (`reset(seed=s)` seeds copy i with s + i) and autoreset (Gymnasium's NEXT_STEP by default: the
 step after a copy's episode ends resets it, with reward 0; SAME_STEP and DISABLED too).
@@ -36,7 +37,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from numba import types
 from numba.extending import intrinsic
 
-from cspr_gym.core import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
+from cspr_gym import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.core.files import physical_memory
 from cspr_gym.envs.tracking import (

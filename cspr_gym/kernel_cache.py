@@ -18,7 +18,7 @@ import os
 
 from numba.core import caching
 
-PACKAGE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PACKAGE = os.path.dirname(os.path.abspath(__file__))
 
 
 @functools.cache
@@ -42,6 +42,7 @@ class PackageLocator:
 
     @classmethod
     def from_function(cls, py_func, py_file):
+        """numba's locator for a kernel of this package, stamped; None for any other file."""
         if not os.path.abspath(py_file).startswith(PACKAGE + os.sep):
             return None
         for other in caching.CacheImpl._locator_classes:
