@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from cspr_gym import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.core.family import Trajectory, TrajectorySample
 from cspr_gym.core.robot import Robot
+from cspr_gym.kernel_cache import PackageLocator  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 
 
 @dataclass(frozen=True)

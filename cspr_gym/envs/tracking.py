@@ -18,7 +18,6 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from cspr_gym import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
 from cspr_gym.control.classical import NO_BASE_STEP as _NO_BASE
 from cspr_gym.control.classical import ControlContext, base_step
@@ -46,6 +45,7 @@ from cspr_gym.envs.keywords import (  # noqa: F401  (PLANT_SEED_SETS, MAX_*: the
     check_keywords,
     keyword_docstring,
 )
+from cspr_gym.kernel_cache import PackageLocator  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.plant import drive_loop
 from cspr_gym.plant.config import SOURCE_NAMES, PlantConfig, randomization_ranges, randomize
 from cspr_gym.plant.mjcf import TIMESTEP

@@ -37,7 +37,6 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from numba import types
 from numba.extending import intrinsic
 
-from cspr_gym import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.core.files import physical_memory
 from cspr_gym.envs.tracking import (
@@ -51,6 +50,7 @@ from cspr_gym.envs.tracking import (
     ROW,
     CsprTrackingEnv,
 )
+from cspr_gym.kernel_cache import PackageLocator  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 
 # the keys of a step's info (CsprTrackingEnv.step_info), their masks' keys, and the rows of the
 # batch's numbers that hold each plain number

@@ -38,7 +38,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from cspr_gym import kernel_cache  # noqa: F401  (numba's cache of the kernels checked against the whole package)
+from cspr_gym.kernel_cache import PackageLocator  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 
 
 def _mj_step_c():
