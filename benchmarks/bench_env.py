@@ -9,9 +9,10 @@ timed apart measures the load as much as the code. Efficiency: the median over e
 
 Then the batched env (cspr_gym.envs.vector) beside the single env, for each base controller
 (none, the task-space PI, the ILC): one env on one core, and the batched env (N copies) on 1, 2,
-... threads up to the cores this process may use, all in alternation round by round, the same
-random actions, each for the same env steps per round, after one untimed round. Printed per base (medians of the
-rounds): env steps/s, the ratio to one env, the speed-up over the batched env on one thread,
+... threads up to the cores this process may use, in short rounds taken in turn (400 env steps
+of each side, a fifth of a second or so: the host's load changes over seconds), the same random
+actions, after one untimed round. Printed per base (medians of the rounds): env steps/s, the
+ratio to one env (and its quartiles over the rounds), the speed-up over the batched env on one thread,
 the serial fraction that speed-up implies by Amdahl's law (s = (T / speed-up - 1) / (T - 1)),
 env steps/s per core, and the efficiency per core against raw mj_step.
 
@@ -23,7 +24,7 @@ for T threads) beside the batched env's, and the share of CPU time the host took
 machine during the comparison (steal, from /proc/stat, where there is one).
 
     python benchmarks/bench_env.py [--env-id ID] [--episodes N] [--num-envs 8]
-                                   [--bases feedforward,task_pi,ilc] [--rounds 5]
+                                   [--bases feedforward,task_pi,ilc] [--rounds 40] [--round-steps 400]
 """
 
 import argparse
@@ -45,9 +46,9 @@ def main():
     ap.add_argument("--num-envs", type=int, default=8, help="copies of the batched env (default 8)")
     ap.add_argument("--bases", default="feedforward,task_pi,ilc",
                     help="base controllers of the batched comparison, comma-separated (default: none, task_pi, ilc)")
-    ap.add_argument("--rounds", type=int, default=5, help="rounds of the batched comparison (default 5)")
-    ap.add_argument("--episodes-per-round", type=int, default=4,
-                    help="env steps of each side per round, in episodes of the env (default 4; resets included)")
+    ap.add_argument("--rounds", type=int, default=40, help="rounds of the batched comparison (default 40)")
+    ap.add_argument("--round-steps", type=int, default=400,
+                    help="env steps of each side per round (default 400; whole batches; resets included)")
     args = ap.parse_args()
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_setaffinity") else None
     if cores:
@@ -119,17 +120,19 @@ def cpu_times():
 
 
 def batched(args, raw: float, substeps: int, n_cores: int) -> None:
-    """For each base: one env on one core, and the batched env on 1 ... n_cores threads, side by
-    side in alternation, the same random actions."""
+    """For each base: one env on one core, the batched env on 1 ... n_cores threads, and the
+    machine's own ceiling (the drive loop alone on 1 and on n_cores threads), in short slices
+    taken in turn, the same random actions: each side's slices see the same load of the host."""
     from cspr_gym.control.controllers import FEEDFORWARD, unavailable
     from cspr_gym.envs.vector import CsprVectorEnv
 
     n = args.num_envs
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_setaffinity") else None
     threads = list(range(1, n_cores + 1))
-    print(f"\nbatched env, {n} copies, against one env on one core; {args.rounds} rounds, in each "
-          f"{args.episodes_per_round} episodes' env steps for one env and for the batched env on "
-          f"{', '.join(map(str, threads))} thread(s); {n_cores} cores")
+    steps = args.round_steps - args.round_steps % n  # env steps of each side per round
+    print(f"\nbatched env, {n} copies, against one env on one core; {args.rounds} rounds after an untimed one, in "
+          f"each {steps} env steps of one env and of the batched env on {', '.join(map(str, threads))} thread(s), "
+          f"in turn; {n_cores} cores")
     for base in args.bases.split(","):
         kwargs = {} if base == FEEDFORWARD else {"base_controller": base}
         single = gym.make(args.env_id, **kwargs).unwrapped
@@ -138,8 +141,6 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
             print(f"{base}: skipped ({why})")
             continue
         venvs = {t: CsprVectorEnv(num_envs=n, n_threads=t, **{**single.spec.kwargs, **kwargs}) for t in threads}
-        steps = args.episodes_per_round * single.n_steps
-        steps -= steps % n  # env steps of each side per round
         rng = np.random.default_rng(0)
         actions = rng.uniform(-0.3, 0.3, (steps, 6)).astype(np.float32)
         batch_actions = rng.uniform(-0.3, 0.3, (steps // n, n, 6)).astype(np.float32)
@@ -148,16 +149,15 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
         for v in venvs.values():
             v.reset(seed=0)
             v.step(batch_actions[0])  # compile and start the threads outside the timing
-        rates = {"single": [], **{t: [] for t in threads}}
         probes = [gym.make(args.env_id).unwrapped for _ in range(n_cores)]
         for e in probes:
             e.reset(seed=0)
+        rates = {"single": [], **{t: [] for t in threads}}
         machine = []
         stat0 = cpu_times()
         for r in range(-1, args.rounds):  # round -1 warms the caches and the threads up, untimed
             if cores:
                 os.sched_setaffinity(0, {cores[0]})
-            single.reset(seed=max(r, 0))
             t0 = time.perf_counter()
             for k in range(steps):
                 _, _, term, trunc, _ = single.step(actions[k])
@@ -168,7 +168,6 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
             for t, v in venvs.items():
                 if cores:
                     os.sched_setaffinity(0, set(cores[:t]))
-                v.reset(seed=max(r, 0))
                 t0 = time.perf_counter()
                 for k in range(steps // n):
                     v.step(batch_actions[k])
@@ -176,32 +175,36 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
                     rates[t].append(steps / (time.perf_counter() - t0))
             if cores:
                 os.sched_setaffinity(0, set(cores))
-            if r >= 0 and n_cores > 1:
-                machine.append(ceiling(probes, max(50, steps // (4 * n_cores))))
+            if n_cores > 1:
+                c = ceiling(probes, max(20, steps // (2 * n_cores)))
+                if r >= 0:
+                    machine.append(c)
         stat1 = cpu_times()
-        if cores:
-            os.sched_setaffinity(0, set(cores))
         for v in venvs.values():
             v.close()
         one = float(np.median(rates["single"]))
         top = threads[-1]
-        print(f"{args.env_id} base {base}: one env {one:8,.0f} env steps/s (per round "
-              f"{', '.join(f'{x:,.0f}' for x in rates['single'])})")
-        print("  threads  env steps/s  x one env  x 1 thread  serial fraction  steps/s per core  efficiency per core")
+        q = np.percentile(rates["single"], [25, 75])
+        print(f"{args.env_id} base {base}: one env {one:8,.0f} env steps/s (median of the rounds; quartiles "
+              f"{q[0]:,.0f}-{q[1]:,.0f})")
+        print("  threads  env steps/s  x one env  (quartiles)  x 1 thread  serial fraction  steps/s per core  "
+              "efficiency per core")
         for t in threads:
-            ratio = float(np.median([b / s for b, s in zip(rates[t], rates["single"])]))
+            per_round = [b / s for b, s in zip(rates[t], rates["single"])]
+            ratio = float(np.median(per_round))
+            lo, hi = np.percentile(per_round, [25, 75])
             speedup = float(np.median([b / s for b, s in zip(rates[t], rates[1])]))
             serial = (t / speedup - 1) / (t - 1) if t > 1 else float("nan")
             rate = float(np.median(rates[t]))
-            print(f"  {t:7d}  {rate:11,.0f}  {ratio:9.2f}  {speedup:10.2f}  "
+            print(f"  {t:7d}  {rate:11,.0f}  {ratio:9.2f}  {f'{lo:.2f}-{hi:.2f}':>11}  {speedup:10.2f}  "
                   f"{'' if t == 1 else f'{serial:15.1%}':>15}  {rate / t:16,.0f}  {rate * substeps / raw / t:19.2f}")
-        print(f"  per round, {top} thread(s) against one env: "
-              f"{', '.join(f'{b / s:.2f}' for b, s in zip(rates[top], rates['single']))}")
         if machine:
             share = [b / s / c for b, s, c in zip(rates[top], rates["single"], machine)]
-            print(f"  the machine, per round: {top} threads of the drive loop alone made "
-                  f"{', '.join(f'{c:.2f}' for c in machine)}x one thread; the batched env on {top} threads made "
-                  f"{', '.join(f'{x:.0%}' for x in share)} of that (median {float(np.median(share)):.0%})")
+            lo, hi = np.percentile(machine, [25, 75])
+            slo, shi = np.percentile(share, [25, 75])
+            print(f"  the machine: {top} threads of the drive loop alone made {float(np.median(machine)):.2f}x one "
+                  f"thread (median of the rounds; quartiles {lo:.2f}-{hi:.2f}); the batched env on {top} threads "
+                  f"made {float(np.median(share)):.0%} of that (quartiles {slo:.0%}-{shi:.0%})")
         if stat0 and stat1 and stat1[1] > stat0[1]:
             print(f"  steal: the host took {(stat1[0] - stat0[0]) / (stat1[1] - stat0[1]):.1%} of this machine's CPU "
                   "time during the comparison")
