@@ -345,3 +345,21 @@ def test_bad_batched_env_keywords_are_refused_by_name(kwargs, name, value):
     with pytest.raises(ValueError) as e:
         CsprVectorEnv(**kwargs)
     assert name in str(e.value) and value in str(e.value), str(e.value)
+
+
+def test_an_idle_stepper_takes_no_core():
+    """Between batches far apart (a learner's update, say) the workers spin for at most SPINS
+    reads, a fraction of a millisecond, then sleep: an idle stepper burns no CPU."""
+    import time
+
+    from cspr_gym.envs.vector import Stepper
+
+    stepper = Stepper(4, 2)
+    for _ in range(5):
+        stepper.run(lambda i: None)
+        time.sleep(0.02)  # batches far apart
+    c0, t0 = time.process_time(), time.perf_counter()
+    time.sleep(0.5)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    stepper.close()
+    assert cpu < 0.1 * wall, (cpu, wall)  # a worker spinning all along would take about the whole wall time
