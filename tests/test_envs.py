@@ -407,9 +407,9 @@ def test_the_correction_is_ramped_over_the_env_step():
 
 def _advance_in_parts(env, a, obs, row, noise):
     """CsprTrackingEnv.advance composed step by step in Python from the kernels it is made of
-    (the correction, the ramp, the plant's drive(), _after_drive, the base controller's own
-    __call__, the observation's extensions, the termination rules): the reference that the
-    one-call compiled step must equal bit for bit."""
+    (the correction, the ramp, the plant's drive(), _after_drive, the observation's extensions
+    in Python with the base controller's own __call__, the termination rules): the reference
+    that the one-call compiled step must equal bit for bit."""
     from cspr_gym.envs import tracking as T
 
     applied = np.empty(6)
@@ -436,22 +436,7 @@ def _advance_in_parts(env, a, obs, row, noise):
                    env._slack_run, env._warning_counts, env._warnings_seen, env._weights, env.position_scale,
                    env.orientation_scale, env.drive_steps, env.tension_margin, pl.control_dt, env.dt,
                    env._last_tension, row)
-    i = T.OBS_DIM
-    if env.base is not None:
-        env._base_action[:] = env.base(obs[:T.OBS_DIM])  # the controller's Python __call__
-        obs[i:i + 6] = env._base_action
-        i += 6
-    if env.observe_last_period:
-        env._history[k] = obs[T._LAST_PERIOD_INDEX]
-        j, m = k - env._period_steps, len(T._LAST_PERIOD_INDEX)
-        obs[i:i + m] = env._history[j] if j >= 0 else 0.0
-        i += m
-    if env._preview is not None:
-        m = env._preview.shape[1]
-        obs[i:i + m] = env._preview[k]
-        i += m
-    if env.distribution is not None:
-        obs[i:] = env._trajectory_obs
+    env._extend_observation(obs)  # the base controller's Python __call__, the last period, preview, parameters
     code = T._status(obs, env.obs_bound, row[T.R_P_ERR], env.divergence_mm, int(row[T.R_WARNINGS]), env._slack_run,
                      env.max_slack_steps)
     if code == 1:

@@ -837,10 +837,11 @@ class CsprTrackingEnv(gym.Env, EzPickle):
     def _extend_observation(self, obs: np.ndarray) -> None:
         """The entries after OBSERVATION_LAYOUT's, in place: the base's correction (the base acts
         on what the policy sees, noise included), the errors and action of one period earlier
-        (zeros before), the reference preview, the drawn trajectory's parameters."""
+        (zeros before), the reference preview, the drawn trajectory's parameters. In Python, for
+        reset's observation; a step's are made inside _advance."""
         k, i = self._k, OBS_DIM
         if self.base is not None:
-            self._base_action = self.base(obs[:OBS_DIM])
+            self._base_action[:] = self.base(obs[:OBS_DIM])  # in place: the compiled step holds this array
             obs[i:i + 6] = self._base_action
             i += 6
         if self.observe_last_period:
