@@ -442,6 +442,7 @@ def _advance_in_parts(env, a, obs, row, noise):
     if code == 1:
         row[T.R_REWARD] = -1.0
     row[T.R_TRUNCATED] = code == 0 and k >= env.n_steps
+    row[T.R_STATUS] = code
     return code
 
 
@@ -467,7 +468,7 @@ def test_the_one_call_step_is_its_parts_composed_in_python_bit_for_bit(env_id, k
         env.reset(seed=5)
     for _ in range(700):
         a = rng.uniform(-1.0, 1.0, 6)
-        noise = rng.normal(0.0, 1.0, 18)
+        noise = rng.standard_normal(18)
         obs1, obs2 = np.empty(one.obs_dim, np.float32), np.empty(parts.obs_dim, np.float32)
         row1, row2 = np.zeros(len(one._row)), np.zeros(len(parts._row))
         reason = one.advance(a, obs1, row1, noise.copy())

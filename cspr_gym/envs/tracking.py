@@ -170,7 +170,8 @@ def _fill_observation(obs, pos, quat, vel, omega, ref_p, ref_q, ref_v, ref_w, ph
 (R_REWARD, R_POSITION, R_ORIENTATION, R_ACTION_RATE, R_SLACK, R_TENSION_MARGIN, R_P_ERR, R_O_ERR, R_T_MIN, R_T_MAX,
  R_SLACK_TIME, R_SATURATED, R_LIMITED, R_EFFORT, R_WARNINGS, R_T, R_TRUNCATED) = range(17)
 R_TENSION, R_CABLE_SLACK = 17, 23
-ROW = 29
+R_STATUS = 29  # _status's code (REASONS): 0 while the episode goes on
+ROW = 30
 # info key -> its column of the row (the numbers; tension_N and cable_slack_time_s are 6 columns each)
 INFO_COLUMNS = {"reward_position": R_POSITION, "reward_orientation": R_ORIENTATION,
                 "reward_action_rate": R_ACTION_RATE, "reward_slack": R_SLACK,
@@ -352,7 +353,8 @@ def _advance(a, obs, row, draws, k, warnings_seen,
     trajectory's parameters) and the termination rules. k: the step's clock after it; the
     arguments after the draws are CsprTrackingEnv._step_arguments (the plant's, the tables',
     the constants F_*/I_*) and the base's (TaskSpacePI.compiled_step; kind BASE_NONE: no base).
-    Returns _status's code; row[R_TRUNCATED] says whether the episode reached its end. The
+    Returns _status's code (also row[R_STATUS]); row[R_TRUNCATED] says whether the episode
+    reached its end. The
     same kernels in the same order as step by step in Python (tests/test_envs.py holds that
     composition and checks the one against the other)."""
     applied = np.empty(6)
@@ -407,6 +409,7 @@ def _advance(a, obs, row, draws, k, warnings_seen,
     if code == 1:
         row[R_REWARD] = -1.0
     row[R_TRUNCATED] = 1.0 if code == 0 and k >= ic[I_N_STEPS] else 0.0
+    row[R_STATUS] = code
     return code
 
 
@@ -729,7 +732,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         is one compiled call without the GIL (_advance); Python only logs MuJoCo's warnings and
         marks an episode's end."""
         if noise is None:
-            noise = self.np_random.normal(0.0, 1.0, 18)
+            noise = self.np_random.standard_normal(18)  # the stream of normal(0, 1), drawn in place by the batch
         if self._plant_arguments[2] != self.plant.data._address:  # a plant whose MuJoCo data was replaced
             self._set_step_arguments()
         k = self._k = self._k + 1
@@ -825,7 +828,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
     def _observation(self) -> np.ndarray:
         """The observation at reset (noisy), as advance() makes it at a step."""
         k, pl = self._k, self.plant
-        noise = self.np_random.normal(0.0, 1.0, 18) * self._noise_scale
+        noise = self.np_random.standard_normal(18) * self._noise_scale
         length, _ = pl.measured_cable_length()
         obs = np.empty(self.obs_dim, np.float32)
         _fill_observation(obs[:OBS_DIM], pl.position, pl.quaternion, pl.velocity, pl.angular_velocity,

@@ -43,6 +43,7 @@ from cspr_gym.envs.tracking import (
     INFO_COLUMNS,
     R_CABLE_SLACK,
     R_REWARD,
+    R_STATUS,
     R_T,
     R_TENSION,
     R_TRUNCATED,
@@ -90,8 +91,8 @@ def check_actions(actions, num_envs: int) -> np.ndarray:
     if arr.shape != (num_envs, 6):
         raise ValueError(f"actions must have shape (num_envs, 6) = ({num_envs}, 6); got {arr.shape}")
     a = arr.astype(np.float64)
-    bad = ~(np.abs(a) <= 1.0).all(axis=1)  # True for NaN too
-    if bad.any():
+    if _first_bad_row(a) >= 0:
+        bad = ~(np.abs(a) <= 1.0).all(axis=1)  # True for NaN too
         i = int(np.flatnonzero(bad)[0])
         what = "finite" if not np.isfinite(a[i]).all() else "in the action space [-1, 1]^6"
         raise ValueError(f"actions of copies {np.flatnonzero(bad).tolist()[:10]} must be {what}; copy {i} got "
@@ -99,12 +100,32 @@ def check_actions(actions, num_envs: int) -> np.ndarray:
     return a
 
 
+@numba.njit(cache=True)  # one call where numpy takes four: the batch's serial part runs with cold caches
+def _first_bad_row(a):
+    """The first row with an entry not in [-1, 1] (NaN included), or -1."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not abs(a[i, j]) <= 1.0:
+                return i
+    return -1
+
+
+@numba.njit(cache=True)
+def _read_rows(rows, rewards, terminations, truncations):
+    """The batch's rewards, terminations and truncations off its rows (R_REWARD, R_STATUS,
+    R_TRUNCATED), in one pass."""
+    for i in range(rows.shape[0]):
+        rewards[i] = rows[i, R_REWARD]
+        terminations[i] = rows[i, R_STATUS] != 0.0
+        truncations[i] = rows[i, R_TRUNCATED] > 0.0
+
+
 def draw_noise(copies, out: np.ndarray, which) -> None:
     """Each copy's observation-noise draws for its next step, from its own generator (what
     CsprTrackingEnv.advance would draw), here in the calling thread: a draw releases the GIL,
     which within a copy's step on a worker thread would cost a hand-over."""
-    for i in which:
-        out[i] = copies[i].np_random.normal(0.0, 1.0, 18)  # the generator reset() made (or np_random makes)
+    for i in which:  # the generator reset() made (or np_random makes); normal(0, 1)'s stream, into place
+        copies[i].np_random.standard_normal(out=out[i])
 
 
 @intrinsic
@@ -292,6 +313,7 @@ class CsprVectorEnv(SyncVectorEnv):
         self._rows = np.zeros((num_envs, ROW))  # each copy's numbers of the last step (CsprTrackingEnv.advance)
         self._reasons: list = [None] * num_envs
         self._noise = np.zeros((num_envs, 18))  # each copy's draws of observation noise for the step
+        self._all_stepped = np.ones(num_envs, np.bool_)  # read only
         # each copy's plant seed, kept at its resets (None throughout where plants are not randomised)
         self._seeded = self._copies[0].randomize
         self._plant_seeds = np.zeros(num_envs, np.int64) if self._seeded else np.full(num_envs, None, object)
@@ -387,7 +409,7 @@ class CsprVectorEnv(SyncVectorEnv):
             if resetting is not None and resetting[i]:
                 obs[i], info = env.reset()
                 self._plant_seeds[i] = env.plant_seed
-                rows[i, R_REWARD] = rows[i, R_TRUNCATED] = 0.0
+                rows[i, R_REWARD] = rows[i, R_TRUNCATED] = rows[i, R_STATUS] = 0.0
                 reasons[i] = None
                 special[i] = (None, info)
                 return
@@ -401,11 +423,11 @@ class CsprVectorEnv(SyncVectorEnv):
                 special[i] = (final, info)
 
         self._stepper.run(one)
-        self._rewards[:] = rows[:, R_REWARD]
-        self._terminations[:] = [r is not None for r in reasons]
-        self._truncations[:] = rows[:, R_TRUNCATED] > 0
-        stepped = np.ones(self.num_envs, np.bool_)
-        stepped[list(special)] = False
+        _read_rows(rows, self._rewards, self._terminations, self._truncations)
+        stepped = self._all_stepped
+        if special:
+            stepped = stepped.copy()
+            stepped[list(special)] = False
         infos = self._step_infos(stepped) if stepped.any() else {}
         for i in sorted(special):
             final, info = special[i]

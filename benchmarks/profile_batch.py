@@ -1,0 +1,82 @@
+"""Where a batched env's step goes outside its copies' steps: the serial part of a batch, which
+the calling thread runs while no copy steps, timed in place (after the copies' compiled steps
+have run through the caches) and then each piece alone in a loop (its caches warm).
+
+In place: the action check, the noise draws, the copies' steps (the stepper's run), the info
+dict of arrays, and the rest of step() (the rewards, terminations and truncations read off the
+rows, the arrays returned), per batch. On many cores this serial part bounds the speed-up: a
+batch takes at least it plus one copy's step.
+
+    python benchmarks/profile_batch.py [--env-id cspr_gym/Combined-v1] [--num-envs 8] [--batches 1000]
+"""
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+import cspr_gym  # noqa: F401  (registers the ids)
+from cspr_gym.envs import vector
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--env-id", default="cspr_gym/Combined-v1")
+    ap.add_argument("--num-envs", type=int, default=8)
+    ap.add_argument("--batches", type=int, default=1000)
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core, one thread: no overlap
+    import gymnasium as gym
+
+    n = args.num_envs
+    v = gym.make_vec(args.env_id, num_envs=n, vectorization_mode="vector_entry_point", n_threads=1).unwrapped
+    v.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-0.3, 0.3, (args.batches + 50, n, 6)).astype(np.float32)
+    for k in range(50):
+        v.step(actions[k])
+    spent = {"action check": 0.0, "noise draws": 0.0, "copies' steps": 0.0, "info dict": 0.0}
+
+    def timed(name, fn):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            out = fn(*a, **k)
+            spent[name] += time.perf_counter() - t0
+            return out
+        return wrapper
+
+    check, draw, run, infos = v._check_actions, vector.draw_noise, v._stepper.run, v._step_infos
+    v._check_actions = timed("action check", check)
+    vector.draw_noise = timed("noise draws", draw)
+    v._stepper.run = timed("copies' steps", run)
+    v._step_infos = timed("info dict", infos)
+    t0 = time.perf_counter()
+    for k in range(50, 50 + args.batches):
+        v.step(actions[k])
+    total = time.perf_counter() - t0
+    vector.draw_noise = draw
+    b = args.batches
+    print(f"{args.env_id}: {n} copies, one thread on one core, {b} batches; us per batch")
+    print(f"  whole step {total / b * 1e6:8.1f}")
+    for name, s in spent.items():
+        print(f"  {name:14} {s / b * 1e6:8.1f}")
+    rest = total - sum(spent.values())
+    serial = total - spent["copies' steps"]
+    print(f"  rest of step {rest / b * 1e6:8.1f}")
+    print(f"  serial part (all but the copies' steps) {serial / b * 1e6:.1f} us = {serial / total:.1%} of a batch")
+    stepped = np.ones(n, np.bool_)
+    warm = {"action check": lambda: check(actions[0]), "noise draws": lambda: draw(v._copies, v._noise, range(n)),
+            "info dict": lambda: infos(stepped)}
+    print("  each piece alone, in a loop of 3000 (caches warm):")
+    for name, fn in warm.items():
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(3000):
+            fn()
+        print(f"  {name:14} {(time.perf_counter() - t0) / 3000 * 1e6:8.1f}")
+    v.close()
+
+
+if __name__ == "__main__":
+    main()
