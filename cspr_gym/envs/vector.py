@@ -393,8 +393,8 @@ class CsprVectorEnv(SyncVectorEnv):
     def step(self, actions):
         """Every copy's step at once (NEXT_STEP: a copy whose episode ended is reset instead).
 
-        Each copy's step (CsprTrackingEnv.advance: compiled but for a few lines of Python) writes
-        its observation and its numbers into row i of the batch's arrays, on the threads; the
+        Each copy's step (CsprTrackingEnv.advance: one compiled call without the GIL) writes its
+        observation and its numbers into row i of the batch's arrays, on the threads; the
         reward, termination, truncation and info are then read off those arrays once for the
         batch. Only a copy that resets goes through Gymnasium's per-copy merging of its info."""
         actions = self._check_actions(actions)
