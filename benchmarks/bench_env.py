@@ -50,6 +50,11 @@ def main():
     ap.add_argument("--round-steps", type=int, default=400,
                     help="env steps of each side per round (default 400; whole batches; resets included)")
     args = ap.parse_args()
+    for name, value, low in (("--episodes", args.episodes, 1), ("--num-envs", args.num_envs, 1),
+                             ("--rounds", args.rounds, 1), ("--round-steps", args.round_steps, args.num_envs)):
+        if value < low:
+            what = f"{low} (--num-envs)" if name == "--round-steps" else f"{low}"
+            raise SystemExit(f"{name} must be a whole number >= {what}; got {value}")
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_setaffinity") else None
     if cores:
         os.sched_setaffinity(0, {cores[0]})

@@ -26,6 +26,9 @@ def main():
     ap.add_argument("--num-envs", type=int, default=8)
     ap.add_argument("--batches", type=int, default=1000)
     args = ap.parse_args()
+    for name, value in (("--num-envs", args.num_envs), ("--batches", args.batches)):
+        if value < 1:
+            raise SystemExit(f"{name} must be a whole number >= 1; got {value}")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core, one thread: no overlap
     import gymnasium as gym

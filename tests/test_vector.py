@@ -363,3 +363,25 @@ def test_an_idle_stepper_takes_no_core():
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     stepper.close()
     assert cpu < 0.1 * wall, (cpu, wall)  # a worker spinning all along would take about the whole wall time
+
+
+@pytest.mark.parametrize("script, argv, message", [
+    ("bench_env.py", ["--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
+    ("bench_env.py", ["--num-envs", "8", "--round-steps", "4"],
+     r"--round-steps must be a whole number >= 8 \(--num-envs\); got 4"),
+    ("bench_env.py", ["--episodes", "0"], "--episodes must be a whole number >= 1; got 0"),
+    ("profile_batch.py", ["--batches", "0"], "--batches must be a whole number >= 1; got 0"),
+    ("profile_batch.py", ["--num-envs", "-1"], "--num-envs must be a whole number >= 1; got -1"),
+])
+def test_benchmarks_refuse_bad_arguments_by_name_before_any_work(monkeypatch, script, argv, message):
+    import importlib.util
+    import pathlib
+    import sys
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / script
+    spec = importlib.util.spec_from_file_location(script[:-3], path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.setattr(sys, "argv", [script, *argv])
+    with pytest.raises(SystemExit, match=message):
+        module.main()

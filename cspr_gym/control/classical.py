@@ -236,13 +236,14 @@ class TaskSpacePI:
     kind = BASE_PI  # what the env's compiled step does around _controller_step (base_step)
 
     def compiled_step(self) -> tuple:
-        """This controller's step as the env's compiled step takes it (base_step): its kind, its
-        clock, its tables and state arrays (updated in place), and its constants (C_*), read now."""
+        """This controller's step as the env's compiled step takes it (base_step, less the clock
+        k, which the env passes at each step): its kind, its tables and state arrays (updated in
+        place), and its constants (C_*), read when called (the env calls it at reset)."""
         floor = self.tension_floor
         consts = np.array([self.rate_filter, self.context.dt, self.kp, self.ki, self.kd, self.bound,
                            floor is not None, 0.0 if floor is None else floor, self.context.drive_kp,
                            self._forget, self._gain, self._smooth, getattr(self, "lead_steps", 0)], float)
-        return (self.kind, self.k, self.jacobian, _POSE_SCALE, consts, self.filtered_rate, self._dl, self.integral,
+        return (self.kind, self.jacobian, _POSE_SCALE, consts, self.filtered_rate, self._dl, self.integral,
                 self._memory_array(), self._forget_w, self._gain_w, self._q_index, self._q_w, *self._schedule())
 
     def _schedule(self) -> tuple:
@@ -252,7 +253,7 @@ class TaskSpacePI:
 
 
 # TaskSpacePI.compiled_step of no base at all (the feedforward baseline): nothing is written
-NO_BASE_STEP = (BASE_NONE, 0, np.zeros((1, 6, 6)), _POSE_SCALE, np.zeros(13), np.zeros(6), np.zeros(6), np.zeros(6),
+NO_BASE_STEP = (BASE_NONE, np.zeros((1, 6, 6)), _POSE_SCALE, np.zeros(13), np.zeros(6), np.zeros(6), np.zeros(6),
                 _NO_MEMORY, np.zeros(3), np.zeros(3), _NO_INDEX, np.zeros(3), _NO_PERIODIC, _NO_INDEX, _NO_MEMORY,
                 _NO_MEMORY)
 

@@ -344,7 +344,7 @@ def _advance(a, obs, row, draws, k, warnings_seen,
              sp_ff, sp_len, sp_rate, fc, ic, noise_scale, weights, obs_bound, ramp, dl, dr,
              prev_applied, base_action, pending, prev_action, slack_run, warning_counts, last_tension,
              ref_p, ref_q, ref_v, ref_w, ref_phase, ref_blend, ref_ff, ref_len, history, last_index, preview, traj_obs,
-             kind, bk, jacobian, pose_scale, bc, filtered, bdl, integral, memory, forget_w, gain_w, q_offsets,
+             bk, kind, jacobian, pose_scale, bc, filtered, bdl, integral, memory, forget_w, gain_w, q_offsets,
              q_weights, periodic, bins, correction, errors):
     """One env step, compiled and without the GIL: the correction on its base (action delay
     included) and its ramp, the drive loop (MuJoCo's mj_step inside), everything after it
@@ -352,7 +352,8 @@ def _advance(a, obs, row, draws, k, warnings_seen,
     the observation's extensions (the base's correction, the last period, the preview, the
     trajectory's parameters) and the termination rules. k: the step's clock after it; the
     arguments after the draws are CsprTrackingEnv._step_arguments (the plant's, the tables',
-    the constants F_*/I_*) and the base's (TaskSpacePI.compiled_step; kind BASE_NONE: no base).
+    the constants F_*/I_*), then the base's clock bk and the rest of its arguments
+    (TaskSpacePI.compiled_step; kind BASE_NONE: no base).
     Returns _status's code (also row[R_STATUS]); row[R_TRUNCATED] says whether the episode
     reached its end. The
     same kernels in the same order as step by step in Python (tests/test_envs.py holds that
@@ -733,12 +734,10 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         marks an episode's end."""
         if noise is None:
             noise = self.np_random.standard_normal(18)  # the stream of normal(0, 1), drawn in place by the batch
-        if self._plant_arguments[2] != self.plant.data._address:  # a plant whose MuJoCo data was replaced
-            self._set_step_arguments()
         k = self._k = self._k + 1
         base = self.base
         code = _advance(a, obs, row, noise, k, self._warnings_seen, *self._plant_arguments, *self._step_arguments,
-                        *(_NO_BASE if base is None else base.compiled_step()), )
+                        0 if base is None else base.k, *self._base_arguments)
         if base is not None:
             base.k += 1
         new_warnings = int(row[R_WARNINGS])
@@ -762,10 +761,11 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                 "length_offset_m": self._dl.copy(), "rate_offset_m_s": self._dr.copy()}
 
     def _set_step_arguments(self) -> None:
-        """What _advance takes of this env besides a step's own arrays and clock: the plant's
-        (CablePlant.drive_arguments) and the tables' and constants' (F_*, I_*). Set at reset (a
-        reset may draw a new trajectory, and with it new tables); the arrays are then changed in
-        place only."""
+        """What _advance takes of this env besides a step's own arrays and clocks: the plant's
+        (CablePlant.drive_arguments), the tables' and constants' (F_*, I_*) and the base
+        controller's (TaskSpacePI.compiled_step). Set at reset (a reset may draw a new
+        trajectory, and with it new tables and a new base); the arrays are then changed in place
+        only."""
         sp = self.setpoints
         fc = np.zeros(11)
         fc[[F_RESIDUAL_SCALE, F_ACTION_SCALE, F_DT, F_KP, F_KD, F_FLOOR, F_POSITION_SCALE, F_ORIENTATION_SCALE,
@@ -778,6 +778,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                               self._period_steps, self.observe_last_period, self._preview is not None,
                               self.distribution is not None]
         self._plant_arguments = self.plant.drive_arguments(self.drive_steps)
+        self._base_arguments = _NO_BASE if self.base is None else self.base.compiled_step()
         self._step_arguments = (
             sp.ff, sp.length, sp.rate, fc, ic, self._noise_scale, self._weights, self.obs_bound, self._ramp, self._dl,
             self._dr, self._prev_applied, self._base_action, self._pending, self._prev_action, self._slack_run,
