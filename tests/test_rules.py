@@ -217,6 +217,9 @@ def test_a_checkpoint_names_its_own_files_never_paths_links_or_fifos(tiny_run, t
     ('{"num_timesteps": 1024, "total_timesteps": 1024, "wall_time_s": 1.0, "model": "model_1024.zip", '
      '"vecnormalize": "vecnormalize_1024.npz", "replay_buffer": "replay_buffer_1024.npz"}',
      "names a replay buffer, and this run's learner (on-policy) keeps none"),
+    ('{"num_timesteps": 1024, "total_timesteps": 1024, "wall_time_s": 1.0, "model": "model_1024.zip", '
+     '"vecnormalize": "vecnormalize_1024.npz", "validation_due": "yes"}',
+     "'validation_due' must be true or false (absent: false); got 'yes'"),
     ("[" * 100000 + "]" * 100000, "nested too deeply"),
     ("{not json", "is not valid JSON"),
 ])

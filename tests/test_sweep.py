@@ -127,7 +127,8 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
     for trial in out.glob("p*/seed*"):
         assert sw.trial_state(trial)["status"] == "finished", trial
         rec = np.load(trial / "eval" / "evaluations.npz")
-        assert set(range(512, 2049, 512)) <= set(rec["timesteps"].tolist()), trial  # the whole history
+        assert set(range(512, 2049, 512)) <= set(rec["timesteps"].tolist()), (  # the whole history
+            trial, rec["timesteps"].tolist(), (trial / "train.log").read_text()[-4000:])
         assert json.loads((trial / "agent.json").read_text())["num_timesteps"] == 2048
     log = (killed_at / "train.log").read_text()
     assert "resumable trial at step" in log and f"resuming {killed_at} at step {steps_before}" in log

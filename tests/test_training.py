@@ -76,7 +76,7 @@ def test_ctrl_c_saves_a_resumable_checkpoint(tmp_path, monkeypatch):
             return True
 
     orig = train_mod._callbacks
-    monkeypatch.setattr(train_mod, "_callbacks", lambda *a: orig(*a) + [Interrupt()])
+    monkeypatch.setattr(train_mod, "_callbacks", lambda *a, **k: orig(*a, **k) + [Interrupt()])
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY)
     out = train(str(cfg), out=str(tmp_path / "run"), progress_bar=False)
@@ -86,6 +86,43 @@ def test_ctrl_c_saves_a_resumable_checkpoint(tmp_path, monkeypatch):
     train(str(cfg), resume=str(out), progress_bar=False)
     steps = json.loads((out / "agent.json").read_text())["num_timesteps"]
     assert 1024 <= steps < 1024 + 256  # PPO stops at the end of a rollout of n_steps = 256
+
+
+@pytest.mark.parametrize("cut_at", [512, 1024])  # mid-run, and the run's last step
+def test_an_evaluation_cut_short_is_made_on_resume(tmp_path, monkeypatch, cut_at):
+    """A Ctrl-C (Ray's cancel and SIGTERM raise the same KeyboardInterrupt) inside the evaluation
+    at a step: the checkpoint at that step says the evaluation is due, and the resumed run makes
+    it first, so the record holds every step of the grid once (the CI failure of stop 38: a
+    sweep's trial resumed at 512 without its evaluation at 512)."""
+    from cspr_gym.training import callbacks
+    from cspr_gym.training.algorithms import ActingPolicy
+    from cspr_gym.training.runs import read_evaluations
+
+    real, begun = callbacks.validation_episodes, []
+
+    def cut(env, n, seed, policy_step, normalised_reward):
+        if isinstance(policy_step, ActingPolicy):  # the model's evaluation, not the baseline's
+            begun.append(int(policy_step.model.num_timesteps))
+            if begun == list(range(512, cut_at + 1, 512)):
+                raise KeyboardInterrupt
+        return real(env, n, seed, policy_step, normalised_reward)
+
+    monkeypatch.setattr(callbacks, "validation_episodes", cut)
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = train(str(cfg), out=str(tmp_path / "run"), progress_bar=False)
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert state["num_timesteps"] == cut_at and state["validation_due"] is True
+    assert json.loads((out / "agent.json").read_text())["interrupted"] == "SIGINT"
+    assert read_evaluations(out).get("timesteps", np.array([])).tolist() == list(range(512, cut_at, 512))
+    train(str(cfg), resume=str(out), progress_bar=False)
+    rec = read_evaluations(out)
+    assert rec["timesteps"].tolist() == [512, 1024]
+    assert len(set(rec["segment"].tolist())) == (2 if cut_at > 512 else 1)  # both made on resume where cut at 512
+    assert begun == [512, 512, 1024] if cut_at == 512 else [512, 1024, 1024]
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert state["num_timesteps"] == 1024 and state["validation_due"] is False
+    assert not json.loads((out / "agent.json").read_text())["interrupted"]
 
 
 def test_sigterm_saves_a_resumable_checkpoint(tmp_path):

@@ -87,13 +87,18 @@ def best_reward(best: pathlib.Path) -> float:
 
 class Validation(BaseCallback):
     """Every eval_freq env steps: the deterministic policy on the validation plants; the whole
-    run's record in eval/evaluations.npz; a new best goes to best/."""
+    run's record in eval/evaluations.npz; a new best goes to best/.
 
-    def __init__(self, cfg: dict, out: pathlib.Path, eval_env, clock):
+    An evaluation that a Ctrl-C or SIGTERM cuts short leaves `cut_short` at its step; the run's
+    checkpoint at that step then says so (validation_due), and the resumed run (due=True)
+    evaluates that model first, so no step of the evaluation grid is missing from the record."""
+
+    def __init__(self, cfg: dict, out: pathlib.Path, eval_env, clock, due: bool = False):
         super().__init__()
-        self.cfg, self.out, self.eval_env, self.clock = cfg, out, eval_env, clock
+        self.cfg, self.out, self.eval_env, self.clock, self.due = cfg, out, eval_env, clock, bool(due)
         self.cs = cfg["cspr"]
         self.noise_seed = int(self.cs["seed"]) + VALIDATION_NOISE_SEED
+        self.cut_short = None  # the step of an evaluation begun and not yet in the record
 
     def _episodes(self, env, policy_step, normalised_reward: bool):
         return validation_episodes(env, self.cs["eval_episodes"], self.noise_seed, policy_step, normalised_reward)
@@ -112,6 +117,12 @@ class Validation(BaseCallback):
                   f"{base_rms / self.baseline_rms:.3f}", flush=True)
         self.every = max(1, self.cs["eval_freq"] // int(self.cfg["zoo"].get("n_envs", 1)))
 
+    def _on_training_start(self) -> None:
+        steps = self.record.get("timesteps", [])
+        if self.due and (not steps or int(steps[-1]) != int(self.num_timesteps)):
+            self.validate()  # the evaluation the last segment's interrupt cut short, of the same model
+        self.due = False
+
     def _on_step(self) -> bool:
         if self.n_calls % self.every == 0:
             self.validate()
@@ -126,6 +137,7 @@ class Validation(BaseCallback):
 
     def validate(self) -> None:
         """The model now on the validation plants: a row of the record; best/ if it is the best."""
+        self.cut_short = int(self.num_timesteps)  # until this step's row is on disk
         sync_envs_normalization(self.training_env, self.eval_env)
         print(f"validation at step {self.num_timesteps}", flush=True)
         returns, lengths, rms, per_episode = self._episodes(self.eval_env, ActingPolicy(self.model), True)
@@ -152,6 +164,7 @@ class Validation(BaseCallback):
             self.record.setdefault(k, []).append(v)
         arrays = {k: np.asarray(v) for k, v in self.record.items()}
         atomic_write(str(self.out.joinpath(*EVALUATIONS)), lambda f: np.savez(f, **arrays), binary=True)
+        self.cut_short = None
         print(f"validation at step {self.num_timesteps}: reward {mean:.4g}, RMS ratio to the baseline "
               f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
 

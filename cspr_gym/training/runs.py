@@ -7,7 +7,8 @@ Run folder:
     run.json                the seed of the run (a --seed override included), kept by every resume
     progress.json           steps and active wall time over every segment (rewritten each rollout)
     checkpoint/             state.json naming the newest complete model/normalisation pair (and
-                            an off-policy learner's replay buffer, replay_buffer_STEPS.npz)
+                            an off-policy learner's replay buffer, replay_buffer_STEPS.npz), and
+                            whether an interrupt cut the evaluation at its step short (validation_due)
     eval/evaluations.npz    every validation evaluation of every segment
     best/                   the best validation model of the whole run (an agent folder)
     tb/                     TensorBoard logs
@@ -136,6 +137,9 @@ def read_checkpoint_state(folder: pathlib.Path, off_policy: bool) -> dict | None
     wall = state.get("wall_time_s")
     if not isinstance(wall, (int, float)) or isinstance(wall, bool) or not math.isfinite(wall) or wall < 0:
         raise ValueError(f"{where}: 'wall_time_s' must be a number of seconds >= 0; got {short_repr(wall)}")
+    if not isinstance(state.get("validation_due", False), bool):
+        raise ValueError(f"{where}: 'validation_due' must be true or false (absent: false); got "
+                         f"{short_repr(state.get('validation_due'))}")
     keys = ["model", "vecnormalize"] + (["replay_buffer"] if off_policy else [])
     if off_policy and not state.get("replay_buffer"):
         raise ValueError(f"{where} names no replay buffer, and this run's learner is off-policy: resuming would "
@@ -152,15 +156,19 @@ def read_checkpoint_state(folder: pathlib.Path, off_policy: bool) -> dict | None
     return state
 
 
-def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, wall_time_s: float) -> None:
+def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, wall_time_s: float,
+                    validation_due: bool = False) -> None:
     """Files named by step count (an off-policy learner's replay buffer too), then state.json
-    pointing at them: a kill at any moment leaves state.json naming a complete set."""
+    pointing at them: a kill at any moment leaves state.json naming a complete set.
+    validation_due: the evaluation at this step was cut short (a Ctrl-C or SIGTERM in it); the
+    resumed run makes it first."""
     folder.mkdir(parents=True, exist_ok=True)
     steps = int(model.num_timesteps)
     save_model(model, folder / f"model_{steps}.zip")
     NormStats.of(vecnorm).save(folder / f"vecnormalize_{steps}.npz")
     state = {"num_timesteps": steps, "total_timesteps": int(total_timesteps), "wall_time_s": wall_time_s,
-             "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.npz"}
+             "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.npz",
+             "validation_due": bool(validation_due)}
     if getattr(model, "replay_buffer", None) is not None:
         save_replay_buffer(model.replay_buffer, folder / f"replay_buffer_{steps}.npz")
         state["replay_buffer"] = f"replay_buffer_{steps}.npz"

@@ -47,11 +47,12 @@ from cspr_gym.training.runs import (
 MAX_TIMESTEPS = 10**10  # env steps of one run (about two months of this machine)
 
 
-def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock):
-    """Validation on held-out plants (best model to out/best), checkpoints, the progress clock."""
+def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock, validation_due: bool = False):
+    """Validation on held-out plants (best model to out/best; first the evaluation an interrupt cut
+    short, where validation_due), checkpoints, the progress clock."""
     every = cfg["cspr"]["checkpoint_freq"] // int(cfg["zoo"].get("n_envs", 1))
-    out = [Validation(cfg, out, eval_env, clock), Checkpoint(every, out / "checkpoint", total_timesteps, clock),
-           Progress(out, clock)]
+    out = [Validation(cfg, out, eval_env, clock, due=validation_due),
+           Checkpoint(every, out / "checkpoint", total_timesteps, clock), Progress(out, clock)]
     if cfg["cspr"]["max_wall_time_s"] is not None:
         out.append(WallTimeLimit(clock, cfg["cspr"]["max_wall_time_s"]))
     return out
@@ -222,8 +223,8 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
     t0 = time.time()
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=callbacks, progress_bar=progress_bar,
+        if remaining > 0 or callbacks[0].due:  # due: the evaluation cut short, also at the last step
+            model.learn(total_timesteps=max(remaining, 0), callback=callbacks, progress_bar=progress_bar,
                         reset_num_timesteps=new_run, tb_log_name=type(model).__name__.lower())
     except KeyboardInterrupt as e:
         interrupted = str(e) if str(e) in ("SIGINT", "SIGTERM") else "SIGINT"
@@ -258,12 +259,14 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     model, venv, eval_env = _build_model(cfg, out_dir, state, seed, init_from)
     clock = Clock(wall_before)
     steps0 = int(model.num_timesteps)
-    callbacks = _callbacks(cfg, out_dir, eval_env, total, clock)
+    due = bool(state and state.get("validation_due"))  # the last segment's interrupt cut its evaluation short
+    callbacks = _callbacks(cfg, out_dir, eval_env, total, clock, validation_due=due)
     interrupted, segment = _learn(model, callbacks, total, progress_bar, new_run=state is None)
     stopped_by_wall_time = any(getattr(c, "reached", False) for c in callbacks)
     if stopped_by_wall_time and not interrupted:
         callbacks[0].validate_last()  # the model at the end of the budget is a candidate for best/
-    save_checkpoint(model, venv, out_dir / "checkpoint", total, clock())
+    save_checkpoint(model, venv, out_dir / "checkpoint", total, clock(),
+                    validation_due=callbacks[0].cut_short is not None)
     atomic_json({"num_timesteps": int(model.num_timesteps), "wall_time_s": clock()}, out_dir / PROGRESS)
     done_steps = int(model.num_timesteps) - steps0
     info = {
