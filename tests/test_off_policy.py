@@ -131,6 +131,55 @@ def test_checkpoints_during_training_hold_exactly_the_transitions_of_their_step_
     assert [s for s, _ in seen] == [64, 128, 192] and all(steps == held for steps, held in seen), seen
 
 
+@pytest.mark.parametrize("where", ["validation", "before_on_step"])
+def test_an_interrupted_off_policy_run_checkpoints_a_buffer_it_can_resume_with(tmp_path, monkeypatch, where):
+    """SB3 counts a step, runs the callbacks, then stores the step's transition. A Ctrl-C inside
+    the validation at step 256 (the callbacks' slowest part): the checkpoint is at 256 with that
+    step's transition stored as SB3 would have, and the evaluation due; a Ctrl-C after a step's
+    count and before its callbacks (at 300): the count given back to 298. Either way the resume
+    loads the buffer (its check: one transition per env and step) and finishes the run."""
+    import cspr_gym.training.callbacks as callbacks
+    from cspr_gym.training.algorithms import ActingPolicy
+    from cspr_gym.training.runs import read_evaluations
+
+    if where == "validation":
+        real = callbacks.validation_episodes
+
+        def cut(env, n, seed, policy_step, normalised_reward):
+            if isinstance(policy_step, ActingPolicy):
+                raise KeyboardInterrupt
+            return real(env, n, seed, policy_step, normalised_reward)
+
+        monkeypatch.setattr(callbacks, "validation_episodes", cut)
+        at, due = 256, True
+    else:
+        real_update = callbacks.UnstoredStep.update_locals
+
+        def update(self, locals_):
+            if self.model.num_timesteps == 300:
+                raise KeyboardInterrupt
+            real_update(self, locals_)
+
+        monkeypatch.setattr(callbacks.UnstoredStep, "update_locals", update)
+        at, due = 298, False
+    cfg = tmp_path / "sac.yaml"
+    cfg.write_text(SAC)
+    out = train(str(cfg), out=str(tmp_path / "run"), progress_bar=False)
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert state["num_timesteps"] == at and state["validation_due"] is due
+    with np.load(out / "checkpoint" / state["replay_buffer"], allow_pickle=False) as d:
+        assert int(d["pos"]) * 2 == at and not bool(d["full"])
+        if where == "validation":  # the stored transition holds the env's own observation (phase on the circle)
+            phase = d["observations"][at // 2 - 1, :, observation_slice("phase")]
+            np.testing.assert_allclose(np.square(phase).sum(-1), 1.0, atol=1e-5)
+    monkeypatch.undo()
+    train(str(cfg), resume=str(out), progress_bar=False)
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["num_timesteps"] >= 512 and not meta["interrupted"]
+    steps = read_evaluations(out)["timesteps"].tolist()
+    assert steps[0] == 256 and len(steps) == len(set(steps))  # the cut evaluation made once, on resume
+
+
 def _sac_by_hand(model, stats, obs):
     """SAC's deterministic action from its weights: normalise, the actor's ReLU MLP, the mean, tanh."""
     sd = {k: v.detach().numpy().astype(np.float64) for k, v in model.policy.state_dict().items()}

@@ -169,6 +169,41 @@ class Validation(BaseCallback):
               f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
 
 
+class UnstoredStep(BaseCallback):
+    """An off-policy learner (SB3's collect_rollouts) counts a step (num_timesteps), then runs
+    on_step (the validation among them), then stores the step's transition in its replay buffer.
+    A Ctrl-C or SIGTERM in between leaves the count one step ahead of the buffer, and a checkpoint
+    of that pair is refused on resume (load_replay_buffer: "the buffer is not this checkpoint's").
+    First of the callbacks, this marks each step counted and not yet stored; complete(), after an
+    interrupt, stores that step's transition as SB3 would have next (the callbacks' locals are
+    this step's), or gives the count back where the interrupt came before the step's on_step."""
+
+    def __init__(self):
+        super().__init__()
+        self.mark = None  # (num_timesteps, buffer position, full) when the last on_step began
+
+    def _on_step(self) -> bool:
+        b = self.model.replay_buffer
+        self.mark = (int(self.num_timesteps), int(b.pos), bool(b.full))
+        return True
+
+    def complete(self) -> str | None:
+        """The model's count and buffer made one pair; what was done ("stored", "given back", None)."""
+        model, b = self.model, self.model.replay_buffer
+        steps, n = int(model.num_timesteps), int(b.n_envs)
+        if self.mark == (steps, int(b.pos), bool(b.full)):
+            loc = self.locals
+            model._update_info_buffer(loc["infos"], loc["dones"])
+            model._store_transition(b, loc["buffer_actions"], loc["new_obs"], loc["rewards"], loc["dones"],
+                                    loc["infos"])
+            return "stored"
+        first = self.mark is None and not b.full and int(b.pos) * n == steps - n  # before the segment's 1st on_step
+        if first or (self.mark is not None and self.mark[0] == steps - n):
+            model.num_timesteps = steps - n
+            return "given back"
+        return None
+
+
 class Checkpoint(BaseCallback):
     """A resumable checkpoint every `every` calls (checkpoint_freq env steps over the envs).
 

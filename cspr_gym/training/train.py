@@ -26,7 +26,7 @@ from cspr_gym.core.files import read_json
 from cspr_gym.core.outputs import holder_of, owner_of
 from cspr_gym.training.agent_files import MANIFEST, NormStats, load_model, recover_folder, save_agent
 from cspr_gym.training.agents import load_agent, observation_space_for, resolve_agent_dir
-from cspr_gym.training.callbacks import Checkpoint, Progress, Validation, WallTimeLimit
+from cspr_gym.training.callbacks import Checkpoint, Progress, UnstoredStep, Validation, WallTimeLimit
 from cspr_gym.training.config import learner_kwargs, load_config, normalize_kwargs
 from cspr_gym.training.runs import (
     PROGRESS,
@@ -49,13 +49,22 @@ MAX_TIMESTEPS = 10**10  # env steps of one run (about two months of this machine
 
 def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock, validation_due: bool = False):
     """Validation on held-out plants (best model to out/best; first the evaluation an interrupt cut
-    short, where validation_due), checkpoints, the progress clock."""
+    short, where validation_due), checkpoints, the progress clock; before them, for an off-policy
+    learner, the mark of each counted step whose transition is not yet stored (UnstoredStep)."""
+    from cspr_gym.training.algorithms import algorithm_of
+
     every = cfg["cspr"]["checkpoint_freq"] // int(cfg["zoo"].get("n_envs", 1))
-    out = [Validation(cfg, out, eval_env, clock, due=validation_due),
-           Checkpoint(every, out / "checkpoint", total_timesteps, clock), Progress(out, clock)]
+    made = [UnstoredStep()] if algorithm_of(cfg).off_policy else []  # first: it marks the step before the rest
+    made += [Validation(cfg, out, eval_env, clock, due=validation_due),
+             Checkpoint(every, out / "checkpoint", total_timesteps, clock), Progress(out, clock)]
     if cfg["cspr"]["max_wall_time_s"] is not None:
-        out.append(WallTimeLimit(clock, cfg["cspr"]["max_wall_time_s"]))
-    return out
+        made.append(WallTimeLimit(clock, cfg["cspr"]["max_wall_time_s"]))
+    return made
+
+
+def _one(callbacks: list, kind: type):
+    """The callback of that kind in the list (None: there is none)."""
+    return next((c for c in callbacks if isinstance(c, kind)), None)
 
 
 def _initial_agent(path: str, venv):
@@ -223,7 +232,7 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
     t0 = time.time()
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if remaining > 0 or callbacks[0].due:  # due: the evaluation cut short, also at the last step
+        if remaining > 0 or _one(callbacks, Validation).due:  # due: the evaluation cut short, also at the last step
             model.learn(total_timesteps=max(remaining, 0), callback=callbacks, progress_bar=progress_bar,
                         reset_num_timesteps=new_run, tb_log_name=type(model).__name__.lower())
     except KeyboardInterrupt as e:
@@ -263,10 +272,13 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     callbacks = _callbacks(cfg, out_dir, eval_env, total, clock, validation_due=due)
     interrupted, segment = _learn(model, callbacks, total, progress_bar, new_run=state is None)
     stopped_by_wall_time = any(getattr(c, "reached", False) for c in callbacks)
+    validation, unstored = _one(callbacks, Validation), _one(callbacks, UnstoredStep)
     if stopped_by_wall_time and not interrupted:
-        callbacks[0].validate_last()  # the model at the end of the budget is a candidate for best/
+        validation.validate_last()  # the model at the end of the budget is a candidate for best/
+    if interrupted and unstored is not None:
+        unstored.complete()  # the count and the replay buffer one pair again
     save_checkpoint(model, venv, out_dir / "checkpoint", total, clock(),
-                    validation_due=callbacks[0].cut_short is not None)
+                    validation_due=validation.cut_short is not None)
     atomic_json({"num_timesteps": int(model.num_timesteps), "wall_time_s": clock()}, out_dir / PROGRESS)
     done_steps = int(model.num_timesteps) - steps0
     info = {
