@@ -10,7 +10,9 @@
    - 2 x dummy:   two runs at once (what `cspr sweep` does with two cores), summed;
    - batched:     vec_env batched: the envs stepped by threads over the cores, the learner in the
                   main thread (cspr_gym.training.runs.ThreadedVecEnv), in alternation with dummy
-                  runs, and the most the learner's serial share lets it reach (Amdahl).
+                  runs and with batched runs whose threads spin 0.2 ms at most before they sleep
+                  (the rule before 2026-12-21), and the most the learner's serial share lets it
+                  reach (Amdahl).
 3. The learner's share on the batched env at n_envs 4, 8, 16, 32 (n_steps scaled so a rollout
    keeps the config's n_envs x n_steps samples): env, update and the rest per env step.
 
@@ -80,8 +82,14 @@ def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None
             "rest_s": wall - timers["env"] - timers["update"]}
 
 
-def _rate(config: str, vec_env: str | None, steps: int, seed: int, out=None) -> float:
+def _rate(config: str, vec_env: str | None, steps: int, seed: int, out=None,
+          spin_limit_s: float | None = None) -> float:
     model, venv = _build(config, vec_env, seed)
+    if spin_limit_s is not None:  # the batched env's threads spinning for at most that long
+        inner = venv
+        while not hasattr(inner, "_stepper"):
+            inner = inner.venv
+        inner._stepper.set_spin_limit(spin_limit_s)
     per_rollout = model.n_steps * model.n_envs
     model.learn(per_rollout)  # warm-up
     t0 = time.perf_counter()
@@ -124,13 +132,21 @@ def main():
     n = s["steps"]
     print(f"   per env step: {1e6 * s['env_s'] / n:.0f} us in the env, {1e6 * s['update_s'] / n:.0f} us in the "
           f"update, {1e6 * s['rest_s'] / n:.0f} us in the rest")
-    pairs = [(_rate(args.config, "dummy", steps, 0), _rate(args.config, "batched", steps, 0)) for _ in range(2)]
+    from cspr_gym.envs.vector import _spin_seconds
+
+    before = _spin_seconds()  # the rule before 2026-12-21: a worker slept after a gap longer than SPINS reads
+    triples = [(_rate(args.config, "dummy", steps, 0), _rate(args.config, "batched", steps, 0),
+                _rate(args.config, "batched", steps, 0, spin_limit_s=before)) for _ in range(2)]
+    pairs = [(d, b) for d, b, _ in triples]
     ratio = sorted(b / d for d, b in pairs)
     env_us, learner_us = 1e6 * s["env_s"] / n, 1e6 * (s["update_s"] + s["rest_s"]) / n
     cores = len(os.sched_getaffinity(0))
     bound = (env_us + learner_us) / (env_us / cores + learner_us)
     print(f"   batched against dummy, in alternation: {', '.join(f'dummy {d:.0f}, batched {b:.0f}' for d, b in pairs)} "
           f"env steps/s; ratio {ratio[0]:.2f} and {ratio[1]:.2f}")
+    print(f"   in the same alternation, batched with its threads spinning {1e3 * before:.2f} ms at most (the rule "
+          f"before 2026-12-21): {', '.join(f'{o:.0f}' for _, _, o in triples)} env steps/s; ratio to dummy "
+          f"{' and '.join(f'{o / d:.2f}' for d, _, o in triples)}")
     print(f"   the learner ({learner_us:.0f} us per env step) is serial: with the env {cores}x faster on {cores} cores "
           f"a run can be at most {bound:.2f}x the dummy run (Amdahl, from the split of 1.)")
     print("3. the learner's share on the batched env, per env step (us):")

@@ -348,8 +348,8 @@ def test_bad_batched_env_keywords_are_refused_by_name(kwargs, name, value):
 
 
 def test_an_idle_stepper_takes_no_core():
-    """Between batches far apart (a learner's update, say) the workers spin for at most SPINS
-    reads, a fraction of a millisecond, then sleep: an idle stepper burns no CPU."""
+    """Between batches far apart (a learner's update, say) the workers sleep straight away
+    (worker_spins): an idle stepper burns no CPU."""
     import time
 
     from cspr_gym.envs.vector import Stepper
@@ -365,6 +365,18 @@ def test_an_idle_stepper_takes_no_core():
     assert cpu < 0.1 * wall, (cpu, wall)  # a worker spinning all along would take about the whole wall time
 
 
+def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_apart():
+    """worker_spins: a gap of 1 ms (a learner's inference between two training steps) is waited
+    for spinning, twice as long; a gap of SPIN_LIMIT_S or more (an update, an idle env) asleep."""
+    from cspr_gym.envs.vector import SPIN_LIMIT_S, SPINS, _spin_seconds, worker_spins
+
+    per_read = _spin_seconds() / SPINS
+    assert worker_spins(0.0) == SPINS  # back to back: the shortest spin
+    assert worker_spins(0.001) * per_read == pytest.approx(0.002, rel=0.01)
+    assert worker_spins(0.9 * SPIN_LIMIT_S) * per_read == pytest.approx(SPIN_LIMIT_S, rel=0.01)  # at most the limit
+    assert worker_spins(SPIN_LIMIT_S) == 0 and worker_spins(0.02) == 0
+
+
 @pytest.mark.parametrize("script, argv, message", [
     ("bench_env.py", ["--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
     ("bench_env.py", ["--num-envs", "8", "--round-steps", "4"],
@@ -372,6 +384,8 @@ def test_an_idle_stepper_takes_no_core():
     ("bench_env.py", ["--episodes", "0"], "--episodes must be a whole number >= 1; got 0"),
     ("profile_batch.py", ["--batches", "0"], "--batches must be a whole number >= 1; got 0"),
     ("profile_batch.py", ["--num-envs", "-1"], "--num-envs must be a whole number >= 1; got -1"),
+    ("bench_spin.py", ["--round-steps", "0"], "--round-steps must be a whole number >= 1; got 0"),
+    ("bench_spin.py", ["--gap-us", "-5"], r"--gap-us must be a number of microseconds in \[0, 1e6\]; got -5.0"),
 ])
 def test_benchmarks_refuse_bad_arguments_by_name_before_any_work(monkeypatch, script, argv, message):
     import importlib.util

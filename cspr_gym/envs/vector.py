@@ -149,17 +149,35 @@ def _spin(flags, index, value, equal, spins):
     return False
 
 
-SPINS = 250_000  # reads a waiting thread spins for (0.2 ms on the 2-core machine of docs/benchmarks.md)
+SPINS = 250_000  # reads a waiting thread spins for at least (0.2 ms on the 2-core machine of docs/benchmarks.md)
+SPIN_LIMIT_S = 0.003  # the longest a thread spins before it sleeps (waking one: benchmarks/bench_spin.py)
 
 
 @functools.cache
 def _spin_seconds() -> float:
-    """How long SPINS reads take on this machine (timed once per process)."""
+    """How long SPINS reads take on this machine (once per process: the least of 5 timings, as
+    a thread the host preempts during one would make every spin that much shorter)."""
     flags = np.zeros(1, np.int64)
     _spin(flags, 0, 1, True, 10)  # compiled
-    t0 = time.perf_counter()
-    _spin(flags, 0, 1, True, SPINS)
-    return time.perf_counter() - t0
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        _spin(flags, 0, 1, True, SPINS)
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _spins_for(seconds: float) -> int:
+    """The reads a spin of that long takes (at least SPINS)."""
+    return max(SPINS, int(SPINS * seconds / max(_spin_seconds(), 1e-9)))
+
+
+def worker_spins(gap_s: float, limit_s: float = SPIN_LIMIT_S) -> int:
+    """A worker's spin before its next batch, from the gap before this one: batches that come
+    less than limit_s apart (a training run's learner between two steps is about a millisecond)
+    are waited for spinning, twice the last gap at most; farther apart (a learner's update, an
+    idle env), the worker sleeps straight away and takes no core."""
+    return _spins_for(min(limit_s, 2.0 * gap_s)) if gap_s < limit_s else 0
 
 
 class _Batches:
@@ -174,6 +192,7 @@ class _Batches:
         self.cond = threading.Condition()
         self.fn = None
         self.queues: list = []  # each group's copies not yet taken in this batch
+        self.spin_limit_s = SPIN_LIMIT_S  # the longest a worker spins between batches (worker_spins)
 
 
 def _step_copies(shared: _Batches, k: int) -> None:
@@ -201,17 +220,18 @@ def _step_copies(shared: _Batches, k: int) -> None:
 
 def _work(shared: _Batches, k: int) -> None:
     """Worker k: wait for a batch (spinning, then asleep), step its group, say it is done. It
-    spins only while batches come back to back: once it has slept longer than a spin would have
-    lasted (a training run's learner between two steps, say), it sleeps straight away until a
-    batch comes within that time again, so that it takes no core from the learner or another run."""
+    spins while batches come close together (worker_spins: up to twice the last gap, at most
+    SPIN_LIMIT_S), as a training run's steps come between its learner's inference; batches
+    farther apart (a learner's update, an idle env) it waits for asleep, so that it takes no
+    core from the learner or another run."""
     seen, spins = 0, SPINS
     while True:
+        t0 = time.perf_counter()
         if not (spins and _spin(shared.go, k, seen, False, spins)):
-            t0 = time.perf_counter()
             with shared.cond:
                 while shared.go[k] == seen:
                     shared.cond.wait()
-            spins = SPINS if time.perf_counter() - t0 < _spin_seconds() else 0
+        spins = worker_spins(time.perf_counter() - t0, shared.spin_limit_s)
         seen = int(shared.go[k])
         if seen < 0:
             return
@@ -233,19 +253,29 @@ class Stepper:
     thread that steps a copy changes nothing in its result.
 
     The T - 1 worker threads live as long as the stepper. Between batches a worker waits for
-    the next one spinning without the GIL (SPINS reads, a fifth of a millisecond), then asleep,
-    and spins only while batches come back to back (_work); the calling thread waits for the
-    workers the same way. A sleeping thread takes tens of microseconds to wake on a virtual
-    machine, once per batch per thread, which the spin saves (docs/benchmarks.md)."""
+    the next one spinning without the GIL while batches come at most SPIN_LIMIT_S apart (as in a
+    training run, its learner's inference between two steps), else asleep (_work); the calling
+    thread waits for the workers' last copies spinning, for up to SPIN_LIMIT_S. A sleeping
+    thread takes 0.16-0.5 ms to wake on a virtual machine, once per batch per thread, which the
+    spin saves (docs/benchmarks.md)."""
 
     def __init__(self, num_envs: int, n_threads: int):
         self.groups = [list(range(k, num_envs, n_threads)) for k in range(n_threads)]
         self._shared = _Batches(self.groups)
         self._batch = 0
+        self.set_spin_limit(SPIN_LIMIT_S)
         self._threads = [threading.Thread(target=_work, args=(self._shared, k), name=f"cspr-vector-{k}", daemon=True)
                          for k in range(1, n_threads)]
         for t in self._threads:
             t.start()
+
+    def set_spin_limit(self, seconds: float, wait_s: float | None = None) -> None:
+        """The longest a worker spins between batches before it sleeps, and (wait_s, by default
+        the same) the calling thread for the workers' last copies: SPIN_LIMIT_S both. The
+        benchmarks (bench_spin.py, bench_train.py) also run the one SPINS spin of the rule
+        before 2026-12-21."""
+        self._shared.spin_limit_s = float(seconds)
+        self._wait_spins = _spins_for(seconds if wait_s is None else wait_s)
 
     def run(self, fn) -> None:
         """fn(i) for every copy, the groups at once; a copy's exception is raised here."""
@@ -265,8 +295,8 @@ class Stepper:
         try:
             _step_copies(shared, 0)  # the calling thread steps the first group
         finally:
-            for k in range(1, len(self.groups)):
-                if not _spin(shared.done, k, b, True, SPINS):
+            for k in range(1, len(self.groups)):  # the rest of a copy's step, spinning: this thread has nothing else
+                if not _spin(shared.done, k, b, True, self._wait_spins):
                     with shared.cond:
                         while shared.done[k] != b:
                             shared.cond.wait()
