@@ -96,7 +96,8 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
     trial has a checkpoint and before it finishes; the same command then resumes every unfinished
     trial (each one's evaluations from step 0 kept), and a third run trains nothing."""
     cfg = tmp_path / "tiny.yaml"
-    cfg.write_text(TINY.replace("checkpoint_freq: 512", "checkpoint_freq: 512\n  vec_env: dummy"))
+    cfg.write_text(TINY.replace("checkpoint_freq: 512", "checkpoint_freq: 512\n  vec_env: batched")
+                   .replace("n_envs: 1", "n_envs: 2"))  # 2 envs, which on 2 cores would get 2 threads
     out = tmp_path / "sweep"
     argv = [sys.executable, "-m", "cspr_gym.cli", "sweep", str(cfg), "--seeds", "0-1", "--grid",
             "learning_rate=3e-4,1e-3", "--timesteps", "2048", "--out", str(out)]
@@ -129,7 +130,9 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
         rec = np.load(trial / "eval" / "evaluations.npz")
         assert set(range(512, 2049, 512)) <= set(rec["timesteps"].tolist()), (  # the whole history
             trial, rec["timesteps"].tolist(), (trial / "train.log").read_text()[-4000:])
-        assert json.loads((trial / "agent.json").read_text())["num_timesteps"] == 2048
+        meta = json.loads((trial / "agent.json").read_text())
+        assert meta["num_timesteps"] == 2048
+        assert meta["vec_env_threads"] == 1  # the one CPU Ray gave the trial (--cpus-per-trial 1), not every core
     log = (killed_at / "train.log").read_text()
     assert "resumable trial at step" in log and f"resuming {killed_at} at step {steps_before}" in log
     assert np.load(killed_at / "eval" / "evaluations.npz")["segment"].max() >= 1

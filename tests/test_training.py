@@ -125,6 +125,20 @@ def test_an_evaluation_cut_short_is_made_on_resume(tmp_path, monkeypatch, cut_at
     assert not json.loads((out / "agent.json").read_text())["interrupted"]
 
 
+def test_a_batched_run_steps_on_the_threads_it_is_given(tmp_path):
+    """train(env_threads=...) (what a sweep's trial passes: the CPUs Ray gave it) sets the batched
+    env's threads, recorded in agent.json; a bad value is refused by name before anything is written."""
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY.replace("n_envs: 1", "n_envs: 2").replace("n_timesteps: 1024", "n_timesteps: 512")
+                   .replace("checkpoint_freq: 512", "checkpoint_freq: 512\n  vec_env: batched"))
+    out = train(str(cfg), out=str(tmp_path / "run"), progress_bar=False, env_threads=1)
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["vec_env"] == "batched" and meta["vec_env_threads"] == 1 and meta["n_envs"] == 2
+    with pytest.raises(ValueError, match="env_threads"):
+        train(str(cfg), out=str(tmp_path / "run2"), progress_bar=False, env_threads=0)
+    assert not (tmp_path / "run2").exists()
+
+
 def test_sigterm_saves_a_resumable_checkpoint(tmp_path):
     import os
     import signal

@@ -53,8 +53,9 @@ def machine() -> str:
 
 
 def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str = "dummy",
-             plant_seeds: str = "train"):
-    """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3."""
+             plant_seeds: str = "train", n_threads: int | None = None):
+    """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3. n_threads: the
+    batched env's threads (None: one per core this process may use, at most one per env)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
@@ -63,7 +64,8 @@ def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str
         kwargs["trajectory_seeds"] = plant_seeds
     cls = {"subproc": SubprocVecEnv, "batched": ThreadedVecEnv}.get(vec_env, DummyVecEnv)
     # "cspr_gym:<id>" imports cspr_gym (registering the ids) in every worker process
-    return make_vec_env(f"cspr_gym:{env_id}", n_envs=n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=cls)
+    extra = {"vec_env_kwargs": {"n_threads": min(n_threads, n_envs)}} if vec_env == "batched" and n_threads else {}
+    return make_vec_env(f"cspr_gym:{env_id}", n_envs=n_envs, seed=seed, env_kwargs=kwargs, vec_env_cls=cls, **extra)
 
 
 class Clock:

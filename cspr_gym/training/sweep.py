@@ -141,11 +141,13 @@ def run_trial(trial: dict, token: str) -> dict:
         with open(d / TRIAL_FILES[1], "a") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
             print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} on {socket.gethostname()} pid {os.getpid()}: "
                   f"{state['status']} trial at step {state['num_timesteps']}", flush=True)
+            threads = trial.get("cpus")  # vec_env: batched steps on the CPUs Ray gave the trial, not on every core
             if state["status"] == "resumable":
-                train(trial["config"], timesteps=trial["timesteps"], resume=str(d), progress_bar=False)
+                train(trial["config"], timesteps=trial["timesteps"], resume=str(d), progress_bar=False,
+                      env_threads=threads)
             else:
                 train(trial["config"], timesteps=trial["timesteps"], out=str(d), progress_bar=False,
-                      own_files=TRIAL_FILES)
+                      own_files=TRIAL_FILES, env_threads=threads)
         return trial_state(d)
 
 
@@ -273,7 +275,7 @@ def _run_on_ray(ray, pending: list[dict], folder: pathlib.Path, cpus_per_trial: 
     # a worker lost with its node is run again, and resumes from the trial's checkpoint
     task = ray.remote(run_trial).options(num_cpus=cpus_per_trial, max_retries=3, retry_exceptions=False)
     token = str((folder / TOKEN).resolve())
-    refs = {task.remote({**t, "config": str(pathlib.Path(t["config"]).resolve()),
+    refs = {task.remote({**t, "config": str(pathlib.Path(t["config"]).resolve()), "cpus": int(cpus_per_trial),
                          "dir": str(pathlib.Path(t["dir"]).resolve())}, token): t for t in pending}
     failed = []
 

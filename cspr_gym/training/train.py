@@ -185,7 +185,8 @@ def _set_up_run(config_path: str | None, timesteps: int | None, seed: int | None
     return out_dir, cfg, state, wall_before, seed, total
 
 
-def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int, init_from: str | None):
+def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int, init_from: str | None,
+                 env_threads: int | None = None):
     """(model, training env, validation env): the learner from the checkpoint (its replay buffer too), from an
     agent, or new."""
     from stable_baselines3.common.vec_env import VecNormalize
@@ -194,7 +195,8 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
 
     zoo, cs = cfg["zoo"], cfg["cspr"]
     env_kwargs = dict(zoo.get("env_kwargs") or {})
-    venv = make_env(cfg["env_id"], int(zoo.get("n_envs", 1)), env_kwargs, seed, cs["vec_env"], "train")
+    venv = make_env(cfg["env_id"], int(zoo.get("n_envs", 1)), env_kwargs, seed, cs["vec_env"], "train",
+                    n_threads=env_threads)
     eval_env = make_env(cfg["env_id"], 1, env_kwargs, seed + VALIDATION_NOISE_SEED, "dummy", "validation")
     obs_space, act_space = observation_space_for(zoo)
     if state is not None:
@@ -255,17 +257,21 @@ def vec_env_threads(venv) -> int | None:
 
 def train(config_path: str | None, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
           resume: str | None = None, progress_bar: bool = True, init_from: str | None = None,
-          own_files: tuple = ()) -> pathlib.Path:
+          own_files: tuple = (), env_threads: int | None = None) -> pathlib.Path:
     """Train (or resume) a run; returns its folder. agent.json's "interrupted" names the signal
     (SIGINT, SIGTERM) that stopped it early, else false. own_files: names a caller already put in
-    `out` (a sweep's trial folder holds its lock and log), which do not make it a folder of other files."""
+    `out` (a sweep's trial folder holds its lock and log), which do not make it a folder of other files.
+    env_threads: the threads of `vec_env: batched` (None: one per core the process may use; a
+    sweep's trial passes the CPUs Ray gave it)."""
     import torch
 
     if resume is not None and init_from is not None:
         raise ValueError("--init-from starts a new run from an agent; --resume continues a run: pass one of them")
+    if env_threads is not None:
+        check_int("env_threads", env_threads, low=1)
     out_dir, cfg, state, wall_before, seed, total = _set_up_run(config_path, timesteps, seed, out, resume, own_files)
     torch.set_num_threads(int(cfg["cspr"]["torch_threads"]))
-    model, venv, eval_env = _build_model(cfg, out_dir, state, seed, init_from)
+    model, venv, eval_env = _build_model(cfg, out_dir, state, seed, init_from, env_threads)
     clock = Clock(wall_before)
     steps0 = int(model.num_timesteps)
     due = bool(state and state.get("validation_due"))  # the last segment's interrupt cut its evaluation short
