@@ -86,10 +86,9 @@ def _rate(config: str, vec_env: str | None, steps: int, seed: int, out=None,
           spin_limit_s: float | None = None) -> float:
     model, venv = _build(config, vec_env, seed)
     if spin_limit_s is not None:  # the batched env's threads spinning for at most that long
-        inner = venv
-        while not hasattr(inner, "_stepper"):
-            inner = inner.venv
-        inner._stepper.set_spin_limit(spin_limit_s)
+        from cspr_gym.training.runs import threaded_of
+
+        threaded_of(venv)._stepper.set_spin_limit(spin_limit_s)
     per_rollout = model.n_steps * model.n_envs
     model.learn(per_rollout)  # warm-up
     t0 = time.perf_counter()

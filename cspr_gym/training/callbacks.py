@@ -187,8 +187,8 @@ class UnstoredStep(BaseCallback):
         self.mark = (int(self.num_timesteps), int(b.pos), bool(b.full))
         return True
 
-    def complete(self) -> str | None:
-        """The model's count and buffer made one pair; what was done ("stored", "given back", None)."""
+    def complete(self) -> None:
+        """The model's count and buffer made one pair again (nothing to do where they are)."""
         model, b = self.model, self.model.replay_buffer
         steps, n = int(model.num_timesteps), int(b.n_envs)
         if self.mark == (steps, int(b.pos), bool(b.full)):
@@ -196,12 +196,10 @@ class UnstoredStep(BaseCallback):
             model._update_info_buffer(loc["infos"], loc["dones"])
             model._store_transition(b, loc["buffer_actions"], loc["new_obs"], loc["rewards"], loc["dones"],
                                     loc["infos"])
-            return "stored"
+            return
         first = self.mark is None and not b.full and int(b.pos) * n == steps - n  # before the segment's 1st on_step
         if first or (self.mark is not None and self.mark[0] == steps - n):
             model.num_timesteps = steps - n
-            return "given back"
-        return None
 
 
 class Checkpoint(BaseCallback):

@@ -55,7 +55,7 @@ def machine() -> str:
 def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str = "dummy",
              plant_seeds: str = "train", n_threads: int | None = None):
     """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3. n_threads: the
-    batched env's threads (None: one per core this process may use, at most one per env)."""
+    batched env's threads, at most one per env (None: one per core this process may use)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
@@ -252,6 +252,13 @@ def monitor_step(monitor, reward: float, done: bool, info: dict) -> None:
             monitor.results_writer.write_row(ep_info)
         info["episode"] = ep_info
     monitor.total_steps += 1
+
+
+def threaded_of(venv):
+    """The ThreadedVecEnv under a run's wrappers (VecNormalize), or None (dummy, subproc)."""
+    while not isinstance(venv, ThreadedVecEnv) and hasattr(venv, "venv"):
+        venv = venv.venv
+    return venv if isinstance(venv, ThreadedVecEnv) else None
 
 
 class ThreadedVecEnv(DummyVecEnv):

@@ -248,11 +248,10 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
 def vec_env_threads(venv) -> int | None:
     """The threads a batched run's envs step on (one per core it may use, at most one per env);
     None for dummy and subproc."""
-    from cspr_gym.training.runs import ThreadedVecEnv
+    from cspr_gym.training.runs import threaded_of
 
-    while not isinstance(venv, ThreadedVecEnv) and hasattr(venv, "venv"):
-        venv = venv.venv
-    return len(venv._stepper.groups) if isinstance(venv, ThreadedVecEnv) else None
+    threaded = threaded_of(venv)
+    return None if threaded is None else len(threaded._stepper.groups)
 
 
 def train(config_path: str | None, timesteps: int | None = None, seed: int | None = None, out: str | None = None,
