@@ -49,10 +49,10 @@ def main():
             return out
         return wrapper
 
-    check, draw, run, infos = v._check_actions, vector.draw_noise, v._stepper.run, v._step_infos
+    check, draw, run, infos = v._check_actions, vector.draw_noise, v._stepper.run_shares, v._step_infos
     v._check_actions = timed("action check", check)
     vector.draw_noise = timed("noise draws", draw)
-    v._stepper.run = timed("copies' steps", run)
+    v._stepper.run_shares = timed("copies' steps", run)
     v._step_infos = timed("info dict", infos)
     t0 = time.perf_counter()
     for k in range(50, 50 + args.batches):

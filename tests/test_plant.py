@@ -322,22 +322,28 @@ import json
 import numpy as np
 import gymnasium as gym
 import cspr_gym
-from cspr_gym.envs import tracking
+from cspr_gym.envs import tracking, vector
 from cspr_gym.plant import drive_loop
 env = gym.make("cspr_gym/Ellipse-v0", periods=1, transition_periods=3)
 env.reset(seed=0)
 obs = env.step(np.zeros(6, np.float32))[0]  # the env's one-call step, the drive loop inside
 tension = env.unwrapped.plant.step(np.full(6, 1.0)).tension  # the drive loop's own kernel
-kernels = (tracking._advance, drive_loop.run_servo)
+venv = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=2, vectorization_mode="vector_entry_point", periods=1,
+                    transition_periods=3)
+venv.reset(seed=0)
+batch = venv.step(np.zeros((2, 6), np.float32))[0]  # the batch's one call per thread, its typed List of arguments
+kernels = (tracking.advance_held, drive_loop.run_servo, vector.advance_copies, vector._held_list, vector._held_set)
 print(json.dumps({"hits": [sum(k.stats.cache_hits.values()) for k in kernels],
                   "misses": [sum(k.stats.cache_misses.values()) for k in kernels],
-                  "obs": obs.tolist(), "tension": tension.tolist()}))
+                  "obs": obs.tolist(), "tension": tension.tolist(), "batch": batch.tolist()}))
 """
 
 
 def test_the_drive_loop_is_cached_on_disk_and_a_cached_kernel_steps_the_same(tmp_path):
     """The drive loop calls mj_step through an address it is given, not one compiled in, so a
-    second process loads it from numba's cache, and the loaded kernel steps as the compiled one."""
+    second process loads it from numba's cache, and the loaded kernel steps as the compiled one;
+    so do the batched env's kernels (its step of many copies, the typed List it holds their
+    arguments in: numba's own methods of a typed List would compile anew in every process)."""
     import json
     import os
     import subprocess
@@ -346,9 +352,9 @@ def test_the_drive_loop_is_cached_on_disk_and_a_cached_kernel_steps_the_same(tmp
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
     runs = [json.loads(subprocess.run([sys.executable, "-c", _CACHED_STEP], capture_output=True, text=True,
                                       check=True, env=env).stdout.strip().splitlines()[-1]) for _ in range(2)]
-    assert runs[0]["misses"] == [1, 1] and runs[0]["hits"] == [0, 0]  # compiled in the first process
-    assert runs[1]["hits"] == [1, 1] and runs[1]["misses"] == [0, 0]  # loaded from the cache in the second
-    assert runs[0]["obs"] == runs[1]["obs"] and runs[0]["tension"] == runs[1]["tension"]
+    assert runs[0]["misses"] == [1] * 5 and runs[0]["hits"] == [0] * 5  # compiled in the first process
+    assert runs[1]["hits"] == [1] * 5 and runs[1]["misses"] == [0] * 5  # loaded from the cache in the second
+    assert all(runs[0][key] == runs[1][key] for key in ("obs", "tension", "batch"))
 
 
 def test_every_kernel_of_the_package_is_checked_against_the_whole_package():
@@ -361,8 +367,9 @@ def test_every_kernel_of_the_package_is_checked_against_the_whole_package():
     from cspr_gym.envs import tracking, vector
     from cspr_gym.plant import drive_loop
 
-    kernels = [tracking._advance, tracking._after_drive, classical.base_step, drive_loop.run_servo,
-               vector._spin, feedforward._inverse_dynamics_kernel]
+    kernels = [tracking._advance, tracking._after_drive, tracking.advance_held, classical.base_step,
+               drive_loop.run_servo, vector._spin, vector.advance_copies, vector._held_list,
+               feedforward._inverse_dynamics_kernel]
     for kernel in kernels:
         assert kernel._cache._impl.locator.get_source_stamp() == kernel_cache.package_digest(), kernel
     import numba

@@ -164,6 +164,60 @@ def test_a_copy_that_raises_stops_the_batch_and_the_threads_end_at_close():
     assert not names & {t.name for t in threading.enumerate() if t.is_alive()}
 
 
+def test_advance_copies_steps_each_unclaimed_copy_once_as_its_own_env_would():
+    """Threads share a batch through the claimed array: a copy whose slot is taken (by another
+    thread, or -1: it resets) is not stepped again; one that is free is stepped exactly as its
+    env's own step, and its slot then names who stepped it."""
+    from cspr_gym.envs.vector import HeldArguments, advance_copies
+
+    n = 4
+    copies = [gym.make("cspr_gym/Ellipse-v0", **SHORT, base_controller="task_pi").unwrapped for _ in range(n)]
+    singles = [gym.make("cspr_gym/Ellipse-v0", **SHORT, base_controller="task_pi").unwrapped for _ in range(n)]
+    for i in range(n):
+        copies[i].reset(seed=i)
+        singles[i].reset(seed=i)
+    held = HeldArguments(copies).current()
+    rng = np.random.default_rng(1)
+    obs = np.zeros((n, copies[0].obs_dim), np.float32)
+    rows, codes = np.zeros((n, copies[0]._row.shape[0])), np.zeros(n, np.int64)
+    for step in range(3):
+        actions, draws = rng.uniform(-1, 1, (n, 6)), rng.standard_normal((n, 18))
+        claimed = np.array([0, -1, 0, 0], np.int64)  # copy 1 is not to step
+        advance_copies(np.array([2, 0], np.int64), claimed, 1, held, actions, obs, rows, draws, codes)
+        advance_copies(np.array([3, 2, 1, 0], np.int64), claimed, 2, held, actions, obs, rows, draws, codes)
+        assert claimed.tolist() == [1, -1, 1, 2]
+        for i in (0, 2, 3):
+            o, row = np.empty(copies[0].obs_dim, np.float32), np.zeros_like(rows[i])
+            assert singles[i].advance(actions[i], o, row, draws[i].copy()) is None
+            assert np.array_equal(o, obs[i]) and np.array_equal(row, rows[i]), (step, i)
+            assert copies[i]._k == singles[i]._k == step + 1 and copies[i].base.k == singles[i].base.k
+    assert copies[1]._k == 0  # never stepped
+
+
+def test_only_copies_whose_episodes_end_take_python_of_their_own(monkeypatch):
+    """A batch's common path is one compiled call per thread: a copy's Python (after_advance)
+    runs only in the step that ends its episode (or logs MuJoCo's warnings), and a copy's own
+    advance() never runs."""
+    from cspr_gym.envs.tracking import CsprTrackingEnv
+
+    calls = []
+    after = CsprTrackingEnv.after_advance
+    monkeypatch.setattr(CsprTrackingEnv, "after_advance", lambda self, code, row: calls.append(self) or after(
+        self, code, row))
+    monkeypatch.setattr(CsprTrackingEnv, "advance", lambda *a, **k: pytest.fail("a copy's own advance() ran"))
+    kwargs = {**SHORT, "divergence_mm": 4.0}
+    venv = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=4, vectorization_mode="vector_entry_point", **kwargs)
+    venv.reset(seed=3)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(120):
+        _, _, term, trunc, _ = venv.step(rng.uniform(-1, 1, (4, 6)).astype(np.float32))
+        ended += int(np.sum(term | trunc))
+        assert len(calls) == ended
+    assert ended >= 4  # copies ended at different steps, and were reset
+    venv.close()
+
+
 def test_terminations_mid_batch_are_equal_and_autoreset_as_gymnasium_does():
     """A tight divergence limit and large actions end copies at different steps."""
     kwargs = {**SHORT, "divergence_mm": 4.0}

@@ -168,7 +168,18 @@ class TaskSpacePI:
         self.bound = context.action_scale_m
         self.integral = np.zeros(6)  # int dl dt [m s]
         self._dl = np.zeros(6)  # the last step's cable-length error [m]
+        self._clock = np.zeros(1, np.int64)  # the step k (the env's compiled step advances it in place)
         self.k = 0
+
+    @property
+    def k(self) -> int:
+        """The step's clock: how many steps since reset."""
+        return int(self._clock[0])
+
+    @k.setter
+    def k(self, value: int) -> None:
+        """Set the clock (reset sets 0)."""
+        self._clock[0] = value
 
     def reset(self) -> None:
         """A new episode: clear the state and restart the clock at k = 0."""

@@ -331,7 +331,7 @@ _NO_TABLE = np.zeros((1, 1), np.float32)  # the preview of an env without one
 _NO_ROW = np.zeros(1, np.float32)  # the trajectory parameters of an env that draws none
 
 
-# the env's constants as the compiled step takes them (CsprTrackingEnv._step_arguments)
+# the env's constants as the compiled step takes them (CsprTrackingEnv._set_step_arguments)
 (F_RESIDUAL_SCALE, F_ACTION_SCALE, F_DT, F_KP, F_KD, F_FLOOR, F_POSITION_SCALE, F_ORIENTATION_SCALE,
  F_TENSION_MARGIN, F_DRIVE_DT, F_DIVERGENCE) = range(11)
 (I_DELAY, I_DRIVE_STEPS, I_N_STEPS, I_MAX_SLACK, I_PERIOD_STEPS, I_LAST_PERIOD, I_PREVIEW, I_TRAJECTORY) = range(8)
@@ -351,7 +351,7 @@ def _advance(a, obs, row, draws, k, warnings_seen,
     (_after_drive), the base controller's step on the new observation (classical.base_step),
     the observation's extensions (the base's correction, the last period, the preview, the
     trajectory's parameters) and the termination rules. k: the step's clock after it; the
-    arguments after the draws are CsprTrackingEnv._step_arguments (the plant's, the tables',
+    arguments after the draws are CsprTrackingEnv._set_step_arguments's (the plant's, the tables',
     the constants F_*/I_*), then the base's clock bk and the rest of its arguments
     (TaskSpacePI.compiled_step; kind BASE_NONE: no base).
     Returns _status's code (also row[R_STATUS]); row[R_TRUNCATED] says whether the episode
@@ -412,6 +412,18 @@ def _advance(a, obs, row, draws, k, warnings_seen,
     row[R_TRUNCATED] = 1.0 if code == 0 and k >= ic[I_N_STEPS] else 0.0
     row[R_STATUS] = code
     return code
+
+
+@numba.njit(nogil=True, cache=True)
+def advance_held(a, obs, row, draws, clock, base_clock, arguments, base_arguments):
+    """_advance on what the env holds (CsprTrackingEnv.held): its clock [k, warnings seen] and
+    its base's [k], both advanced here in place, and its arguments (the plant's and the step's;
+    the base's). Returns _advance's code."""
+    clock[0] += 1
+    code = _advance(a, obs, row, draws, clock[0], clock[1], *arguments, base_clock[0], *base_arguments)
+    base_clock[0] += 1
+    return code
+
 
 
 def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
@@ -531,6 +543,8 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._render_args = (width, height, camera)
         self._renderer = None
         self._viewer = None
+        self._clock = np.zeros(2, np.int64)  # the step k and MuJoCo's warnings seen (advanced in place: advance_held)
+        self._no_base_clock = np.zeros(1, np.int64)  # the base's clock, without a base
         self._k = 0
         self._prev_action = np.zeros(6)
         self._slack_run = np.zeros(6, np.int64)
@@ -711,6 +725,24 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._set_step_arguments()
         return obs, {"plant_seed": self.plant_seed, "base_controller": self.base_controller_name, **traj_info}
 
+    @property
+    def _k(self) -> int:
+        """The step's clock: steps since reset."""
+        return int(self._clock[0])
+
+    @_k.setter
+    def _k(self, value: int) -> None:
+        self._clock[0] = value
+
+    @property
+    def _warnings_seen(self) -> int:
+        """MuJoCo's warnings since the plant's reset that a step has already counted."""
+        return int(self._clock[1])
+
+    @_warnings_seen.setter
+    def _warnings_seen(self, value: int) -> None:
+        self._clock[1] = value
+
     def step(self, action):
         """Apply the residual action for one control step; observation, reward, termination, truncation, info."""
         if self._episode_over is not None:
@@ -730,16 +762,17 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         (None: none). noise: this step's 18 standard normal draws of the observation noise, from
         this env's np_random (None: drawn here); the batched env draws them for its copies
         before their steps, as nothing else draws from a copy's generator in between. The step
-        is one compiled call without the GIL (_advance); Python only logs MuJoCo's warnings and
-        marks an episode's end."""
+        is one compiled call without the GIL (advance_held on self.held, which advances the
+        env's and its base's clocks); Python only logs MuJoCo's warnings and marks an episode's
+        end (after_advance)."""
         if noise is None:
             noise = self.np_random.standard_normal(18)  # the stream of normal(0, 1), drawn in place by the batch
-        k = self._k = self._k + 1
-        base = self.base
-        code = _advance(a, obs, row, noise, k, self._warnings_seen, *self._plant_arguments, *self._step_arguments,
-                        0 if base is None else base.k, *self._base_arguments)
-        if base is not None:
-            base.k += 1
+        return self.after_advance(advance_held(a, obs, row, noise, *self.held), row)
+
+    def after_advance(self, code: int, row: np.ndarray) -> str | None:
+        """What Python does after the compiled step (advance, or the batched env's advance_copies
+        when the step's row has warnings or ends the episode): log MuJoCo's new warnings and mark
+        an episode's end; the termination reason (None: none)."""
         new_warnings = int(row[R_WARNINGS])
         if new_warnings:
             self._log_mujoco_warnings(new_warnings)
@@ -761,7 +794,7 @@ class CsprTrackingEnv(gym.Env, EzPickle):
                 "length_offset_m": self._dl.copy(), "rate_offset_m_s": self._dr.copy()}
 
     def _set_step_arguments(self) -> None:
-        """What _advance takes of this env besides a step's own arrays and clocks: the plant's
+        """self.held: what advance_held takes of this env besides a step's own arrays: the clocks, the plant's
         (CablePlant.drive_arguments), the tables' and constants' (F_*, I_*) and the base
         controller's (TaskSpacePI.compiled_step). Set at reset (a reset may draw a new
         trajectory, and with it new tables and a new base); the arrays are then changed in place
@@ -777,15 +810,19 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             I_TRAJECTORY]] = [self.action_delay, self.drive_steps, self.n_steps, self.max_slack_steps,
                               self._period_steps, self.observe_last_period, self._preview is not None,
                               self.distribution is not None]
-        self._plant_arguments = self.plant.drive_arguments(self.drive_steps)
-        self._base_arguments = _NO_BASE if self.base is None else self.base.compiled_step()
-        self._step_arguments = (
+        plant_arguments = self.plant.drive_arguments(self.drive_steps)
+        step_arguments = (
             sp.ff, sp.length, sp.rate, fc, ic, self._noise_scale, self._weights, self.obs_bound, self._ramp, self._dl,
             self._dr, self._prev_applied, self._base_action, self._pending, self._prev_action, self._slack_run,
             self._warning_counts, self._last_tension, self._ref_p, self._ref_quat, self._ref_v, self._ref_omega,
             self._ref_phase, self._ref_blend, self._ref_ff, self._ref_len, self._history, _LAST_PERIOD_INDEX,
             _NO_TABLE if self._preview is None else self._preview,
             _NO_ROW if self.distribution is None else self._trajectory_obs)
+        base = self.base
+        # what the compiled step takes (advance_held); a new tuple at each reset, which tells the
+        # batched env to hold the new one
+        self.held = (self._clock, self._no_base_clock if base is None else base._clock,
+                     (*plant_arguments, *step_arguments), _NO_BASE if base is None else base.compiled_step())
 
     def step_info(self, row: np.ndarray, reason: str | None) -> dict:
         """The info of a step from its row (advance)."""

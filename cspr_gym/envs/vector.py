@@ -4,14 +4,16 @@ cores by threads.
 A copy's step is `CsprTrackingEnv.advance`: one compiled call that holds no GIL (the correction
 and its ramp, the drive loop with MuJoCo's mj_step, `cspr_gym.plant.drive_loop`, the
 observation, the reward, the info's numbers, the base controller's step and the termination
-rules, `tracking._advance`). It writes the copy's observation and its numbers into row i of the
-batch's arrays, and the batch reads the rewards, terminations, truncations and the info
-(Gymnasium's dict of arrays) off them once. The actions are checked and the observation noise
-drawn from each copy's own generator once per batch in the calling thread. A thread holds the
-GIL only to start a copy's call, so on two cores two copies step at once, and a thread done
-with its copies takes those another thread has not reached. Every copy is the single env
-itself, and which thread steps it changes nothing, so the batched env equals N single envs bit
-for bit
+rules, `tracking._advance`). The batch makes one such call per thread for all the copies that
+thread steps (advance_copies), on the arguments each copy holds (CsprTrackingEnv.held, kept
+natively in a numba typed List: HeldArguments), and each copy writes its observation and its
+numbers into row i of the batch's arrays; the batch reads the rewards, terminations,
+truncations and the info (Gymnasium's dict of arrays) off them once. The actions are checked
+and the observation noise drawn from each copy's own generator once per batch in the calling
+thread. Python runs per copy only where a copy resets, ends its episode or logs MuJoCo's
+warnings. A thread done with its own copies takes those another thread has not reached (each
+copy claimed by an atomic compare-and-swap). Every copy is the single env itself, and which
+thread steps it changes nothing, so the batched env equals N single envs bit for bit
 (tests/test_vector.py): same keywords, spaces, reward terms, info, termination, seeding
 (`reset(seed=s)` seeds copy i with s + i) and autoreset (Gymnasium's NEXT_STEP by default: the
 step after a copy's episode ends resets it, with reward 0; SAME_STEP and DISABLED too).
@@ -34,7 +36,7 @@ from collections import deque
 import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from numba import types
+from numba import typed, types
 from numba.extending import intrinsic
 
 from cspr_gym.core.errors import check_int, short_repr
@@ -50,6 +52,7 @@ from cspr_gym.envs.tracking import (
     R_WARNINGS,
     ROW,
     CsprTrackingEnv,
+    advance_held,
 )
 from cspr_gym.kernel_cache import PackageLocator  # noqa: F401  (numba's cache of the kernels checked against the whole package)
 
@@ -111,13 +114,19 @@ def _first_bad_row(a):
 
 
 @numba.njit(cache=True)
-def _read_rows(rows, rewards, terminations, truncations):
+def _read_rows(rows, claimed, rewards, terminations, truncations, after):
     """The batch's rewards, terminations and truncations off its rows (R_REWARD, R_STATUS,
-    R_TRUNCATED), in one pass."""
+    R_TRUNCATED), in one pass; the copies that stepped (claimed[i] > 0) with MuJoCo warnings or
+    an episode's end, for CsprTrackingEnv.after_advance (into `after`, a view of it returned)."""
+    n = 0
     for i in range(rows.shape[0]):
         rewards[i] = rows[i, R_REWARD]
         terminations[i] = rows[i, R_STATUS] != 0.0
         truncations[i] = rows[i, R_TRUNCATED] > 0.0
+        if claimed[i] > 0 and (terminations[i] or truncations[i] or rows[i, R_WARNINGS] != 0.0):
+            after[n] = i
+            n += 1
+    return after[:n]
 
 
 def draw_noise(copies, out: np.ndarray, which) -> None:
@@ -137,6 +146,33 @@ def _load_acquire(typingctx, array, index):
         return builder.load_atomic(builder.gep(ary.data, [args[1]]), ordering="acquire", align=8)
 
     return types.int64(array, index), codegen
+
+
+@intrinsic
+def _claim(typingctx, array, index, value):
+    """Whether this call set array[index] (int64) from 0 to value, atomically (compare and swap):
+    a copy whose slot held 0 is the caller's to step, and its slot then says who stepped it, so
+    that every copy is stepped exactly once whichever threads reach it."""
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        zero = context.get_constant(types.int64, 0)
+        pair = builder.cmpxchg(builder.gep(ary.data, [args[1]]), zero, args[2], "acq_rel", "monotonic")
+        return builder.extract_value(pair, 1)
+
+    return types.boolean(array, index, types.int64), codegen
+
+
+@numba.njit(nogil=True, cache=True)
+def advance_copies(order, claimed, who, held, actions, obs, rows, draws, codes):
+    """The steps of a batch's copies, in one call without the GIL: each copy i of `order` not yet
+    claimed (claimed[i] == 0) is claimed (claimed[i] = who) and stepped as its own env would step
+    it (advance_held on held[i], its row i of the batch's arrays); codes[i] its code. Threads
+    that run this over the same claimed array at once step every copy exactly once."""
+    for j in range(order.shape[0]):
+        i = order[j]
+        if _claim(claimed, i, who):
+            h = held[i]
+            codes[i] = advance_held(actions[i], obs[i], rows[i], draws[i], h[0], h[1], h[2], h[3])
 
 
 @numba.njit(nogil=True, cache=True)
@@ -191,6 +227,7 @@ class _Batches:
         self.errors: list = [None] * len(groups)
         self.cond = threading.Condition()
         self.fn = None
+        self.task = None  # what a thread runs of a batch: _step_copies or _run_share
         self.queues: list = []  # each group's copies not yet taken in this batch
         self.spin_limit_s = SPIN_LIMIT_S  # the longest a worker spins between batches (worker_spins)
 
@@ -218,6 +255,11 @@ def _step_copies(shared: _Batches, k: int) -> None:
             fn(i)
 
 
+def _run_share(shared: _Batches, k: int) -> None:
+    """Thread k's share of a batch run by Stepper.run_shares: fn(k), once."""
+    shared.fn(k)
+
+
 def _work(shared: _Batches, k: int) -> None:
     """Worker k: wait for a batch (spinning, then asleep), step its group, say it is done. It
     spins while batches come close together (worker_spins: up to twice the last gap, at most
@@ -236,7 +278,7 @@ def _work(shared: _Batches, k: int) -> None:
         if seen < 0:
             return
         try:
-            _step_copies(shared, k)
+            shared.task(shared, k)
         except BaseException as e:  # raised by Stepper.run in the calling thread
             shared.errors[k] = e
         shared.done[k] = seen
@@ -248,7 +290,9 @@ class Stepper:
     """Runs fn(i) for every copy i, thread k taking copies k, k + T, k + 2T, ... in order: a
     fixed split, so that a copy mostly stays with one thread (and its MuJoCo data in that core's
     caches: taking copies in turn from a shared counter measured slower), and a thread done
-    with its own takes the copies another has not reached yet (_step_copies). The copies' steps
+    with its own takes the copies another has not reached yet (_step_copies). run_shares is the
+    same split for a compiled step of many copies in one call (advance_copies over thread k's
+    order, self.orders[k]: its own group, then the others' from the back). The copies' steps
     are independent (each copy has its own MuJoCo data, tables and random generator), so the
     thread that steps a copy changes nothing in its result.
 
@@ -261,6 +305,11 @@ class Stepper:
 
     def __init__(self, num_envs: int, n_threads: int):
         self.groups = [list(range(k, num_envs, n_threads)) for k in range(n_threads)]
+        # thread k's order of the copies for advance_copies: its own group in order, then the other
+        # groups from the back (what _step_copies takes)
+        self.orders = [np.array(self.groups[k] + [i for j in range(1, n_threads)
+                                                  for i in reversed(self.groups[(k + j) % n_threads])], np.int64)
+                       for k in range(n_threads)]
         self._shared = _Batches(self.groups)
         self._batch = 0
         self.set_spin_limit(SPIN_LIMIT_S)
@@ -279,21 +328,33 @@ class Stepper:
 
     def run(self, fn) -> None:
         """fn(i) for every copy, the groups at once; a copy's exception is raised here."""
-        if self._batch < 0:
-            raise RuntimeError("the batched env's threads have ended (close() was called)")
-        if not self._threads:
+        if self._batch >= 0 and not self._threads:
             for i in self.groups[0]:
                 fn(i)
             return
+        self._run(fn, _step_copies)
+
+    def run_shares(self, fn) -> None:
+        """fn(k) once in each thread k (0: the calling thread), at once: a thread's share of the
+        batch, as fn takes it (advance_copies over self.orders[k]); an exception is raised here."""
+        if self._batch >= 0 and not self._threads:
+            fn(0)
+            return
+        self._run(fn, _run_share)
+
+    def _run(self, fn, task) -> None:
+        if self._batch < 0:
+            raise RuntimeError("the batched env's threads have ended (close() was called)")
         shared = self._shared
         self._batch += 1
-        b, shared.fn = self._batch, fn
-        shared.queues = [deque(group) for group in self.groups]
+        b, shared.fn, shared.task = self._batch, fn, task
+        if task is _step_copies:
+            shared.queues = [deque(group) for group in self.groups]
         shared.go[1:] = b
         with shared.cond:
             shared.cond.notify_all()  # a worker that fell asleep
         try:
-            _step_copies(shared, 0)  # the calling thread steps the first group
+            task(shared, 0)  # the calling thread's share: the first group
         finally:
             for k in range(1, len(self.groups)):  # the rest of a copy's step, spinning: this thread has nothing else
                 if not _spin(shared.done, k, b, True, self._wait_spins):
@@ -320,6 +381,48 @@ class Stepper:
         self.close()
 
 
+class HeldArguments:
+    """The copies' compiled-step arguments (CsprTrackingEnv.held) in one numba typed List, which
+    advance_copies takes in one call: held natively, so that a batch unboxes none of them. A
+    copy's reset makes it a new tuple; current() takes it in before the next batch."""
+
+    def __init__(self, copies):
+        self._copies = copies
+        self._seen: list = []
+        self._list = None
+
+    def current(self):
+        """The typed List, with every copy's tuple as the copy now holds it."""
+        copies, seen = self._copies, self._seen
+        if self._list is None:
+            self._seen = seen = [c.held for c in copies]
+            self._list = _held_list(seen[0], len(seen))
+            for i in range(1, len(seen)):
+                _held_set(self._list, i, seen[i])
+            return self._list
+        for i, c in enumerate(copies):
+            if c.held is not seen[i]:
+                seen[i] = c.held
+                _held_set(self._list, i, seen[i])
+        return self._list
+
+
+# the typed List's making and setting, compiled once into numba's cache (its own methods, called
+# from Python, would be compiled anew in every process: seconds for a tuple this size)
+@numba.njit(cache=True)
+def _held_list(first, n):
+    """A typed List of n items, each `first`."""
+    out = typed.List()
+    for _ in range(n):
+        out.append(first)
+    return out
+
+
+@numba.njit(cache=True)
+def _held_set(held, i, item):
+    held[i] = item
+
+
 class CsprVectorEnv(SyncVectorEnv):
     """N tracking envs stepped by threads over the cores; otherwise Gymnasium's SyncVectorEnv
     (its reset, autoreset and info merging), so it can replace `vectorization_mode="sync"`.
@@ -344,6 +447,11 @@ class CsprVectorEnv(SyncVectorEnv):
         self._reasons: list = [None] * num_envs
         self._noise = np.zeros((num_envs, 18))  # each copy's draws of observation noise for the step
         self._all_stepped = np.ones(num_envs, np.bool_)  # read only
+        self._held = HeldArguments(self._copies)
+        self._claimed = np.zeros(num_envs, np.int64)  # who stepped each copy in the batch (advance_copies)
+        self._codes = np.zeros(num_envs, np.int64)  # each copy's code of the step (_advance)
+        self._after = np.zeros(num_envs, np.int64)  # _read_rows's copies with more to do
+        self._any_reason = False  # a copy's last step ended its episode (self._reasons)
         # each copy's plant seed, kept at its resets (None throughout where plants are not randomised)
         self._seeded = self._copies[0].randomize
         self._plant_seeds = np.zeros(num_envs, np.int64) if self._seeded else np.full(num_envs, None, object)
@@ -423,37 +531,56 @@ class CsprVectorEnv(SyncVectorEnv):
     def step(self, actions):
         """Every copy's step at once (NEXT_STEP: a copy whose episode ended is reset instead).
 
-        Each copy's step (CsprTrackingEnv.advance: one compiled call without the GIL) writes its
-        observation and its numbers into row i of the batch's arrays, on the threads; the
-        reward, termination, truncation and info are then read off those arrays once for the
-        batch. Only a copy that resets goes through Gymnasium's per-copy merging of its info."""
+        Each thread makes one compiled call without the GIL (advance_copies) for all the copies
+        it steps, each as its own env would (CsprTrackingEnv.advance), its observation and its
+        numbers into row i of the batch's arrays; the reward, termination, truncation and info
+        are then read off those arrays once for the batch. Python runs per copy only for a copy
+        that resets (on its group's thread, before that thread's call), whose step had MuJoCo
+        warnings or ended its episode (CsprTrackingEnv.after_advance), and in Gymnasium's
+        merging of the info of a copy that resets."""
         actions = self._check_actions(actions)
         mode = self.autoreset_mode
         obs, rows, reasons, special = self._observations, self._rows, self._reasons, {}
         resetting = self._autoreset_envs if mode == AutoresetMode.NEXT_STEP else None
         noise = self._noise
         draw_noise(self._copies, noise, np.flatnonzero(~resetting) if resetting is not None else range(self.num_envs))
+        held, claimed, codes, copies = self._held.current(), self._claimed, self._codes, self._copies
+        if self._any_reason:
+            reasons[:] = [None] * self.num_envs
+        claimed[:] = 0
+        resets = [[] for _ in self._stepper.orders]  # thread k resets the copies of its own group
+        if resetting is not None and resetting.any():
+            for i in np.flatnonzero(resetting):
+                claimed[i] = -1  # a copy that resets takes no step
+                resets[i % len(resets)].append(i)
 
-        def one(i):
-            env = self._copies[i]
-            if resetting is not None and resetting[i]:
-                obs[i], info = env.reset()
-                self._plant_seeds[i] = env.plant_seed
-                rows[i, R_REWARD] = rows[i, R_TRUNCATED] = rows[i, R_STATUS] = 0.0
-                reasons[i] = None
-                special[i] = (None, info)
-                return
-            reason = reasons[i] = env.advance(actions[i], obs[i], rows[i], noise[i])
-            if env.render_mode == "human":
-                env.render()
+        def reset(i):
+            env = copies[i]
+            obs[i], info = env.reset()
+            self._plant_seeds[i] = env.plant_seed
+            rows[i, R_REWARD] = rows[i, R_TRUNCATED] = rows[i, R_STATUS] = 0.0
+            special[i] = (None, info)
+
+        def share(k):
+            for i in resets[k]:
+                reset(i)
+            advance_copies(orders[k], claimed, k + 1, held, actions, obs, rows, noise, codes)
+
+        orders = self._stepper.orders
+        self._stepper.run_shares(share)
+        # the rewards, terminations and truncations, and the copies Python has more to do for
+        for i in _read_rows(rows, claimed, self._rewards, self._terminations, self._truncations, self._after):
+            env = copies[i]
+            reason = reasons[i] = env.after_advance(int(codes[i]), rows[i])
             if mode == AutoresetMode.SAME_STEP and (reason is not None or rows[i, R_TRUNCATED]):
                 final = {"final_obs": obs[i].copy(), "final_info": env.step_info(rows[i], reason)}
                 obs[i], info = env.reset()
                 self._plant_seeds[i] = env.plant_seed
                 special[i] = (final, info)
-
-        self._stepper.run(one)
-        _read_rows(rows, self._rewards, self._terminations, self._truncations)
+        self._any_reason = any(r is not None for r in reasons)
+        if copies[0].render_mode == "human":
+            for i in np.flatnonzero(claimed > 0):
+                copies[i].render()
         stepped = self._all_stepped
         if special:
             stepped = stepped.copy()

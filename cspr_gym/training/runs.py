@@ -30,7 +30,7 @@ from cspr_gym.core.atomic import TEMP_PREFIX, atomic_json, atomic_write
 from cspr_gym.core.files import check_named_file, load_npz, read_json
 from cspr_gym.core.outputs import RUN_MARKERS
 from cspr_gym.envs.tracking import R_REWARD, R_TRUNCATED, ROW, CsprTrackingEnv
-from cspr_gym.envs.vector import Stepper, check_actions, default_threads, draw_noise
+from cspr_gym.envs.vector import HeldArguments, Stepper, advance_copies, check_actions, default_threads, draw_noise
 from cspr_gym.training.agent_files import NormStats, save_model
 
 PROGRESS = "progress.json"
@@ -266,12 +266,14 @@ class ThreadedVecEnv(DummyVecEnv):
     with the same results (tests/test_vector.py).
 
     Each env's first step goes through its wrappers (SB3's Monitor, Gymnasium's order and
-    passive checks); after that a step is the env's own (CsprTrackingEnv.advance: its
-    observation into the batch's buffer, its numbers into a row), Monitor's record kept by
-    monitor_step, the actions checked once for the batch and the observation noise drawn in
-    the calling thread, so that a thread holds the GIL only for a few lines of Python around
-    the compiled step. An env that is not a cspr_gym tracking env under those wrappers is
-    stepped through its wrappers, by the threads, as DummyVecEnv steps it."""
+    passive checks); after that each thread steps the envs it takes in one compiled call
+    without the GIL (cspr_gym.envs.vector.advance_copies: each env as CsprTrackingEnv.advance
+    would, its observation into the batch's buffer, its numbers into a row), with the actions
+    checked once for the batch and the observation noise drawn in the calling thread; then,
+    holding the GIL, it makes the info dicts SB3 takes of those envs (Monitor's record kept by
+    monitor_step) while the other threads may still be stepping. An env that is not a cspr_gym
+    tracking env under those wrappers is stepped through its wrappers, by the threads, as
+    DummyVecEnv steps it."""
 
     _KNOWN_WRAPPERS = ("Monitor", "OrderEnforcing", "PassiveEnvChecker")
 
@@ -285,6 +287,9 @@ class ThreadedVecEnv(DummyVecEnv):
         self._stepped_once = np.zeros(self.num_envs, np.bool_)  # its first step went through the wrappers
         self._rows = np.zeros((self.num_envs, ROW))
         self._noise = np.zeros((self.num_envs, 18))
+        self._held = HeldArguments(self._copies)
+        self._claimed = np.zeros(self.num_envs, np.int64)  # which thread stepped each env (advance_copies)
+        self._codes = np.zeros(self.num_envs, np.int64)
 
     def _monitor(self, env):
         """The env's Monitor if its wrappers are only the known ones (else None)."""
@@ -300,37 +305,51 @@ class ThreadedVecEnv(DummyVecEnv):
 
     def step_wait(self):
         """Every env's step (and its reset when its episode ends), by the threads."""
-        direct = self._direct
-        if direct:
-            actions = check_actions(self.actions, self.num_envs)
-            for i, c in enumerate(self._copies):
-                if c._episode_over is not None:
-                    raise RuntimeError(f"env {i}: step() called {c._episode_over}; call reset()")
-            draw_noise(self._copies, self._noise, np.flatnonzero(self._stepped_once))
-        buf, rows = self.buf_obs[None] if direct else None, self._rows
+        if not self._direct:
+            self._stepper.run(self._step_through_wrappers)
+            return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
+        actions = check_actions(self.actions, self.num_envs)
+        for i, c in enumerate(self._copies):
+            if c._episode_over is not None:
+                raise RuntimeError(f"env {i}: step() called {c._episode_over}; call reset()")
+        once = self._stepped_once
+        draw_noise(self._copies, self._noise, np.flatnonzero(once))
+        buf, rows, codes, claimed = self.buf_obs[None], self._rows, self._codes, self._claimed
+        held, orders = self._held.current(), self._stepper.orders
+        claimed[:] = np.where(once, 0, -1)  # an env's first step goes through its wrappers instead
+        firsts = [[i for i in group if not once[i]] for group in self._stepper.groups]
 
-        def one(i):
-            if direct and self._stepped_once[i]:
+        def share(k):
+            for i in firsts[k]:
+                self._step_through_wrappers(i)
+            advance_copies(orders[k], claimed, k + 1, held, actions, buf, rows, self._noise, codes)
+            for i in np.flatnonzero(claimed == k + 1):  # the envs this thread stepped
                 c = self._copies[i]
-                reason = c.advance(actions[i], buf[i], rows[i], self._noise[i])
-                obs, reward, terminated, truncated = buf[i], float(rows[i, R_REWARD]), reason is not None, bool(
-                    rows[i, R_TRUNCATED])
+                reason = c.after_advance(int(codes[i]), rows[i])
+                terminated, truncated = reason is not None, bool(rows[i, R_TRUNCATED])
                 info = c.step_info(rows[i], reason)
-                monitor_step(self._monitors[i], reward, terminated or truncated, info)
-            else:
-                obs, reward, terminated, truncated, info = self.envs[i].step(self.actions[i])
-                self._stepped_once[i] = True
-            self.buf_rews[i], self.buf_infos[i] = reward, info
-            self.buf_dones[i] = terminated or truncated
-            info["TimeLimit.truncated"] = truncated and not terminated
-            if self.buf_dones[i]:
-                info["terminal_observation"] = np.array(obs)
-                obs, self.reset_infos[i] = self.envs[i].reset()
-            self._save_obs(i, obs)
+                monitor_step(self._monitors[i], float(rows[i, R_REWARD]), terminated or truncated, info)
+                self._finish(i, buf[i], float(rows[i, R_REWARD]), terminated, truncated, info)
 
-        self._stepper.run(one)
+        self._stepper.run_shares(share)
         # every info is the step's own dict (none is reused by the next step): a list of them
         return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
+
+    def _step_through_wrappers(self, i: int) -> None:
+        """Env i's step through its wrappers, as DummyVecEnv steps it."""
+        obs, reward, terminated, truncated, info = self.envs[i].step(self.actions[i])
+        self._stepped_once[i] = True
+        self._finish(i, obs, reward, terminated, truncated, info)
+
+    def _finish(self, i: int, obs, reward: float, terminated: bool, truncated: bool, info: dict) -> None:
+        """What DummyVecEnv keeps of env i's step, and its reset when its episode ended."""
+        self.buf_rews[i], self.buf_infos[i] = reward, info
+        self.buf_dones[i] = terminated or truncated
+        info["TimeLimit.truncated"] = truncated and not terminated
+        if self.buf_dones[i]:
+            info["terminal_observation"] = np.array(obs)
+            obs, self.reset_infos[i] = self.envs[i].reset()
+        self._save_obs(i, obs)
 
     def close(self):
         """Close the envs and end the threads."""
