@@ -2,10 +2,11 @@
 the calling thread runs while no copy steps, timed in place (after the copies' compiled steps
 have run through the caches) and then each piece alone in a loop (its caches warm).
 
-In place: the action check, the noise draws, the copies' steps (the stepper's run), the info
-dict of arrays, and the rest of step() (the rewards, terminations and truncations read off the
-rows, the arrays returned), per batch. On many cores this serial part bounds the speed-up: a
-batch takes at least it plus one copy's step.
+In place: the action check, the copies' steps (the stepper's run_shares: the compiled calls,
+advance_copies, with the copies' noise draws, and the few lines of Python around them), the info dict of
+arrays, and the rest of step() (the rewards, terminations and truncations read off the rows, the
+arrays returned), per batch. The serial part is all but the compiled calls: on many cores it
+bounds the speed-up, as a batch takes at least it plus one copy's step.
 
     python benchmarks/profile_batch.py [--env-id cspr_gym/Combined-v1] [--num-envs 8] [--batches 1000]
 """
@@ -39,7 +40,14 @@ def main():
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, (args.batches + 50, n, 6)).astype(np.float32)
     for k in range(50):
         v.step(actions[k])
-    spent = {"action check": 0.0, "noise draws": 0.0, "copies' steps": 0.0, "info dict": 0.0}
+    spent = {"action check": 0.0, "copies' steps": 0.0, "info dict": 0.0}
+    compiled = {"s": 0.0}
+    kernel = vector.advance_copies
+
+    def timed_kernel(*a):
+        t0 = time.perf_counter()
+        kernel(*a)
+        compiled["s"] += time.perf_counter() - t0
 
     def timed(name, fn):
         def wrapper(*a, **k):
@@ -49,28 +57,29 @@ def main():
             return out
         return wrapper
 
-    check, draw, run, infos = v._check_actions, vector.draw_noise, v._stepper.run_shares, v._step_infos
+    check, run, infos = v._check_actions, v._stepper.run_shares, v._step_infos
     v._check_actions = timed("action check", check)
-    vector.draw_noise = timed("noise draws", draw)
     v._stepper.run_shares = timed("copies' steps", run)
     v._step_infos = timed("info dict", infos)
+    vector.advance_copies = timed_kernel
     t0 = time.perf_counter()
     for k in range(50, 50 + args.batches):
         v.step(actions[k])
     total = time.perf_counter() - t0
-    vector.draw_noise = draw
+    vector.advance_copies = kernel
     b = args.batches
     print(f"{args.env_id}: {n} copies, one thread on one core, {b} batches; us per batch")
     print(f"  whole step {total / b * 1e6:8.1f}")
     for name, s in spent.items():
         print(f"  {name:14} {s / b * 1e6:8.1f}")
+        if name == "copies' steps":
+            print(f"    of which compiled {compiled['s'] / b * 1e6:8.1f} (advance_copies, without the GIL)")
     rest = total - sum(spent.values())
-    serial = total - spent["copies' steps"]
+    serial = total - compiled["s"]
     print(f"  rest of step {rest / b * 1e6:8.1f}")
-    print(f"  serial part (all but the copies' steps) {serial / b * 1e6:.1f} us = {serial / total:.1%} of a batch")
+    print(f"  serial part (all but the compiled steps) {serial / b * 1e6:.1f} us = {serial / total:.1%} of a batch")
     stepped = np.ones(n, np.bool_)
-    warm = {"action check": lambda: check(actions[0]), "noise draws": lambda: draw(v._copies, v._noise, range(n)),
-            "info dict": lambda: infos(stepped)}
+    warm = {"action check": lambda: check(actions[0]), "info dict": lambda: infos(stepped)}
     print("  each piece alone, in a loop of 3000 (caches warm):")
     for name, fn in warm.items():
         fn()

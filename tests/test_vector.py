@@ -167,7 +167,8 @@ def test_a_copy_that_raises_stops_the_batch_and_the_threads_end_at_close():
 def test_advance_copies_steps_each_unclaimed_copy_once_as_its_own_env_would():
     """Threads share a batch through the claimed array: a copy whose slot is taken (by another
     thread, or -1: it resets) is not stepped again; one that is free is stepped exactly as its
-    env's own step, and its slot then names who stepped it."""
+    env's own step (its noise drawn from its own generator, also one set since its reset), and
+    its slot then names who stepped it."""
     from cspr_gym.envs.vector import HeldArguments, advance_copies
 
     n = 4
@@ -176,19 +177,22 @@ def test_advance_copies_steps_each_unclaimed_copy_once_as_its_own_env_would():
     for i in range(n):
         copies[i].reset(seed=i)
         singles[i].reset(seed=i)
-    held = HeldArguments(copies).current()
+    holder = HeldArguments(copies)
     rng = np.random.default_rng(1)
-    obs = np.zeros((n, copies[0].obs_dim), np.float32)
+    obs, draws = np.zeros((n, copies[0].obs_dim), np.float32), np.zeros((n, 18))
     rows, codes = np.zeros((n, copies[0]._row.shape[0])), np.zeros(n, np.int64)
-    for step in range(3):
-        actions, draws = rng.uniform(-1, 1, (n, 6)), rng.standard_normal((n, 18))
+    for step in range(4):
+        if step == 3:  # a generator set without a reset: the next batch draws from it
+            for env in (copies[0], singles[0]):
+                env.np_random = np.random.default_rng(9)
+        held, actions = holder.current(), rng.uniform(-1, 1, (n, 6))
         claimed = np.array([0, -1, 0, 0], np.int64)  # copy 1 is not to step
         advance_copies(np.array([2, 0], np.int64), claimed, 1, held, actions, obs, rows, draws, codes)
         advance_copies(np.array([3, 2, 1, 0], np.int64), claimed, 2, held, actions, obs, rows, draws, codes)
         assert claimed.tolist() == [1, -1, 1, 2]
-        for i in (0, 2, 3):
+        for i in (0, 2, 3):  # each env's own step, its noise drawn from its own generator
             o, row = np.empty(copies[0].obs_dim, np.float32), np.zeros_like(rows[i])
-            assert singles[i].advance(actions[i], o, row, draws[i].copy()) is None
+            assert singles[i].advance(actions[i], o, row) is None
             assert np.array_equal(o, obs[i]) and np.array_equal(row, rows[i]), (step, i)
             assert copies[i]._k == singles[i]._k == step + 1 and copies[i].base.k == singles[i].base.k
     assert copies[1]._k == 0  # never stepped

@@ -760,14 +760,15 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         the observation into obs (float32, obs_dim) and the step's numbers into row (float64,
         ROW: the reward, its terms and the info's numbers, R_*); returns the termination reason
         (None: none). noise: this step's 18 standard normal draws of the observation noise, from
-        this env's np_random (None: drawn here); the batched env draws them for its copies
-        before their steps, as nothing else draws from a copy's generator in between. The step
+        this env's np_random (None: drawn here; the batched env's compiled call draws the same
+        from each copy's generator, cspr_gym.envs.vector.advance_copies). The step
         is one compiled call without the GIL (advance_held on self.held, which advances the
         env's and its base's clocks); Python only logs MuJoCo's warnings and marks an episode's
         end (after_advance)."""
         if noise is None:
             noise = self.np_random.standard_normal(18)  # the stream of normal(0, 1), drawn in place by the batch
-        return self.after_advance(advance_held(a, obs, row, noise, *self.held), row)
+        h = self.held
+        return self.after_advance(advance_held(a, obs, row, noise, h[0], h[1], h[2], h[3]), row)
 
     def after_advance(self, code: int, row: np.ndarray) -> str | None:
         """What Python does after the compiled step (advance, or the batched env's advance_copies
@@ -819,10 +820,12 @@ class CsprTrackingEnv(gym.Env, EzPickle):
             _NO_TABLE if self._preview is None else self._preview,
             _NO_ROW if self.distribution is None else self._trajectory_obs)
         base = self.base
-        # what the compiled step takes (advance_held); a new tuple at each reset, which tells the
-        # batched env to hold the new one
+        # what the compiled step takes (advance_held), and the generator of the observation noise
+        # (the batched env draws from it in its compiled call); a new tuple at each reset, which
+        # tells the batched env to hold the new one
         self.held = (self._clock, self._no_base_clock if base is None else base._clock,
-                     (*plant_arguments, *step_arguments), _NO_BASE if base is None else base.compiled_step())
+                     (*plant_arguments, *step_arguments), _NO_BASE if base is None else base.compiled_step(),
+                     self.np_random)
 
     def step_info(self, row: np.ndarray, reason: str | None) -> dict:
         """The info of a step from its row (advance)."""

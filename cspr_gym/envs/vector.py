@@ -9,8 +9,7 @@ thread steps (advance_copies), on the arguments each copy holds (CsprTrackingEnv
 natively in a numba typed List: HeldArguments), and each copy writes its observation and its
 numbers into row i of the batch's arrays; the batch reads the rewards, terminations,
 truncations and the info (Gymnasium's dict of arrays) off them once. The actions are checked
-and the observation noise drawn from each copy's own generator once per batch in the calling
-thread. Python runs per copy only where a copy resets, ends its episode or logs MuJoCo's
+once per batch in the calling thread. Python runs per copy only where a copy resets, ends its episode or logs MuJoCo's
 warnings. A thread done with its own copies takes those another thread has not reached (each
 copy claimed by an atomic compare-and-swap). Every copy is the single env itself, and which
 thread steps it changes nothing, so the batched env equals N single envs bit for bit
@@ -32,6 +31,7 @@ import os
 import threading
 import time
 from collections import deque
+from itertools import chain
 
 import numba
 import numpy as np
@@ -63,6 +63,8 @@ _NUMBER_KEYS = tuple((key, "_" + key, c) for key, c in {**INFO_COLUMNS, "t": R_T
                      if key not in ("tension_N", "cable_slack_time_s", "mujoco_warnings"))
 _MASK_KEYS = tuple(k for _, k, _ in _NUMBER_KEYS) + tuple("_" + k for k in _INFO_KEYS if k not in
                                                           {key for key, _, _ in _NUMBER_KEYS})
+_NUMBER_COLUMNS = np.array([c for _, _, c in _NUMBER_KEYS], np.intp)
+_NUMBER_PAIRS = tuple(k for key, mkey, _ in _NUMBER_KEYS for k in (key, mkey))  # each number's key, then its mask's
 MAX_ENVS = 1024  # copies of one batched env (each holds its own MuJoCo model and tables)
 TABLE_ROW_BYTES = 900  # what one drive step of a copy's reference tables holds (measured: 880 bytes)
 MEMORY_SHARE = 0.25  # the batch's tables may take at most this share of the machine's memory
@@ -114,27 +116,21 @@ def _first_bad_row(a):
 
 
 @numba.njit(cache=True)
-def _read_rows(rows, claimed, rewards, terminations, truncations, after):
+def _read_rows(rows, claimed, rewards, terminations, truncations, ended, after):
     """The batch's rewards, terminations and truncations off its rows (R_REWARD, R_STATUS,
-    R_TRUNCATED), in one pass; the copies that stepped (claimed[i] > 0) with MuJoCo warnings or
-    an episode's end, for CsprTrackingEnv.after_advance (into `after`, a view of it returned)."""
+    R_TRUNCATED) and which copies' episodes ended (either), in one pass; the copies that stepped
+    (claimed[i] > 0) with MuJoCo warnings or an episode's end, for CsprTrackingEnv.after_advance
+    (into `after`, a view of it returned)."""
     n = 0
     for i in range(rows.shape[0]):
         rewards[i] = rows[i, R_REWARD]
         terminations[i] = rows[i, R_STATUS] != 0.0
         truncations[i] = rows[i, R_TRUNCATED] > 0.0
+        ended[i] = terminations[i] or truncations[i]
         if claimed[i] > 0 and (terminations[i] or truncations[i] or rows[i, R_WARNINGS] != 0.0):
             after[n] = i
             n += 1
     return after[:n]
-
-
-def draw_noise(copies, out: np.ndarray, which) -> None:
-    """Each copy's observation-noise draws for its next step, from its own generator (what
-    CsprTrackingEnv.advance would draw), here in the calling thread: a draw releases the GIL,
-    which within a copy's step on a worker thread would cost a hand-over."""
-    for i in which:  # the generator reset() made (or np_random makes); normal(0, 1)'s stream, into place
-        copies[i].np_random.standard_normal(out=out[i])
 
 
 @intrinsic
@@ -166,12 +162,17 @@ def _claim(typingctx, array, index, value):
 def advance_copies(order, claimed, who, held, actions, obs, rows, draws, codes):
     """The steps of a batch's copies, in one call without the GIL: each copy i of `order` not yet
     claimed (claimed[i] == 0) is claimed (claimed[i] = who) and stepped as its own env would step
-    it (advance_held on held[i], its row i of the batch's arrays); codes[i] its code. Threads
-    that run this over the same claimed array at once step every copy exactly once."""
+    it: its observation noise drawn from its own generator into draws[i] (what advance() draws:
+    numba's standard_normal is NumPy's, draw for draw), then advance_held on held[i], into row i
+    of the batch's arrays; codes[i] its code. Threads that run this over the same claimed array
+    at once step every copy exactly once."""
     for j in range(order.shape[0]):
         i = order[j]
         if _claim(claimed, i, who):
             h = held[i]
+            generator = h[4]
+            for c in range(draws.shape[1]):
+                draws[i, c] = generator.standard_normal()
             codes[i] = advance_held(actions[i], obs[i], rows[i], draws[i], h[0], h[1], h[2], h[3])
 
 
@@ -401,8 +402,8 @@ class HeldArguments:
                 _held_set(self._list, i, seen[i])
             return self._list
         for i, c in enumerate(copies):
-            if c.held is not seen[i]:
-                seen[i] = c.held
+            if c.held is not seen[i] or seen[i][4] is not c._np_random:  # a reset, or a generator set since
+                seen[i] = c.held = (*c.held[:4], c.np_random)
                 _held_set(self._list, i, seen[i])
         return self._list
 
@@ -445,13 +446,14 @@ class CsprVectorEnv(SyncVectorEnv):
         self._copies = [env.unwrapped for env in self.envs]
         self._rows = np.zeros((num_envs, ROW))  # each copy's numbers of the last step (CsprTrackingEnv.advance)
         self._reasons: list = [None] * num_envs
-        self._noise = np.zeros((num_envs, 18))  # each copy's draws of observation noise for the step
+        self._noise = np.zeros((num_envs, 18))  # each copy's observation-noise draws of the step (advance_copies)
         self._all_stepped = np.ones(num_envs, np.bool_)  # read only
         self._held = HeldArguments(self._copies)
         self._claimed = np.zeros(num_envs, np.int64)  # who stepped each copy in the batch (advance_copies)
         self._codes = np.zeros(num_envs, np.int64)  # each copy's code of the step (_advance)
         self._after = np.zeros(num_envs, np.int64)  # _read_rows's copies with more to do
         self._any_reason = False  # a copy's last step ended its episode (self._reasons)
+        self._no_resets = tuple(() for _ in self._stepper.orders)
         # each copy's plant seed, kept at its resets (None throughout where plants are not randomised)
         self._seeded = self._copies[0].randomize
         self._plant_seeds = np.zeros(num_envs, np.int64) if self._seeded else np.full(num_envs, None, object)
@@ -543,13 +545,13 @@ class CsprVectorEnv(SyncVectorEnv):
         obs, rows, reasons, special = self._observations, self._rows, self._reasons, {}
         resetting = self._autoreset_envs if mode == AutoresetMode.NEXT_STEP else None
         noise = self._noise
-        draw_noise(self._copies, noise, np.flatnonzero(~resetting) if resetting is not None else range(self.num_envs))
         held, claimed, codes, copies = self._held.current(), self._claimed, self._codes, self._copies
         if self._any_reason:
             reasons[:] = [None] * self.num_envs
         claimed[:] = 0
-        resets = [[] for _ in self._stepper.orders]  # thread k resets the copies of its own group
+        resets = self._no_resets  # thread k resets the copies of its own group
         if resetting is not None and resetting.any():
+            resets = [[] for _ in resets]
             for i in np.flatnonzero(resetting):
                 claimed[i] = -1  # a copy that resets takes no step
                 resets[i % len(resets)].append(i)
@@ -568,16 +570,20 @@ class CsprVectorEnv(SyncVectorEnv):
 
         orders = self._stepper.orders
         self._stepper.run_shares(share)
-        # the rewards, terminations and truncations, and the copies Python has more to do for
-        for i in _read_rows(rows, claimed, self._rewards, self._terminations, self._truncations, self._after):
+        # the rewards, terminations, truncations and copies to reset, and the copies Python has
+        # more to do for
+        any_reason = False
+        for i in _read_rows(rows, claimed, self._rewards, self._terminations, self._truncations,
+                            self._autoreset_envs, self._after):
             env = copies[i]
             reason = reasons[i] = env.after_advance(int(codes[i]), rows[i])
+            any_reason = any_reason or reason is not None
             if mode == AutoresetMode.SAME_STEP and (reason is not None or rows[i, R_TRUNCATED]):
                 final = {"final_obs": obs[i].copy(), "final_info": env.step_info(rows[i], reason)}
                 obs[i], info = env.reset()
                 self._plant_seeds[i] = env.plant_seed
                 special[i] = (final, info)
-        self._any_reason = any(r is not None for r in reasons)
+        self._any_reason = any_reason
         if copies[0].render_mode == "human":
             for i in np.flatnonzero(claimed > 0):
                 copies[i].render()
@@ -591,7 +597,6 @@ class CsprVectorEnv(SyncVectorEnv):
             if final is not None:
                 infos = self._add_info(infos, final, i)
             infos = self._add_info(infos, info, i)
-        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
         return (obs.copy(), np.copy(self._rewards), np.copy(self._terminations), np.copy(self._truncations), infos)
 
     def _step_infos(self, stepped: np.ndarray) -> dict:
@@ -599,14 +604,13 @@ class CsprVectorEnv(SyncVectorEnv):
         them (an array per key, zero or None where a copy has none, and its mask), from the rows."""
         whole = bool(stepped.all())
         rows = self._rows if whole else np.where(stepped[:, None], self._rows, 0.0)
-        cols = list(rows.T.copy())  # one array for the batch; each number a row of it
-        masks = list(np.repeat(stepped[None], len(_INFO_KEYS), axis=0))
-        infos = {}
-        for (key, mkey, c), mask in zip(_NUMBER_KEYS, masks):
-            infos[key], infos[mkey] = cols[c], mask
+        # a few arrays for the batch, each key a row of one (C loops throughout: the batch's serial
+        # part runs after the copies' steps, its caches cold, where each line of Python costs)
+        cols, masks = rows.T[_NUMBER_COLUMNS], np.repeat(stepped[None], len(_INFO_KEYS), axis=0)
+        infos = dict(zip(_NUMBER_PAIRS, chain.from_iterable(zip(cols, masks))))
         for key, c in (("tension_N", R_TENSION), ("cable_slack_time_s", R_CABLE_SLACK)):
             infos[key] = rows[:, c:c + 6].copy()
-        infos["mujoco_warnings"] = cols[R_WARNINGS].astype(np.int64)
+        infos["mujoco_warnings"] = rows[:, R_WARNINGS].astype(np.int64)
         if self._seeded:
             infos["plant_seed"] = self._plant_seeds.copy() if whole else np.where(stepped, self._plant_seeds, 0)
         else:

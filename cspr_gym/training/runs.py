@@ -30,7 +30,7 @@ from cspr_gym.core.atomic import TEMP_PREFIX, atomic_json, atomic_write
 from cspr_gym.core.files import check_named_file, load_npz, read_json
 from cspr_gym.core.outputs import RUN_MARKERS
 from cspr_gym.envs.tracking import R_REWARD, R_TRUNCATED, ROW, CsprTrackingEnv
-from cspr_gym.envs.vector import HeldArguments, Stepper, advance_copies, check_actions, default_threads, draw_noise
+from cspr_gym.envs.vector import HeldArguments, Stepper, advance_copies, check_actions, default_threads
 from cspr_gym.training.agent_files import NormStats, save_model
 
 PROGRESS = "progress.json"
@@ -268,8 +268,8 @@ class ThreadedVecEnv(DummyVecEnv):
     Each env's first step goes through its wrappers (SB3's Monitor, Gymnasium's order and
     passive checks); after that each thread steps the envs it takes in one compiled call
     without the GIL (cspr_gym.envs.vector.advance_copies: each env as CsprTrackingEnv.advance
-    would, its observation into the batch's buffer, its numbers into a row), with the actions
-    checked once for the batch and the observation noise drawn in the calling thread; then,
+    would, its observation noise drawn from its own generator, its observation into the batch's
+    buffer, its numbers into a row), with the actions checked once for the batch; then,
     holding the GIL, it makes the info dicts SB3 takes of those envs (Monitor's record kept by
     monitor_step) while the other threads may still be stepping. An env that is not a cspr_gym
     tracking env under those wrappers is stepped through its wrappers, by the threads, as
@@ -313,7 +313,6 @@ class ThreadedVecEnv(DummyVecEnv):
             if c._episode_over is not None:
                 raise RuntimeError(f"env {i}: step() called {c._episode_over}; call reset()")
         once = self._stepped_once
-        draw_noise(self._copies, self._noise, np.flatnonzero(once))
         buf, rows, codes, claimed = self.buf_obs[None], self._rows, self._codes, self._claimed
         held, orders = self._held.current(), self._stepper.orders
         claimed[:] = np.where(once, 0, -1)  # an env's first step goes through its wrappers instead
