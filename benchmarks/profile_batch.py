@@ -8,7 +8,12 @@ arrays, and the rest of step() (the rewards, terminations and truncations read o
 arrays returned), per batch. The serial part is all but the compiled calls: on many cores it
 bounds the speed-up, as a batch takes at least it plus one copy's step.
 
+It also prints the bound that serial part sets on C cores (--cores): N copies' compiled steps,
+one after another, against the serial part plus ceil(N / C) of them. A bound, not a forecast:
+the compiled physics does not scale perfectly over cores either (bench_env.py measures that).
+
     python benchmarks/profile_batch.py [--env-id cspr_gym/Combined-v1] [--num-envs 8] [--batches 1000]
+                                       [--cores 2,16]
 """
 
 import argparse
@@ -26,10 +31,17 @@ def main():
     ap.add_argument("--env-id", default="cspr_gym/Combined-v1")
     ap.add_argument("--num-envs", type=int, default=8)
     ap.add_argument("--batches", type=int, default=1000)
+    ap.add_argument("--cores", default="2,16", help="core counts to print the bound for (default 2,16)")
     args = ap.parse_args()
     for name, value in (("--num-envs", args.num_envs), ("--batches", args.batches)):
         if value < 1:
             raise SystemExit(f"{name} must be a whole number >= 1; got {value}")
+    try:
+        cores = [int(c) for c in args.cores.split(",")]
+    except ValueError:
+        cores = [0]
+    if min(cores) < 1:
+        raise SystemExit(f"--cores must be whole numbers >= 1, comma-separated; got {args.cores!r}")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core, one thread: no overlap
     import gymnasium as gym
@@ -78,6 +90,11 @@ def main():
     serial = total - compiled["s"]
     print(f"  rest of step {rest / b * 1e6:8.1f}")
     print(f"  serial part (all but the compiled steps) {serial / b * 1e6:.1f} us = {serial / total:.1%} of a batch")
+    step = compiled["s"] / (b * n)  # one copy's compiled step
+    for c in cores:  # a batch takes at least the serial part and ceil(n / c) copies' steps one after another
+        bound = n * step / (serial / b + -(-n // c) * step)
+        print(f"  on {c} cores, were the compiled steps to scale perfectly: at most {bound:.1f}x the copies' "
+              f"compiled steps one after another ({step * 1e6:.0f} us each)")
     stepped = np.ones(n, np.bool_)
     warm = {"action check": lambda: check(actions[0]), "info dict": lambda: infos(stepped)}
     print("  each piece alone, in a loop of 3000 (caches warm):")

@@ -442,6 +442,7 @@ def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_ap
     ("bench_env.py", ["--episodes", "0"], "--episodes must be a whole number >= 1; got 0"),
     ("profile_batch.py", ["--batches", "0"], "--batches must be a whole number >= 1; got 0"),
     ("profile_batch.py", ["--num-envs", "-1"], "--num-envs must be a whole number >= 1; got -1"),
+    ("profile_batch.py", ["--cores", "2,x"], "--cores must be whole numbers >= 1, comma-separated; got '2,x'"),
     ("bench_spin.py", ["--round-steps", "0"], "--round-steps must be a whole number >= 1; got 0"),
     ("bench_spin.py", ["--gap-us", "-5"], r"--gap-us must be a number of microseconds in \[0, 1e6\]; got -5.0"),
 ])

@@ -133,6 +133,29 @@ def _read_rows(rows, claimed, rewards, terminations, truncations, ended, after):
     return after[:n]
 
 
+@numba.njit(cache=True)
+def _info_arrays(rows, stepped, columns, n_masks, plant_seeds):
+    """The info's arrays off the batch's rows, zero where a copy did not step: the plain numbers
+    (one row per column of `columns`), n_masks rows of the stepped mask, the tensions and slack
+    times (N, 6), MuJoCo's warnings and the plant seeds (int64)."""
+    n = rows.shape[0]
+    cols, masks = np.empty((columns.shape[0], n)), np.empty((n_masks, n), np.bool_)
+    tension, slack, warnings = np.empty((n, 6)), np.empty((n, 6)), np.empty(n, np.int64)
+    seeds = np.empty(n, np.int64)
+    for i in range(n):
+        s = stepped[i]
+        seeds[i] = plant_seeds[i] if s else 0
+        for j in range(columns.shape[0]):
+            cols[j, i] = rows[i, columns[j]] if s else 0.0
+        for j in range(n_masks):
+            masks[j, i] = s
+        for j in range(6):
+            tension[i, j] = rows[i, R_TENSION + j] if s else 0.0
+            slack[i, j] = rows[i, R_CABLE_SLACK + j] if s else 0.0
+        warnings[i] = np.int64(rows[i, R_WARNINGS]) if s else 0
+    return cols, masks, tension, slack, warnings, seeds
+
+
 @intrinsic
 def _load_acquire(typingctx, array, index):
     """array[index] (int64) read with an atomic acquire load: a spin on it sees the other
@@ -457,6 +480,7 @@ class CsprVectorEnv(SyncVectorEnv):
         # each copy's plant seed, kept at its resets (None throughout where plants are not randomised)
         self._seeded = self._copies[0].randomize
         self._plant_seeds = np.zeros(num_envs, np.int64) if self._seeded else np.full(num_envs, None, object)
+        self._no_seeds = np.zeros(num_envs, np.int64)  # what _info_arrays reads where plants are not randomised
 
     def _check_actions(self, actions) -> np.ndarray:
         """check_actions, and no step while a copy's episode is over with autoreset DISABLED."""
@@ -602,20 +626,15 @@ class CsprVectorEnv(SyncVectorEnv):
     def _step_infos(self, stepped: np.ndarray) -> dict:
         """The step infos of the copies in `stepped`, as Gymnasium's merging of their dicts makes
         them (an array per key, zero or None where a copy has none, and its mask), from the rows."""
-        whole = bool(stepped.all())
-        rows = self._rows if whole else np.where(stepped[:, None], self._rows, 0.0)
-        # a few arrays for the batch, each key a row of one (C loops throughout: the batch's serial
-        # part runs after the copies' steps, its caches cold, where each line of Python costs)
-        cols, masks = rows.T[_NUMBER_COLUMNS], np.repeat(stepped[None], len(_INFO_KEYS), axis=0)
+        # a few arrays for the batch from one compiled call, each key a row of one (the batch's
+        # serial part runs after the copies' steps, its caches cold, where each line of Python costs)
+        seeded = self._seeded
+        cols, masks, tension, slack, warnings, seeds = _info_arrays(
+            self._rows, stepped, _NUMBER_COLUMNS, len(_INFO_KEYS), self._plant_seeds if seeded else self._no_seeds)
         infos = dict(zip(_NUMBER_PAIRS, chain.from_iterable(zip(cols, masks))))
-        for key, c in (("tension_N", R_TENSION), ("cable_slack_time_s", R_CABLE_SLACK)):
-            infos[key] = rows[:, c:c + 6].copy()
-        infos["mujoco_warnings"] = rows[:, R_WARNINGS].astype(np.int64)
-        if self._seeded:
-            infos["plant_seed"] = self._plant_seeds.copy() if whole else np.where(stepped, self._plant_seeds, 0)
-        else:
-            infos["plant_seed"] = np.full(self.num_envs, None, object)
-        infos["termination_reason"] = np.full(self.num_envs, None, object)
+        infos["tension_N"], infos["cable_slack_time_s"], infos["mujoco_warnings"] = tension, slack, warnings
+        infos["plant_seed"] = seeds if seeded else np.empty(self.num_envs, object)  # None throughout
+        infos["termination_reason"] = np.empty(self.num_envs, object)
         if any(self._reasons):
             infos["termination_reason"][stepped] = [v for v, s in zip(self._reasons, stepped) if s]
         infos.update(zip(_MASK_KEYS[len(_NUMBER_KEYS):], masks[len(_NUMBER_KEYS):]))
