@@ -425,7 +425,6 @@ def advance_held(a, obs, row, draws, clock, base_clock, arguments, base_argument
     return code
 
 
-
 def slack_runs(runs: np.ndarray, cable_slack: np.ndarray) -> np.ndarray:
     """Each cable's run of consecutive slack drive steps after a step's (n, 6) slack flags: the run
     goes on where the cable was slack all step long, else it is the slack steps at the step's end."""

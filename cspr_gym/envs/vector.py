@@ -9,9 +9,10 @@ thread steps (advance_copies), on the arguments each copy holds (CsprTrackingEnv
 natively in a numba typed List: HeldArguments), and each copy writes its observation and its
 numbers into row i of the batch's arrays; the batch reads the rewards, terminations,
 truncations and the info (Gymnasium's dict of arrays) off them once. The actions are checked
-once per batch in the calling thread. Python runs per copy only where a copy resets, ends its episode or logs MuJoCo's
-warnings. A thread done with its own copies takes those another thread has not reached (each
-copy claimed by an atomic compare-and-swap). Every copy is the single env itself, and which
+once per batch in the calling thread; each copy's observation noise is drawn in the compiled
+call from its own generator. Python runs per copy only where a copy resets, ends its episode or
+logs MuJoCo's warnings. A thread done with its own copies takes those another thread has not
+reached (each copy claimed by an atomic compare-and-swap). Every copy is the single env itself, and which
 thread steps it changes nothing, so the batched env equals N single envs bit for bit
 (tests/test_vector.py): same keywords, spaces, reward terms, info, termination, seeding
 (`reset(seed=s)` seeds copy i with s + i) and autoreset (Gymnasium's NEXT_STEP by default: the
@@ -594,6 +595,9 @@ class CsprVectorEnv(SyncVectorEnv):
 
         orders = self._stepper.orders
         self._stepper.run_shares(share)
+        if copies[0].render_mode == "human":  # each copy that stepped, before a SAME_STEP reset
+            for i in np.flatnonzero(claimed > 0):
+                copies[i].render()
         # the rewards, terminations, truncations and copies to reset, and the copies Python has
         # more to do for
         any_reason = False
@@ -608,9 +612,6 @@ class CsprVectorEnv(SyncVectorEnv):
                 self._plant_seeds[i] = env.plant_seed
                 special[i] = (final, info)
         self._any_reason = any_reason
-        if copies[0].render_mode == "human":
-            for i in np.flatnonzero(claimed > 0):
-                copies[i].render()
         stepped = self._all_stepped
         if special:
             stepped = stepped.copy()
