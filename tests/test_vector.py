@@ -272,6 +272,19 @@ def test_sb3_threaded_vec_env_equals_dummy_vec_env():
         e.close()
 
 
+def test_the_batched_env_refuses_a_step_before_reset():
+    venv = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=3, vectorization_mode="vector_entry_point", **SHORT)
+    actions = np.zeros((3, 6), np.float32)
+    with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\) of copies \[0, 1, 2\]"):
+        venv.step(actions)
+    venv.reset(seed=0, options={"reset_mask": np.array([True, False, True])})
+    with pytest.raises(RuntimeError, match=r"before reset\(\) of copies \[1\]; call reset\(\) first"):
+        venv.step(actions)
+    venv.reset(seed=0)
+    venv.step(actions)  # every copy reset: it steps
+    venv.close()
+
+
 def test_sb3_threaded_vec_env_refuses_a_step_before_reset():
     from stable_baselines3.common.env_util import make_vec_env
 

@@ -478,14 +478,22 @@ class CsprVectorEnv(SyncVectorEnv):
         self._after = np.zeros(num_envs, np.int64)  # _read_rows's copies with more to do
         self._any_reason = False  # a copy's last step ended its episode (self._reasons)
         self._no_resets = tuple(() for _ in self._stepper.orders)
+        self._all_reset = False  # every copy has been reset once (_check_actions)
         # each copy's plant seed, kept at its resets (None throughout where plants are not randomised)
         self._seeded = self._copies[0].randomize
         self._plant_seeds = np.zeros(num_envs, np.int64) if self._seeded else np.full(num_envs, None, object)
         self._no_seeds = np.zeros(num_envs, np.int64)  # what _info_arrays reads where plants are not randomised
 
     def _check_actions(self, actions) -> np.ndarray:
-        """check_actions, and no step while a copy's episode is over with autoreset DISABLED."""
+        """check_actions, no step before every copy's first reset (as SyncVectorEnv's copies refuse
+        it), and no step while a copy's episode is over with autoreset DISABLED."""
         arr = check_actions(actions, self.num_envs)
+        if not self._all_reset:
+            never = [i for i, c in enumerate(self._copies) if c._episode_over == "before reset()"]
+            if never:
+                raise RuntimeError(f"step() called before reset() of copies {never[:10]}; call reset() first "
+                                   "(no copy was stepped)")
+            self._all_reset = True
         if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset_envs.any():
             raise RuntimeError(f"step() with autoreset_mode DISABLED while copies "
                                f"{np.flatnonzero(self._autoreset_envs).tolist()[:10]} have ended their episodes; "
