@@ -140,6 +140,21 @@ def _controller_step(obs, J, pose_scale, a, filtered, dl, integral, dt, kp, ki, 
         out[j] = min(max(u / bound, -1.0), 1.0)
 
 
+class ClockSlot:
+    """An int attribute kept in slot `index` of the owner's int64 array `_clock`, so that a
+    compiled step, given that array, advances it in place (the env's and its base's clocks:
+    tracking.advance_held)."""
+
+    def __init__(self, index: int):
+        self.index = index
+
+    def __get__(self, owner, cls=None):
+        return self if owner is None else int(owner._clock[self.index])
+
+    def __set__(self, owner, value: int) -> None:
+        owner._clock[self.index] = value
+
+
 class TaskSpacePI:
     """Task-space PI(D): u = -(kp dl + ki int dl dt + kd dl_dot), dl = J(reference pose) [e_p, e_o].
 
@@ -171,15 +186,7 @@ class TaskSpacePI:
         self._clock = np.zeros(1, np.int64)  # the step k (the env's compiled step advances it in place)
         self.k = 0
 
-    @property
-    def k(self) -> int:
-        """The step's clock: how many steps since reset."""
-        return int(self._clock[0])
-
-    @k.setter
-    def k(self, value: int) -> None:
-        """Set the clock (reset sets 0)."""
-        self._clock[0] = value
+    k = ClockSlot(0)  # the step's clock: how many steps since reset
 
     def reset(self) -> None:
         """A new episode: clear the state and restart the clock at k = 0."""

@@ -20,7 +20,7 @@ from gymnasium.utils import EzPickle
 
 from cspr_gym.control.baseline import DRIVE_KD, DRIVE_KP, baseline_setpoints, reference_table
 from cspr_gym.control.classical import NO_BASE_STEP as _NO_BASE
-from cspr_gym.control.classical import ControlContext, base_step
+from cspr_gym.control.classical import ClockSlot, ControlContext, base_step
 from cspr_gym.control.controllers import CONTROLLERS, FEEDFORWARD, base_controllers, default_gains, make_controller
 from cspr_gym.control.observation import (  # noqa: F401  (OBS_DIM, OBS_BOUND, observation_bound: the env's public names)
     BASE_CORRECTION_ENTRY,
@@ -724,23 +724,16 @@ class CsprTrackingEnv(gym.Env, EzPickle):
         self._set_step_arguments()
         return obs, {"plant_seed": self.plant_seed, "base_controller": self.base_controller_name, **traj_info}
 
-    @property
-    def _k(self) -> int:
-        """The step's clock: steps since reset."""
-        return int(self._clock[0])
+    _k = ClockSlot(0)  # the step's clock: steps since reset
+    _warnings_seen = ClockSlot(1)  # MuJoCo's warnings since the plant's reset that a step has already counted
 
-    @_k.setter
-    def _k(self, value: int) -> None:
-        self._clock[0] = value
+    def _set_np_random(self, value) -> None:
+        """Gymnasium's setter of the env's generator, and the compiled step's hold of it (held)."""
+        gym.Env.np_random.fset(self, value)
+        if hasattr(self, "held"):  # the batched env draws a copy's noise from held's generator
+            self.held = (*self.held[:4], self._np_random)
 
-    @property
-    def _warnings_seen(self) -> int:
-        """MuJoCo's warnings since the plant's reset that a step has already counted."""
-        return int(self._clock[1])
-
-    @_warnings_seen.setter
-    def _warnings_seen(self, value: int) -> None:
-        self._clock[1] = value
+    np_random = property(gym.Env.np_random.fget, _set_np_random, doc=gym.Env.np_random.__doc__)
 
     def step(self, action):
         """Apply the residual action for one control step; observation, reward, termination, truncation, info."""

@@ -409,7 +409,8 @@ class Stepper:
 class HeldArguments:
     """The copies' compiled-step arguments (CsprTrackingEnv.held) in one numba typed List, which
     advance_copies takes in one call: held natively, so that a batch unboxes none of them. A
-    copy's reset makes it a new tuple; current() takes it in before the next batch."""
+    copy's reset (or a generator set on it) makes it a new tuple; current() takes it in before
+    the next batch."""
 
     def __init__(self, copies):
         self._copies = copies
@@ -426,8 +427,8 @@ class HeldArguments:
                 _held_set(self._list, i, seen[i])
             return self._list
         for i, c in enumerate(copies):
-            if c.held is not seen[i] or seen[i][4] is not c._np_random:  # a reset, or a generator set since
-                seen[i] = c.held = (*c.held[:4], c.np_random)
+            if c.held is not seen[i]:
+                seen[i] = c.held
                 _held_set(self._list, i, seen[i])
         return self._list
 
@@ -579,6 +580,7 @@ class CsprVectorEnv(SyncVectorEnv):
         resetting = self._autoreset_envs if mode == AutoresetMode.NEXT_STEP else None
         noise = self._noise
         held, claimed, codes, copies = self._held.current(), self._claimed, self._codes, self._copies
+        orders = self._stepper.orders
         if self._any_reason:
             reasons[:] = [None] * self.num_envs
         claimed[:] = 0
@@ -601,7 +603,6 @@ class CsprVectorEnv(SyncVectorEnv):
                 reset(i)
             advance_copies(orders[k], claimed, k + 1, held, actions, obs, rows, noise, codes)
 
-        orders = self._stepper.orders
         self._stepper.run_shares(share)
         if copies[0].render_mode == "human":  # each copy that stepped, before a SAME_STEP reset
             for i in np.flatnonzero(claimed > 0):

@@ -290,6 +290,8 @@ class ThreadedVecEnv(DummyVecEnv):
         self._held = HeldArguments(self._copies)
         self._claimed = np.zeros(self.num_envs, np.int64)  # which thread stepped each env (advance_copies)
         self._codes = np.zeros(self.num_envs, np.int64)
+        self._all_once = False  # every env's first step has gone through its wrappers
+        self._no_firsts = tuple(() for _ in self._stepper.groups)
 
     def _monitor(self, env):
         """The env's Monitor if its wrappers are only the known ones (else None)."""
@@ -315,8 +317,13 @@ class ThreadedVecEnv(DummyVecEnv):
         once = self._stepped_once
         buf, rows, codes, claimed = self.buf_obs[None], self._rows, self._codes, self._claimed
         held, orders = self._held.current(), self._stepper.orders
-        claimed[:] = np.where(once, 0, -1)  # an env's first step goes through its wrappers instead
-        firsts = [[i for i in group if not once[i]] for group in self._stepper.groups]
+        self._all_once = self._all_once or bool(once.all())
+        if self._all_once:
+            claimed[:] = 0
+            firsts = self._no_firsts
+        else:
+            claimed[:] = np.where(once, 0, -1)  # an env's first step goes through its wrappers instead
+            firsts = [[i for i in group if not once[i]] for group in self._stepper.groups]
 
         def share(k):
             for i in firsts[k]:
