@@ -18,8 +18,11 @@ env steps/s per core, and the efficiency per core against raw mj_step.
 
 On a machine shared with other work (a virtual machine whose cores the host also gives to
 others), what two cores give changes by the minute. So each round also times what the machine
-gives right then: the drive loop alone (compiled, no Python, no GIL, no batch), on one thread
-and on T threads with a plant each, and the script prints that ratio (the machine's ceiling
+gives right then: the drive loop alone (compiled, no Python, no GIL, no batch), on each of T
+threads alone and on all T at once with a plant each (bench_cores.WaitingThreads: threads that
+wait for the load spinning, as the batched env's workers wait for a batch; threads started for
+each load, as here before 2026-12-22, timed their start and placement too and gave a lower
+ceiling: bench_cores.py prints both), and the script prints that ratio (the machine's ceiling
 for T threads) beside the batched env's, and the share of CPU time the host took from this
 machine during the comparison (steal, from /proc/stat, where there is one).
 
@@ -28,8 +31,9 @@ machine during the comparison (steal, from /proc/stat, where there is one).
 """
 
 import argparse
+import functools
 import os
-import threading
+import sys
 import time
 
 import gymnasium as gym
@@ -37,6 +41,9 @@ import mujoco
 import numpy as np
 
 import cspr_gym  # noqa: F401  (registers the ids)
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_cores import WaitingThreads, cpu_times, drive  # noqa: E402  (the ceiling as bench_cores.py times it)
 
 
 def main():
@@ -94,36 +101,6 @@ def main():
     batched(args, raw, substeps, len(cores) if cores else (os.cpu_count() or 1))
 
 
-def ceiling(envs, calls: int) -> float:
-    """What len(envs) threads make against one right now, each running the drive loop alone (one
-    env step's drive steps, compiled, without the GIL) on a plant of its own."""
-    def loop(e):
-        sp, k = e.setpoints, e.drive_steps
-        for _ in range(calls):
-            e.plant.drive(sp.ff[:k], sp.length[:k], sp.rate[:k], sp.kp, sp.kd)
-
-    t0 = time.perf_counter()
-    loop(envs[0])
-    one = time.perf_counter() - t0
-    threads = [threading.Thread(target=loop, args=(e,)) for e in envs]
-    t0 = time.perf_counter()
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    return len(envs) * one / (time.perf_counter() - t0)
-
-
-def cpu_times():
-    """(steal, total) jiffies of the whole machine since boot (None where /proc/stat is not)."""
-    try:
-        with open("/proc/stat") as f:
-            fields = [int(x) for x in f.readline().split()[1:]]
-    except OSError:
-        return None
-    return fields[7], sum(fields[:8])
-
-
 def batched(args, raw: float, substeps: int, n_cores: int) -> None:
     """For each base: one env on one core, the batched env on 1 ... n_cores threads, and the
     machine's own ceiling (the drive loop alone on 1 and on n_cores threads), in short slices
@@ -157,6 +134,7 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
         probes = [gym.make(args.env_id).unwrapped for _ in range(n_cores)]
         for e in probes:
             e.reset(seed=0)
+        waiting = WaitingThreads([functools.partial(drive, e) for e in probes]) if n_cores > 1 else None
         rates = {"single": [], **{t: [] for t in threads}}
         machine = []
         stat0 = cpu_times()
@@ -180,11 +158,13 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
                     rates[t].append(steps / (time.perf_counter() - t0))
             if cores:
                 os.sched_setaffinity(0, set(cores))
-            if n_cores > 1:
-                c = ceiling(probes, max(20, steps // (2 * n_cores)))
+            if waiting is not None:
+                c = waiting.ratio(max(20, steps // (2 * n_cores)))
                 if r >= 0:
                     machine.append(c)
         stat1 = cpu_times()
+        if waiting is not None:
+            waiting.close()
         for v in venvs.values():
             v.close()
         one = float(np.median(rates["single"]))
