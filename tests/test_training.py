@@ -88,6 +88,54 @@ def test_ctrl_c_saves_a_resumable_checkpoint(tmp_path, monkeypatch):
     assert 1024 <= steps < 1024 + 256  # PPO stops at the end of a rollout of n_steps = 256
 
 
+def test_a_signal_during_the_update_stops_the_run_when_the_update_ends(tmp_path, monkeypatch):
+    """A SIGINT that comes during PPO's update (sent from inside it, after the first of its two
+    gradient steps) stops the run when the update ends: the saved weights and optimiser state
+    are those of a run stopped right after that whole update (by a KeyboardInterrupt at the next
+    rollout's start), where a stop at the signal saved them updated halfway."""
+    import os
+    import signal
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class StopAtTheNextRollout(BaseCallback):
+        def _on_step(self):
+            return True
+
+        def _on_rollout_start(self):
+            if self.num_timesteps >= 256:
+                raise KeyboardInterrupt
+
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    orig = train_mod._callbacks
+    monkeypatch.setattr(train_mod, "_callbacks", lambda *a, **k: orig(*a, **k) + [StopAtTheNextRollout()])
+    whole = train(str(cfg), out=str(tmp_path / "whole"), progress_bar=False)
+    monkeypatch.setattr(train_mod, "_callbacks", orig)
+    real_step, steps = torch.optim.Adam.step, []
+
+    def step(self, *a, **k):
+        out = real_step(self, *a, **k)
+        steps.append(1)
+        if len(steps) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+        return out
+
+    monkeypatch.setattr(torch.optim.Adam, "step", step)
+    cut = train(str(cfg), out=str(tmp_path / "cut"), progress_bar=False)
+    assert len(steps) == 2  # the update went on to its second gradient step
+    for run in (whole, cut):
+        meta = json.loads((run / "agent.json").read_text())
+        assert meta["interrupted"] == "SIGINT" and meta["num_timesteps"] == 256, run.name
+    a, b = (PPO.load(run / "model.zip", device="cpu") for run in (whole, cut))
+    pa, pb = a.policy.state_dict(), b.policy.state_dict()
+    assert pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
+    oa, ob = a.policy.optimizer.state_dict()["state"], b.policy.optimizer.state_dict()["state"]
+    assert oa.keys() == ob.keys() and all(torch.equal(oa[k]["exp_avg"], ob[k]["exp_avg"]) for k in oa)
+
+
 @pytest.mark.parametrize("cut_at", [512, 1024])  # mid-run, and the run's last step
 def test_an_evaluation_cut_short_is_made_on_resume(tmp_path, monkeypatch, cut_at):
     """A Ctrl-C (Ray's cancel and SIGTERM raise the same KeyboardInterrupt) inside the evaluation

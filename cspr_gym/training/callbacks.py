@@ -264,3 +264,31 @@ class WallTimeLimit(BaseCallback):
     def _on_rollout_end(self) -> None:
         if self.clock() >= self.limit_s:
             self.reached = True
+
+
+class UpdateGuard(BaseCallback):
+    """Whether the learner is in its update: from a rollout's end to the next rollout's start (PPO's
+    epochs over the rollout, an off-policy learner's gradient steps). train._learn's signal handler
+    lets a Ctrl-C or a `kill` that comes then wait for the update to end (pending): stopped halfway,
+    the checkpoint would hold weights, and Adam's moments, updated for some minibatches (some
+    parameters) and not others, a state that no run reaches and a resumed one would go on from.
+    The next rollout's start raises it; after the run's last update, train._learn reads it. Last in
+    the callbacks, so that the others' work at a rollout's end (validation, checkpoints) can still
+    be stopped by a signal at once."""
+
+    def __init__(self):
+        super().__init__()
+        self.updating = False
+        self.pending: str | None = None  # the signal that came during an update
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.updating = True
+
+    def _on_rollout_start(self) -> None:
+        self.updating = False
+        if self.pending is not None:
+            raise KeyboardInterrupt(self.pending)
+

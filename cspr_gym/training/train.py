@@ -26,7 +26,7 @@ from cspr_gym.core.files import read_json
 from cspr_gym.core.outputs import holder_of, owner_of
 from cspr_gym.training.agent_files import MANIFEST, NormStats, load_model, recover_folder, save_agent
 from cspr_gym.training.agents import load_agent, observation_space_for, resolve_agent_dir
-from cspr_gym.training.callbacks import Checkpoint, Progress, UnstoredStep, Validation, WallTimeLimit
+from cspr_gym.training.callbacks import Checkpoint, Progress, UnstoredStep, UpdateGuard, Validation, WallTimeLimit
 from cspr_gym.training.config import learner_kwargs, load_config, normalize_kwargs
 from cspr_gym.training.runs import (
     PROGRESS,
@@ -50,7 +50,8 @@ MAX_TIMESTEPS = 10**10  # env steps of one run (about two months of this machine
 def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock, validation_due: bool = False):
     """Validation on held-out plants (best model to out/best; first the evaluation an interrupt cut
     short, where validation_due), checkpoints, the progress clock; before them, for an off-policy
-    learner, the mark of each counted step whose transition is not yet stored (UnstoredStep)."""
+    learner, the mark of each counted step whose transition is not yet stored (UnstoredStep);
+    after them, the guard that lets a signal wait for the learner's update to end (UpdateGuard)."""
     from cspr_gym.training.algorithms import algorithm_of
 
     every = cfg["cspr"]["checkpoint_freq"] // int(cfg["zoo"].get("n_envs", 1))
@@ -59,7 +60,7 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
              Checkpoint(every, out / "checkpoint", total_timesteps, clock), Progress(out, clock)]
     if cfg["cspr"]["max_wall_time_s"] is not None:
         made.append(WallTimeLimit(clock, cfg["cspr"]["max_wall_time_s"]))
-    return made
+    return made + [UpdateGuard()]  # last: a signal waits only for the update itself
 
 
 def _one(callbacks: list, kind: type):
@@ -225,9 +226,16 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
 def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool):
     """model.learn up to `total` steps; (the signal that stopped it or False, seconds spent).
     Ctrl-C and `kill` both end in a resumable save, also where SIGINT came in ignored (a
-    background job of a non-interactive shell)."""
+    background job of a non-interactive shell); one that comes during the learner's update stops
+    the run when the update ends (UpdateGuard), so the save never holds weights updated halfway."""
+    guard = _one(callbacks, UpdateGuard)
+
     def _stop(signum, frame):
-        raise KeyboardInterrupt(signal.Signals(signum).name)
+        name = signal.Signals(signum).name
+        if guard is not None and guard.updating:
+            guard.pending = guard.pending or name
+            return
+        raise KeyboardInterrupt(name)
 
     remaining = total - int(model.num_timesteps)
     interrupted = False
@@ -237,6 +245,8 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
         if remaining > 0 or _one(callbacks, Validation).due:  # due: the evaluation cut short, also at the last step
             model.learn(total_timesteps=max(remaining, 0), callback=callbacks, progress_bar=progress_bar,
                         reset_num_timesteps=new_run, tb_log_name=type(model).__name__.lower())
+        if guard is not None and guard.pending is not None:  # came during the run's last update
+            interrupted = guard.pending
     except KeyboardInterrupt as e:
         interrupted = str(e) if str(e) in ("SIGINT", "SIGTERM") else "SIGINT"
     finally:
