@@ -14,7 +14,10 @@ of each side, a fifth of a second or so: the host's load changes over seconds), 
 actions, after one untimed round. Printed per base (medians of the rounds): env steps/s, the
 ratio to one env (and its quartiles over the rounds), the speed-up over the batched env on one thread,
 the serial fraction that speed-up implies by Amdahl's law (s = (T / speed-up - 1) / (T - 1)),
-env steps/s per core, and the efficiency per core against raw mj_step.
+env steps/s per core, and the efficiency per core against raw mj_step (of the one env's model,
+from the state it reached, on one core, timed in the same round: the median of the rounds'
+ratios; until 2026-12-22 it used the raw rate of the efficiency's episodes, timed minutes
+before, and on a host whose speed moved in between printed figures above 1).
 
 On a machine shared with other work (a virtual machine whose cores the host also gives to
 others), what two cores give changes by the minute. So each round also times what the machine
@@ -98,10 +101,10 @@ def main():
     print(f"efficiency = env steps/s x {substeps} / raw, median of the rounds = {eff:.2f} (target >= 0.7)")
     if cores:
         os.sched_setaffinity(0, set(cores))
-    batched(args, raw, substeps, len(cores) if cores else (os.cpu_count() or 1))
+    batched(args, substeps, len(cores) if cores else (os.cpu_count() or 1))
 
 
-def batched(args, raw: float, substeps: int, n_cores: int) -> None:
+def batched(args, substeps: int, n_cores: int) -> None:
     """For each base: one env on one core, the batched env on 1 ... n_cores threads, and the
     machine's own ceiling (the drive loop alone on 1 and on n_cores threads), in short slices
     taken in turn, the same random actions: each side's slices see the same load of the host."""
@@ -136,7 +139,9 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
             e.reset(seed=0)
         waiting = WaitingThreads([functools.partial(drive, e) for e in probes]) if n_cores > 1 else None
         rates = {"single": [], **{t: [] for t in threads}}
-        machine = []
+        machine, raws = [], []  # the machine's ceiling and raw mj_step's rate, each round
+        m, copy = single.model, mujoco.MjData(single.model)
+        raw_steps = steps * substeps // 4  # a quarter of one env's round, in raw mj_step
         stat0 = cpu_times()
         for r in range(-1, args.rounds):  # round -1 warms the caches and the threads up, untimed
             if cores:
@@ -148,6 +153,11 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
                     single.reset()
             if r >= 0:
                 rates["single"].append(steps / (time.perf_counter() - t0))
+            mujoco.mj_copyData(copy, m, single.data)
+            t0 = time.perf_counter()
+            mujoco.mj_step(m, copy, nstep=raw_steps)
+            if r >= 0:
+                raws.append(raw_steps / (time.perf_counter() - t0))
             for t, v in venvs.items():
                 if cores:
                     os.sched_setaffinity(0, set(cores[:t]))
@@ -181,8 +191,9 @@ def batched(args, raw: float, substeps: int, n_cores: int) -> None:
             speedup = float(np.median([b / s for b, s in zip(rates[t], rates[1])]))
             serial = (t / speedup - 1) / (t - 1) if t > 1 else float("nan")
             rate = float(np.median(rates[t]))
+            efficiency = float(np.median([b * substeps / w / t for b, w in zip(rates[t], raws)]))
             print(f"  {t:7d}  {rate:11,.0f}  {ratio:9.2f}  {f'{lo:.2f}-{hi:.2f}':>11}  {speedup:10.2f}  "
-                  f"{'' if t == 1 else f'{serial:15.1%}':>15}  {rate / t:16,.0f}  {rate * substeps / raw / t:19.2f}")
+                  f"{'' if t == 1 else f'{serial:15.1%}':>15}  {rate / t:16,.0f}  {efficiency:19.2f}")
         if machine:
             share = [b / s / c for b, s, c in zip(rates[top], rates["single"], machine)]
             lo, hi = np.percentile(machine, [25, 75])
