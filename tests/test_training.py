@@ -82,10 +82,18 @@ def test_ctrl_c_saves_a_resumable_checkpoint(tmp_path, monkeypatch):
     out = train(str(cfg), out=str(tmp_path / "run"), progress_bar=False)
     meta = json.loads((out / "agent.json").read_text())
     assert meta["interrupted"] and 300 <= meta["num_timesteps"] < 1024
+    assert json.loads((out / "checkpoint" / "state.json").read_text())["segment"] == 0
     monkeypatch.setattr(train_mod, "_callbacks", orig)
     train(str(cfg), resume=str(out), progress_bar=False)
     steps = json.loads((out / "agent.json").read_text())["num_timesteps"]
     assert 1024 <= steps < 1024 + 256  # PPO stops at the end of a rollout of n_steps = 256
+    # the first segment made no evaluation (stopped before step 512): the resumed one is still the
+    # second, by its checkpoint (the record alone numbered it 0)
+    from cspr_gym.training.runs import read_evaluations
+
+    segments = read_evaluations(out)["segment"].tolist()
+    assert segments and set(segments) == {1}
+    assert json.loads((out / "checkpoint" / "state.json").read_text())["segment"] == 1
 
 
 def test_a_signal_during_the_update_stops_the_run_when_the_update_ends(tmp_path, monkeypatch):

@@ -93,9 +93,10 @@ class Validation(BaseCallback):
     checkpoint at that step then says so (validation_due), and the resumed run (due=True)
     evaluates that model first, so no step of the evaluation grid is missing from the record."""
 
-    def __init__(self, cfg: dict, out: pathlib.Path, eval_env, clock, due: bool = False):
+    def __init__(self, cfg: dict, out: pathlib.Path, eval_env, clock, due: bool = False, segment: int = 0):
         super().__init__()
         self.cfg, self.out, self.eval_env, self.clock, self.due = cfg, out, eval_env, clock, bool(due)
+        self.segment = int(segment)  # which segment of the run this is (runs.run_segment)
         self.cs = cfg["cspr"]
         self.noise_seed = int(self.cs["seed"]) + VALIDATION_NOISE_SEED
         self.cut_short = None  # the step of an evaluation begun and not yet in the record
@@ -105,7 +106,6 @@ class Validation(BaseCallback):
 
     def _init_callback(self):
         self.record = {k: list(v) for k, v in read_evaluations(self.out).items()}
-        self.segment = int(max(self.record["segment"])) + 1 if self.record.get("segment") else 0
         self.best = best_reward(self.out / "best")
         # the feedforward baseline on the same plants and noise (a classical base's own env with
         # a zero action would be that base, not the baseline)
@@ -209,14 +209,15 @@ class Checkpoint(BaseCallback):
     in the replay buffer (SB3's collect_rollouts), so its checkpoint waits for the end of that
     rollout: the buffer it saves then holds exactly the transitions of its step count."""
 
-    def __init__(self, every: int, folder: pathlib.Path, total_timesteps: int, clock):
+    def __init__(self, every: int, folder: pathlib.Path, total_timesteps: int, clock, segment: int = 0):
         super().__init__()
         self.every, self.folder, self.total_timesteps, self.clock = max(1, every), folder, total_timesteps, clock
+        self.segment = int(segment)
         self.due = False
 
     def _save(self) -> None:
         save_checkpoint(self.model, self.model.get_vec_normalize_env(), self.folder, self.total_timesteps,
-                        self.clock())
+                        self.clock(), segment=self.segment)
 
     def _on_step(self) -> bool:
         if self.n_calls % self.every == 0:

@@ -139,6 +139,9 @@ def read_checkpoint_state(folder: pathlib.Path, off_policy: bool) -> dict | None
     wall = state.get("wall_time_s")
     if not isinstance(wall, (int, float)) or isinstance(wall, bool) or not math.isfinite(wall) or wall < 0:
         raise ValueError(f"{where}: 'wall_time_s' must be a number of seconds >= 0; got {short_repr(wall)}")
+    segment = state.get("segment", 0)
+    if not isinstance(segment, int) or isinstance(segment, bool) or not 0 <= segment <= 10**6:
+        raise ValueError(f"{where}: 'segment' must be a whole number >= 0 (absent: 0); got {short_repr(segment)}")
     if not isinstance(state.get("validation_due", False), bool):
         raise ValueError(f"{where}: 'validation_due' must be true or false (absent: false); got "
                          f"{short_repr(state.get('validation_due'))}")
@@ -159,18 +162,19 @@ def read_checkpoint_state(folder: pathlib.Path, off_policy: bool) -> dict | None
 
 
 def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, wall_time_s: float,
-                    validation_due: bool = False) -> None:
+                    validation_due: bool = False, segment: int = 0) -> None:
     """Files named by step count (an off-policy learner's replay buffer too), then state.json
     pointing at them: a kill at any moment leaves state.json naming a complete set.
     validation_due: the evaluation at this step was cut short (a Ctrl-C or SIGTERM in it); the
-    resumed run makes it first."""
+    resumed run makes it first. segment: which segment of the run saved it (0: the first; a
+    resumed run is the next, run_segment)."""
     folder.mkdir(parents=True, exist_ok=True)
     steps = int(model.num_timesteps)
     save_model(model, folder / f"model_{steps}.zip")
     NormStats.of(vecnorm).save(folder / f"vecnormalize_{steps}.npz")
     state = {"num_timesteps": steps, "total_timesteps": int(total_timesteps), "wall_time_s": wall_time_s,
              "model": f"model_{steps}.zip", "vecnormalize": f"vecnormalize_{steps}.npz",
-             "validation_due": bool(validation_due)}
+             "validation_due": bool(validation_due), "segment": int(segment)}
     if getattr(model, "replay_buffer", None) is not None:
         save_replay_buffer(model.replay_buffer, folder / f"replay_buffer_{steps}.npz")
         state["replay_buffer"] = f"replay_buffer_{steps}.npz"
@@ -178,6 +182,17 @@ def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, 
     for old in [*folder.glob("model_*.zip"), *folder.glob("vecnormalize_*.npz"), *folder.glob("replay_buffer_*.npz")]:
         if not old.name.endswith(f"_{steps}{old.suffix}"):
             old.unlink(missing_ok=True)
+
+
+def run_segment(run: pathlib.Path, state: dict | None) -> int:
+    """Which segment of the run this one is (0: a new run; a resumed one, the one after the last
+    that saved a checkpoint or recorded an evaluation): a segment whose evaluations were all cut
+    short, or that made none, still counts, by its checkpoint (before 2026-12-22 the number came
+    from the record alone, and the next segment took its number); one killed after an evaluation
+    and before its checkpoint counts by its evaluations."""
+    saved = int(state.get("segment", 0)) + 1 if state is not None else 0
+    recorded = read_evaluations(run).get("segment")
+    return max(saved, int(max(recorded)) + 1 if recorded is not None and len(recorded) else 0)
 
 
 def read_evaluations(run: pathlib.Path) -> dict:

@@ -40,6 +40,7 @@ from cspr_gym.training.runs import (
     make_env,
     read_checkpoint_state,
     remove_own_temporaries,
+    run_segment,
     save_checkpoint,
     write_learning_curve,
 )
@@ -47,7 +48,8 @@ from cspr_gym.training.runs import (
 MAX_TIMESTEPS = 10**10  # env steps of one run (about two months of this machine)
 
 
-def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock, validation_due: bool = False):
+def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Clock, validation_due: bool = False,
+               segment: int = 0):
     """Validation on held-out plants (best model to out/best; first the evaluation an interrupt cut
     short, where validation_due), checkpoints, the progress clock; before them, for an off-policy
     learner, the mark of each counted step whose transition is not yet stored (UnstoredStep);
@@ -56,8 +58,8 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
 
     every = cfg["cspr"]["checkpoint_freq"] // int(cfg["zoo"].get("n_envs", 1))
     made = [UnstoredStep()] if algorithm_of(cfg).off_policy else []  # first: it marks the step before the rest
-    made += [Validation(cfg, out, eval_env, clock, due=validation_due),
-             Checkpoint(every, out / "checkpoint", total_timesteps, clock), Progress(out, clock)]
+    made += [Validation(cfg, out, eval_env, clock, due=validation_due, segment=segment),
+             Checkpoint(every, out / "checkpoint", total_timesteps, clock, segment=segment), Progress(out, clock)]
     if cfg["cspr"]["max_wall_time_s"] is not None:
         made.append(WallTimeLimit(clock, cfg["cspr"]["max_wall_time_s"]))
     return made + [UpdateGuard()]  # last: a signal waits only for the update itself
@@ -284,7 +286,8 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     clock = Clock(wall_before)
     steps0 = int(model.num_timesteps)
     due = bool(state and state.get("validation_due"))  # the last segment's interrupt cut its evaluation short
-    callbacks = _callbacks(cfg, out_dir, eval_env, total, clock, validation_due=due)
+    segment_no = run_segment(out_dir, state)  # which segment of the run this is
+    callbacks = _callbacks(cfg, out_dir, eval_env, total, clock, validation_due=due, segment=segment_no)
     interrupted, segment = _learn(model, callbacks, total, progress_bar, new_run=state is None)
     stopped_by_wall_time = any(getattr(c, "reached", False) for c in callbacks)
     validation, unstored = _one(callbacks, Validation), _one(callbacks, UnstoredStep)
@@ -293,7 +296,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     if interrupted and unstored is not None:
         unstored.complete()  # the count and the replay buffer one pair again
     save_checkpoint(model, venv, out_dir / "checkpoint", total, clock(),
-                    validation_due=validation.cut_short is not None)
+                    validation_due=validation.cut_short is not None, segment=segment_no)
     atomic_json({"num_timesteps": int(model.num_timesteps), "wall_time_s": clock()}, out_dir / PROGRESS)
     done_steps = int(model.num_timesteps) - steps0
     info = {
