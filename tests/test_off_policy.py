@@ -118,9 +118,9 @@ def test_checkpoints_during_training_hold_exactly_the_transitions_of_their_step_
     seen = []
     real = callbacks.save_checkpoint
 
-    def spy(model, vecnorm, folder, total, wall):
+    def spy(model, vecnorm, folder, total, wall, **kw):
         seen.append((int(model.num_timesteps), int(model.replay_buffer.pos) * model.replay_buffer.n_envs))
-        real(model, vecnorm, folder, total, wall)
+        real(model, vecnorm, folder, total, wall, **kw)
 
     monkeypatch.setattr(callbacks, "save_checkpoint", spy)
     cfg = tmp_path / "sac.yaml"
