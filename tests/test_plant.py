@@ -339,6 +339,7 @@ print(json.dumps({"hits": [sum(k.stats.cache_hits.values()) for k in kernels],
 """
 
 
+@pytest.mark.slow  # compiles every kernel from cold in a cache folder of its own: about a minute of 2 cores
 def test_the_drive_loop_is_cached_on_disk_and_a_cached_kernel_steps_the_same(tmp_path):
     """The drive loop calls mj_step through an address it is given, not one compiled in, so a
     second process loads it from numba's cache, and the loaded kernel steps as the compiled one;
