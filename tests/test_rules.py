@@ -222,7 +222,7 @@ def test_a_checkpoint_names_its_own_files_never_paths_links_or_fifos(tiny_run, t
      "'validation_due' must be true or false (absent: false); got 'yes'"),
     ('{"num_timesteps": 1024, "total_timesteps": 1024, "wall_time_s": 1.0, "model": "model_1024.zip", '
      '"vecnormalize": "vecnormalize_1024.npz", "segment": -1}',
-     "'segment' must be a whole number >= 0 (absent: 0); got -1"),
+     "'segment' must be a whole number in [0, 1000000] (absent: 0); got -1"),
     ("[" * 100000 + "]" * 100000, "nested too deeply"),
     ("{not json", "is not valid JSON"),
 ])

@@ -292,4 +292,3 @@ class UpdateGuard(BaseCallback):
         self.updating = False
         if self.pending is not None:
             raise KeyboardInterrupt(self.pending)
-

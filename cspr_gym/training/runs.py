@@ -141,7 +141,8 @@ def read_checkpoint_state(folder: pathlib.Path, off_policy: bool) -> dict | None
         raise ValueError(f"{where}: 'wall_time_s' must be a number of seconds >= 0; got {short_repr(wall)}")
     segment = state.get("segment", 0)
     if not isinstance(segment, int) or isinstance(segment, bool) or not 0 <= segment <= 10**6:
-        raise ValueError(f"{where}: 'segment' must be a whole number >= 0 (absent: 0); got {short_repr(segment)}")
+        raise ValueError(f"{where}: 'segment' must be a whole number in [0, 1000000] (absent: 0); got "
+                         f"{short_repr(segment)}")
     if not isinstance(state.get("validation_due", False), bool):
         raise ValueError(f"{where}: 'validation_due' must be true or false (absent: false); got "
                          f"{short_repr(state.get('validation_due'))}")
