@@ -12,7 +12,9 @@
                   main thread (cspr_gym.training.runs.ThreadedVecEnv), in alternation with dummy
                   runs and with batched runs whose threads spin 0.2 ms at most before they sleep
                   (the rule before 2026-12-21), and the most the learner's serial share lets it
-                  reach (Amdahl).
+                  reach (Amdahl): on these cores, with one thread per env on any number of cores,
+                  and with an env that took no time; and the learner's time per env step that a
+                  1.6x run on these cores would need.
 3. The learner's share on the batched env at n_envs 4, 8, 16, 32 (n_steps scaled so a rollout
    keeps the config's n_envs x n_steps samples): env, update and the rest per env step.
 
@@ -113,7 +115,7 @@ def main():
           f"env steps {s['env_s'] / w:.1%}, PPO update {s['update_s'] / w:.1%}, "
           f"policy inference, buffer and the rest {s['rest_s'] / w:.1%}")
     model, venv = _build(args.config, "dummy")
-    steps = model.n_steps * model.n_envs * args.rollouts
+    steps, n_envs_cfg = model.n_steps * model.n_envs * args.rollouts, model.n_envs
     venv.close()
     dummy = _rate(args.config, "dummy", steps, 0)
     sub = _rate(args.config, "subproc", steps, 0)
@@ -148,6 +150,11 @@ def main():
           f"{' and '.join(f'{o / d:.2f}' for d, _, o in triples)}")
     print(f"   the learner ({learner_us:.0f} us per env step) is serial: with the env {cores}x faster on {cores} cores "
           f"a run can be at most {bound:.2f}x the dummy run (Amdahl, from the split of 1.)")
+    per_env = (env_us + learner_us) / (env_us / n_envs_cfg + learner_us)
+    need = env_us * (1 - 1.6 / cores) / 0.6 if cores > 1.6 else 0.0
+    print(f"   on any number of cores: one thread per env ({n_envs_cfg} envs) at most {per_env:.2f}x, an env that "
+          f"took no time at all {(env_us + learner_us) / learner_us:.2f}x; 1.6x on {cores} cores needs the learner "
+          f"at {need:.0f} us per env step at most")
     print("3. the learner's share on the batched env, per env step (us):")
     print(f"   {'n_envs':>6} {'n_steps':>7} {'steps/s':>8} {'env':>6} {'update':>7} {'rest':>6}")
     for n_envs in (int(x) for x in args.n_envs.split(",")):
