@@ -76,10 +76,13 @@ class WaitingThreads:
             while not self._spin(self._flag, 0, seen, True, 1 << 24):
                 pass
             t0 = time.perf_counter()
-            self._loads[k](n)
-            t1 = time.perf_counter()
+            try:
+                self._loads[k](n)
+                span = (t0, time.perf_counter())
+            except BaseException as e:  # raised in run(), not left to hang it
+                span = e
             with self._cond:
-                self._spans[k] = (t0, t1)
+                self._spans[k] = span
                 self._cond.notify_all()
 
     def run(self, who, n: int) -> list:
@@ -93,7 +96,11 @@ class WaitingThreads:
         with self._cond:
             while len(self._spans) < len(who):
                 self._cond.wait()
-            return list(self._spans.values())
+            spans = list(self._spans.values())
+        for span in spans:
+            if isinstance(span, BaseException):
+                raise span
+        return spans
 
     def ratio(self, n: int) -> float:
         """Each thread alone, then all at once: the sum of the times alone over the wall time."""

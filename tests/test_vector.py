@@ -474,3 +474,29 @@ def test_benchmarks_refuse_bad_arguments_by_name_before_any_work(monkeypatch, sc
     monkeypatch.setattr(sys, "argv", [script, *argv])
     with pytest.raises(SystemExit, match=message):
         module.main()
+
+
+def test_the_ceilings_waiting_threads_raise_a_loads_error_and_do_not_hang():
+    """bench_cores.WaitingThreads (bench_env.py's ceiling): loads run together on threads that wait
+    for them; a load that raises is raised in the caller, and the threads still end."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_cores.py"
+    spec = importlib.util.spec_from_file_location("bench_cores", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    ran = []
+
+    def bad(n):
+        raise RuntimeError(f"load failed at {n}")
+
+    waiting = module.WaitingThreads([ran.append, ran.append])
+    spans = waiting.run([0, 1], 3)
+    assert ran == [3, 3] and len(spans) == 2 and all(t0 <= t1 for t0, t1 in spans)
+    waiting.close()
+    waiting = module.WaitingThreads([ran.append, bad])
+    with pytest.raises(RuntimeError, match="load failed at 5"):
+        waiting.ratio(5)
+    waiting.close()
+    assert not any(t.is_alive() for t in waiting._threads)
