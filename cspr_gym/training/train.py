@@ -288,7 +288,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     due = bool(state and state.get("validation_due"))  # the last segment's interrupt cut its evaluation short
     segment_no = run_segment(out_dir, state)  # which segment of the run this is
     callbacks = _callbacks(cfg, out_dir, eval_env, total, clock, validation_due=due, segment=segment_no)
-    interrupted, segment = _learn(model, callbacks, total, progress_bar, new_run=state is None)
+    interrupted, segment_s = _learn(model, callbacks, total, progress_bar, new_run=state is None)
     stopped_by_wall_time = any(getattr(c, "reached", False) for c in callbacks)
     validation, unstored = _one(callbacks, Validation), _one(callbacks, UnstoredStep)
     if stopped_by_wall_time and not interrupted:
@@ -302,7 +302,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
     info = {
         "env_id": cfg["env_id"], "seed": seed, "num_timesteps": int(model.num_timesteps),
         "total_timesteps": total, "interrupted": interrupted, "wall_time_s": clock(),
-        "env_steps_per_s": done_steps / segment if done_steps > 0 and segment > 0 else None,
+        "env_steps_per_s": done_steps / segment_s if done_steps > 0 and segment_s > 0 else None,
         "machine": machine(), "n_envs": int(cfg["zoo"].get("n_envs", 1)), "vec_env": cfg["cspr"]["vec_env"],
         "vec_env_threads": vec_env_threads(venv),
         "stopped_by_wall_time_limit": stopped_by_wall_time,
