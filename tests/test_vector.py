@@ -459,6 +459,8 @@ def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_ap
     ("bench_cores.py", ["--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
     ("bench_cores.py", ["--ms", "0.5"], r"--ms must be a number of milliseconds in \[1, 10000\]; got 0.5"),
     ("bench_cores.py", ["--cores", "1"], r"--cores must be a whole number in \[2, 256\]; got 1"),
+    ("bench_learner.py", ["--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
+    ("bench_learner.py", ["--calls", "-3"], "--calls must be a whole number >= 1; got -3"),
     ("bench_spin.py", ["--round-steps", "0"], "--round-steps must be a whole number >= 1; got 0"),
     ("bench_spin.py", ["--gap-us", "-5"], r"--gap-us must be a number of microseconds in \[0, 1e6\]; got -5.0"),
 ])

@@ -1,0 +1,159 @@
+"""Where the learner's time goes in a training run, and what three levers that need no change to
+PPO would take off it: the learner's time per env step is what bounds a training run on the
+batched env (bench_train.py: at most (env + learner) / (env / cores + learner) x the dummy run).
+
+PPO as `cspr train` makes it from the config (n_envs in one process, VecNormalize, the config's
+torch_threads), after one rollout. Timed per env step, on one core, in rounds taken in turn:
+  - the rollout's policy inference: one call of the policy on a batch of n_envs observations
+    (the rollout's own), as SB3's collect_rollouts makes it once per step of the vectorised env;
+  - the update: PPO.train over that rollout (n_epochs x minibatches), from the same weights,
+    optimiser state and minibatch order every time;
+  - the rest of a rollout: a dummy rollout's wall time less its env steps and its inferences
+    (SB3's rollout buffer, VecNormalize, the callbacks' and the loop's Python);
+and with each lever, alone:
+  - no_validation: torch.distributions without the checks of their arguments (set_default_validate_args);
+  - foreach:       Adam's foreach path (one call over all parameters) instead of one per tensor;
+  - threads:       the update on as many torch threads as this process has cores (on the batched env
+                   its threads are idle during the update).
+For each lever: its inference and update times, and whether the weights after its update are the
+unlevered update's bit for bit. Then the bound of bench_train.py on these cores from this split,
+with the learner as it is and with the levers that keep the bits and save time, and the learner's time per
+env step that 1.6x would need.
+
+    python benchmarks/bench_learner.py [--config configs/combined.yaml] [--rounds 5] [--calls 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+LEVERS = ("none", "no_validation", "foreach", "threads")
+
+
+class _Lever:
+    """One lever on for a block, off after it."""
+
+    def __init__(self, model, name: str, cores: int):
+        self.model, self.name, self.cores = model, name, cores
+
+    def __enter__(self):
+        import torch
+
+        self._threads = torch.get_num_threads()
+        self._validate = torch.distributions.Distribution._validate_args
+        groups = self.model.policy.optimizer.param_groups
+        self._foreach = [g.get("foreach") for g in groups]
+        if self.name == "no_validation":
+            torch.distributions.Distribution.set_default_validate_args(False)
+        elif self.name == "foreach":
+            for g in groups:
+                g["foreach"] = True
+        elif self.name == "threads":
+            torch.set_num_threads(self.cores)
+        return self
+
+    def __exit__(self, *exc):
+        import torch
+
+        torch.set_num_threads(self._threads)
+        torch.distributions.Distribution.set_default_validate_args(self._validate)
+        for g, f in zip(self.model.policy.optimizer.param_groups, self._foreach):
+            g["foreach"] = f
+
+
+def _weights(model):
+    import torch
+
+    return torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--config", default="configs/combined.yaml")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds of each timing, taken in turn (default 5)")
+    ap.add_argument("--calls", type=int, default=300, help="policy calls timed in a round (default 300)")
+    args = ap.parse_args()
+    if args.rounds < 1:
+        raise SystemExit(f"--rounds must be a whole number >= 1; got {args.rounds}")
+    if args.calls < 1:
+        raise SystemExit(f"--calls must be a whole number >= 1; got {args.calls}")
+    import torch
+    from bench_train import _build, split
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    s = split(args.config, 1)  # a dummy rollout: env, update and the rest, timed inside it
+    model, venv = _build(args.config, "dummy")
+    per_rollout = model.n_steps * model.n_envs
+    model.learn(per_rollout)  # one rollout in the buffer, the update's starting point after it
+    obs = torch.as_tensor(model.rollout_buffer.observations[: args.calls].reshape(-1, model.n_envs,
+                                                                                   *venv.observation_space.shape))
+    start = (copy.deepcopy(model.policy.state_dict()), copy.deepcopy(model.policy.optimizer.state_dict()))
+
+    def update() -> float:
+        model.policy.load_state_dict(start[0])
+        # a copy: load_state_dict keeps the state's own tensors, which the update changes in place
+        model.policy.optimizer.load_state_dict(copy.deepcopy(start[1]))
+        np.random.seed(0)  # the rollout buffer's minibatch order
+        t0 = time.perf_counter()
+        model.train()
+        return time.perf_counter() - t0
+
+    def inference() -> float:
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            for batch in obs:
+                model.policy(batch)
+        return (time.perf_counter() - t0) / len(obs)
+
+    times = {lever: {"update": [], "inference": []} for lever in LEVERS}
+    bits = {}
+    for _ in range(args.rounds):
+        for lever in LEVERS:
+            with _Lever(model, lever, cores):
+                times[lever]["inference"].append(inference())
+                times[lever]["update"].append(update())
+                bits.setdefault(lever, _weights(model))
+    venv.close()
+    n = s["steps"]
+    infer_us = {k: 1e6 * float(np.median(v["inference"])) / model.n_envs for k, v in times.items()}
+    update_us = {k: 1e6 * float(np.median(v["update"])) / per_rollout for k, v in times.items()}
+    env_us = 1e6 * s["env_s"] / n
+    other_us = 1e6 * s["rest_s"] / n - infer_us["none"]  # the rollout's rest less its inferences
+    print(f"{args.config}; {cores} cores; n_envs {model.n_envs}, {per_rollout} env steps a rollout, "
+          f"torch threads {torch.get_num_threads()}; medians of {args.rounds} rounds")
+    print(f"a dummy rollout, per env step: env {env_us:.0f} us, update {1e6 * s['update_s'] / n:.0f} us, "
+          f"rest {1e6 * s['rest_s'] / n:.0f} us (of which policy inference {infer_us['none']:.0f} us, "
+          f"buffer, normalisation and the loop {other_us:.0f} us)")
+    print(f"{'lever':>14} {'inference':>10} {'update':>8} {'learner':>8} {'saved':>6}  weights after the update")
+    print(f"{'':>14} {'us/step':>10} {'us/step':>8} {'us/step':>8} {'us':>6}")
+    learner = {k: infer_us[k] + update_us[k] + other_us for k in LEVERS}
+    for k in LEVERS:
+        same = "the unlevered update's" if k == "none" else (
+            "equal bit for bit" if torch.equal(bits[k], bits["none"]) else
+            f"differ (largest {float((bits[k] - bits['none']).abs().max()):.1e})")
+        print(f"{k:>14} {infer_us[k]:>10.0f} {update_us[k]:>8.0f} {learner[k]:>8.0f} "
+              f"{learner['none'] - learner[k]:>6.0f}  {same}")
+    kept = [k for k in LEVERS[1:] if torch.equal(bits[k], bits["none"]) and learner[k] < learner["none"]]
+    best = learner["none"] - sum(learner["none"] - learner[k] for k in kept)
+
+    def bound(learner_us: float) -> float:
+        return (env_us + learner_us) / (env_us / cores + learner_us)
+
+    need = env_us * (1 - 1.6 / cores) / 0.6 if cores > 1.6 else 0.0
+    print(f"bound on {cores} cores with this env (bench_train.py's Amdahl): {bound(learner['none']):.2f}x with the "
+          f"learner as it is ({learner['none']:.0f} us), {bound(best):.2f}x with the levers that keep the bits and "
+          f"save time ({', '.join(kept) or 'none'}: {best:.0f} us); 1.6x needs the learner at {need:.0f} us per "
+          "env step at most")
+
+
+if __name__ == "__main__":
+    main()
