@@ -108,6 +108,14 @@ def main():
     ap.add_argument("--rollouts", type=int, default=3)
     ap.add_argument("--n-envs", default="4,8,16,32", help="n_envs of the learner's-share table")
     args = ap.parse_args()
+    if args.rollouts < 1:
+        raise SystemExit(f"--rollouts must be a whole number >= 1; got {args.rollouts}")
+    try:
+        table_envs = [int(x) for x in args.n_envs.split(",")]
+    except ValueError:
+        table_envs = []
+    if not table_envs or min(table_envs) < 1:
+        raise SystemExit(f"--n-envs must be whole numbers >= 1, comma-separated; got {args.n_envs!r}")
     print(f"{args.config}; {os.cpu_count()} cores")
     s = split(args.config, args.rollouts)
     w = s["wall_s"]
@@ -157,7 +165,7 @@ def main():
           f"at {need:.0f} us per env step at most")
     print("3. the learner's share on the batched env, per env step (us):")
     print(f"   {'n_envs':>6} {'n_steps':>7} {'steps/s':>8} {'env':>6} {'update':>7} {'rest':>6}")
-    for n_envs in (int(x) for x in args.n_envs.split(",")):
+    for n_envs in table_envs:
         t = split(args.config, args.rollouts, "batched", n_envs)
         k = t["steps"]
         model, venv = _build(args.config, "batched", n_envs=n_envs)
