@@ -141,6 +141,26 @@ def test_every_page_the_readme_links_exists():
             assert (page.parent / link).exists(), f"{page.name}: {link}"
 
 
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    import re
+
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_every_section_the_readme_and_the_docs_link_exists():
+    """A link to a page's section (page.md#anchor, or #anchor on the same page) names a heading
+    the page has: a renamed heading breaks no link unnoticed."""
+    import re
+
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        for target, anchor in re.findall(r"\]\(([^)#\s]*)#([^)\s]+)\)", page.read_text()):
+            dest = page.parent / target if target else page
+            assert dest.is_file(), f"{page.name}: {target}"
+            headings = {_slug(h) for h in re.findall(r"^#+ (.+)$", dest.read_text(), re.M)}
+            assert anchor in headings, f"{page.name}: {target}#{anchor} names no heading of {dest.name}"
+
+
 def test_a_keyword_added_in_process_reaches_every_reader(monkeypatch):
     """The recipe above: an entry of KEYWORDS (and the env's parameter, and its use). With a dummy
     entry registered in-process, the keyword table, the docstring's list, the check, the readers
