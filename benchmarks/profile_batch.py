@@ -12,8 +12,11 @@ It also prints the bound that serial part sets on C cores (--cores): N copies' c
 one after another, against the serial part plus ceil(N / C) of them. A bound, not a forecast:
 the compiled physics does not scale perfectly over cores either (bench_env.py measures that).
 
+With --base, the copies run on that classical base controller (the env's base_controller): its
+compiled step is part of each copy's step, and any Python it needs is part of the serial part.
+
     python benchmarks/profile_batch.py [--env-id cspr_gym/Combined-v1] [--num-envs 8] [--batches 1000]
-                                       [--cores 2,16]
+                                       [--cores 2,16] [--base feedforward|task_pi|repetitive|ilc]
 """
 
 import argparse
@@ -32,7 +35,13 @@ def main():
     ap.add_argument("--num-envs", type=int, default=8)
     ap.add_argument("--batches", type=int, default=1000)
     ap.add_argument("--cores", default="2,16", help="core counts to print the bound for (default 2,16)")
+    ap.add_argument("--base", default="feedforward", help="the copies' base controller (default: none, feedforward)")
     args = ap.parse_args()
+    from cspr_gym.control.controllers import FEEDFORWARD, base_controllers
+
+    bases = base_controllers()
+    if args.base not in bases:
+        raise SystemExit(f"--base must be one of {', '.join(bases)}; got {args.base!r}")
     for name, value in (("--num-envs", args.num_envs), ("--batches", args.batches)):
         if value < 1:
             raise SystemExit(f"{name} must be a whole number >= 1; got {value}")
@@ -46,8 +55,18 @@ def main():
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core, one thread: no overlap
     import gymnasium as gym
 
+    from cspr_gym.control.controllers import unavailable
+
+    kwargs = {} if args.base == FEEDFORWARD else {"base_controller": args.base}
+    if args.base != FEEDFORWARD:
+        single = gym.make(args.env_id, **kwargs).unwrapped
+        why = unavailable(args.base, single)
+        single.close()
+        if why:
+            raise SystemExit(f"--base {args.base} cannot run on {args.env_id}: {why}")
     n = args.num_envs
-    v = gym.make_vec(args.env_id, num_envs=n, vectorization_mode="vector_entry_point", n_threads=1).unwrapped
+    v = gym.make_vec(args.env_id, num_envs=n, vectorization_mode="vector_entry_point", n_threads=1,
+                     **kwargs).unwrapped
     v.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, (args.batches + 50, n, 6)).astype(np.float32)
     for k in range(50):
@@ -80,7 +99,8 @@ def main():
     total = time.perf_counter() - t0
     vector.advance_copies = kernel
     b = args.batches
-    print(f"{args.env_id}: {n} copies, one thread on one core, {b} batches; us per batch")
+    base = "no base" if args.base == FEEDFORWARD else f"base {args.base}"
+    print(f"{args.env_id}, {base}: {n} copies, one thread on one core, {b} batches; us per batch")
     print(f"  whole step {total / b * 1e6:8.1f}")
     for name, s in spent.items():
         print(f"  {name:14} {s / b * 1e6:8.1f}")

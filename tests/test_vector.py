@@ -455,6 +455,7 @@ def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_ap
     ("bench_env.py", ["--episodes", "0"], "--episodes must be a whole number >= 1; got 0"),
     ("profile_batch.py", ["--batches", "0"], "--batches must be a whole number >= 1; got 0"),
     ("profile_batch.py", ["--num-envs", "-1"], "--num-envs must be a whole number >= 1; got -1"),
+    ("profile_batch.py", ["--base", "pid"], "--base must be one of feedforward, task_pi, repetitive, ilc; got 'pid'"),
     ("profile_batch.py", ["--cores", "2,x"], "--cores must be whole numbers >= 1, comma-separated; got '2,x'"),
     ("bench_cores.py", ["--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
     ("bench_cores.py", ["--ms", "0.5"], r"--ms must be a number of milliseconds in \[1, 10000\]; got 0.5"),
