@@ -422,31 +422,35 @@ class HeldArguments:
         copies, seen = self._copies, self._seen
         if self._list is None:
             self._seen = seen = [c.held for c in copies]
-            self._list = _held_list(seen[0], len(seen))
+            self._list = _held_list(len(seen), *seen[0])
             for i in range(1, len(seen)):
-                _held_set(self._list, i, seen[i])
+                _held_set(self._list, i, *seen[i])
             return self._list
         for i, c in enumerate(copies):
             if c.held is not seen[i]:
                 seen[i] = c.held
-                _held_set(self._list, i, seen[i])
+                _held_set(self._list, i, *seen[i])
         return self._list
 
 
 # the typed List's making and setting, compiled once into numba's cache (its own methods, called
-# from Python, would be compiled anew in every process: seconds for a tuple this size)
+# from Python, would be compiled anew in every process: seconds for a tuple this size). Each takes
+# a copy's tuple (CsprTrackingEnv.held: its clocks, its arguments, its base's, its generator) as
+# its five parts and makes the tuple itself: numba's dispatcher types arrays and tuples of them in
+# C, but a tuple that holds the generator in Python, item by item (3-5 ms a tuple here, more than
+# the copy's reset that made it; docs/benchmarks.md, 2026-12-22)
 @numba.njit(cache=True)
-def _held_list(first, n):
-    """A typed List of n items, each `first`."""
+def _held_list(n, clock, base_clock, arguments, base_arguments, generator):
+    """A typed List of n items, each the tuple of those parts."""
     out = typed.List()
     for _ in range(n):
-        out.append(first)
+        out.append((clock, base_clock, arguments, base_arguments, generator))
     return out
 
 
 @numba.njit(cache=True)
-def _held_set(held, i, item):
-    held[i] = item
+def _held_set(held, i, clock, base_clock, arguments, base_arguments, generator):
+    held[i] = (clock, base_clock, arguments, base_arguments, generator)
 
 
 class CsprVectorEnv(SyncVectorEnv):
