@@ -92,6 +92,28 @@ def main():
     v._check_actions = timed("action check", check)
     v._stepper.run_shares = timed("copies' steps", run)
     v._step_infos = timed("info dict", infos)
+    resets = {"n": 0, "s": 0.0, "merge": 0.0}  # the copies' resets (episodes that ended) and their infos' merging
+
+    def timed_reset(fn):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            out = fn(*a, **k)
+            resets["n"] += 1
+            resets["s"] += time.perf_counter() - t0
+            return out
+        return wrapper
+
+    for c in v._copies:
+        c.reset = timed_reset(c.reset)
+    add_info = v._add_info
+
+    def timed_add_info(*a):
+        t0 = time.perf_counter()
+        out = add_info(*a)
+        resets["merge"] += time.perf_counter() - t0
+        return out
+
+    v._add_info = timed_add_info
     vector.advance_copies = timed_kernel
     t0 = time.perf_counter()
     for k in range(50, 50 + args.batches):
@@ -109,6 +131,8 @@ def main():
     rest = total - sum(spent.values())
     serial = total - compiled["s"]
     print(f"  rest of step {rest / b * 1e6:8.1f}")
+    print(f"  of the serial part, the copies' resets ({resets['n']} in all, where an episode ended) "
+          f"{resets['s'] / b * 1e6:.1f} and Gymnasium's merging of their infos {resets['merge'] / b * 1e6:.1f}")
     print(f"  serial part (all but the compiled steps) {serial / b * 1e6:.1f} us = {serial / total:.1%} of a batch")
     step = compiled["s"] / (b * n)  # one copy's compiled step
     for c in cores:  # a batch takes at least the serial part and ceil(n / c) copies' steps one after another

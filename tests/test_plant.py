@@ -202,6 +202,25 @@ def test_randomisation_reproducible_and_in_range():
     assert all(490 <= v <= 510 for v in narrow.EA) and narrow.pulley_radius == a.pulley_radius
 
 
+def test_a_new_config_sets_the_same_constants_as_mujoco_on_a_fresh_mjdata():
+    """set_config refreshes MuJoCo's constants (mj_setConst) on a scratch MjData the plant keeps:
+    after configs in turn, mj_setConst on a fresh MjData changes no array of the model."""
+    import mujoco
+
+    plant = CablePlant(config=randomize(PlantConfig(), 1))
+    for seed in (2, 3, 4):
+        plant.set_config(randomize(PlantConfig(), seed))
+    m = plant.model
+    arrays = [n for n in dir(mujoco.MjModel) if not n.startswith("_") and isinstance(getattr(m, n, None), np.ndarray)]
+    assert "body_subtreemass" in arrays and "dof_invweight0" in arrays and len(arrays) > 100
+    before = {n: getattr(m, n).copy() for n in arrays}
+    stat = m.stat.meaninertia, m.stat.meanmass, m.stat.meansize
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+    for n in arrays:
+        assert np.array_equal(getattr(m, n), before[n], equal_nan=True), n
+    assert (m.stat.meaninertia, m.stat.meanmass, m.stat.meansize) == stat
+
+
 def test_no_nan_under_random_commands():
     rng = np.random.default_rng(0)
     plant = CablePlant(config=randomize(PlantConfig(), 3))

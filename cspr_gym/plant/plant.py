@@ -113,6 +113,7 @@ class CablePlant:
         self._r_eff = np.zeros(6)
         self._buffers = {}
         self._zeros = np.zeros((1, 6))
+        self._const_data = None  # set_config's scratch for mj_setConst
         self.set_config(self.config)
 
     # ------------------------------------------------------------------ model
@@ -174,8 +175,12 @@ class CablePlant:
         self._idx[drive_loop.I_SPOOLS] = int(c.spools)
         self._idx[drive_loop.I_ELASTIC] = int(c.elasticity)
         self._scal[0] = c.drum_radius
-        # MuJoCo 4 uses body masses and positions through constants that only mj_setConst refreshes
-        mujoco.mj_setConst(m, mujoco.MjData(m))
+        # MuJoCo 4 uses body masses and positions through constants that only mj_setConst refreshes;
+        # on a scratch MjData of this plant's own (making one takes about 0.8 ms, a quarter of a
+        # reset; tests/test_plant.py checks the constants are a fresh MjData's)
+        if self._const_data is None:
+            self._const_data = mujoco.MjData(m)
+        mujoco.mj_setConst(m, self._const_data)
 
     # ------------------------------------------------------------------ state
 
