@@ -148,7 +148,45 @@ def main():
         for _ in range(3000):
             fn()
         print(f"  {name:14} {(time.perf_counter() - t0) / 3000 * 1e6:8.1f}")
+    reset_costs(v)
     v.close()
+
+
+def reset_costs(v, n: int = 40) -> None:
+    """What a copy's reset costs the batch, each piece alone in a loop of n (caches warm): the
+    reset itself; setting the copy's new tuple of arguments into the batch's typed List (from
+    its five parts, vector._held_set); numba typing the whole tuple in Python (what setting it
+    cost before 2026-12-22: the tuple holds the copy's generator, which numba's dispatcher types
+    in Python); making an MjData (what each new plant config cost before 2026-12-22, for
+    mj_setConst)."""
+    import mujoco
+    import numba
+
+    c = v._copies[0]
+    held = v._held.current()
+
+    def loop(fn) -> float:
+        fn(0)
+        t0 = time.perf_counter()
+        for k in range(n):
+            fn(k)
+        return (time.perf_counter() - t0) / n * 1e6
+
+    tuples = []
+
+    def reset_one(k):
+        c.reset(seed=k)
+        tuples.append(c.held)  # each reset's new tuple, for the timings after
+
+    reset = loop(reset_one)
+    setting = loop(lambda k: vector._held_set(held, 0, *tuples[k]))
+    typing = loop(lambda k: numba.typeof(tuples[k]))
+    v._held.current()  # the List holds copy 0's tuple as the copy does
+    mjdata = loop(lambda k: mujoco.MjData(c.model))
+    print(f"  a copy's reset, each piece alone in a loop of {n} (caches warm), us:")
+    print(f"  reset          {reset:8.1f}")
+    print(f"  its arguments into the typed List {setting:8.1f}; numba typing their whole tuple in Python "
+          f"(before 2026-12-22) {typing:8.1f}; making an MjData (before 2026-12-22, each config) {mjdata:8.1f}")
 
 
 if __name__ == "__main__":

@@ -437,8 +437,8 @@ class HeldArguments:
 # from Python, would be compiled anew in every process: seconds for a tuple this size). Each takes
 # a copy's tuple (CsprTrackingEnv.held: its clocks, its arguments, its base's, its generator) as
 # its five parts and makes the tuple itself: numba's dispatcher types arrays and tuples of them in
-# C, but a tuple that holds the generator in Python, item by item (3-5 ms a tuple here, more than
-# the copy's reset that made it; docs/benchmarks.md, 2026-12-22)
+# C, but a tuple that holds the generator in Python, item by item (about 2 ms a tuple here, more
+# than the copy's reset that made it; benchmarks/profile_batch.py, docs/benchmarks.md 2026-12-22)
 @numba.njit(cache=True)
 def _held_list(n, clock, base_clock, arguments, base_arguments, generator):
     """A typed List of n items, each the tuple of those parts."""

@@ -176,8 +176,9 @@ class CablePlant:
         self._idx[drive_loop.I_ELASTIC] = int(c.elasticity)
         self._scal[0] = c.drum_radius
         # MuJoCo 4 uses body masses and positions through constants that only mj_setConst refreshes;
-        # on a scratch MjData of this plant's own (making one takes about 0.8 ms, a quarter of a
-        # reset; tests/test_plant.py checks the constants are a fresh MjData's)
+        # on a scratch MjData of this plant's own (making one takes about 0.8 ms:
+        # benchmarks/profile_batch.py; tests/test_plant.py checks the constants are
+        # a fresh MjData's)
         if self._const_data is None:
             self._const_data = mujoco.MjData(m)
         mujoco.mj_setConst(m, self._const_data)
