@@ -87,7 +87,7 @@ def main():
     if args.calls < 1:
         raise SystemExit(f"--calls must be a whole number >= 1; got {args.calls}")
     import torch
-    from bench_train import _build, split
+    from bench_train import _build, amdahl_bound, learner_needed, split
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     s = split(args.config, 1)  # a dummy rollout: env, update and the rest, timed inside it
@@ -146,9 +146,9 @@ def main():
     best = learner["none"] - sum(learner["none"] - learner[k] for k in kept)
 
     def bound(learner_us: float) -> float:
-        return (env_us + learner_us) / (env_us / cores + learner_us)
+        return amdahl_bound(env_us, learner_us, cores)
 
-    need = env_us * (1 - 1.6 / cores) / 0.6 if cores > 1.6 else 0.0
+    need = learner_needed(env_us, cores)
     print(f"bound on {cores} cores with this env (bench_train.py's Amdahl): {bound(learner['none']):.2f}x with the "
           f"learner as it is ({learner['none']:.0f} us), {bound(best):.2f}x with the levers that keep the bits and "
           f"save time ({', '.join(kept) or 'none'}: {best:.0f} us); 1.6x needs the learner at {need:.0f} us per "

@@ -160,19 +160,19 @@ def main():
     for t in sorted({cores, 1}):
         sides[f"batched env, {t} thread(s)"] = ("env", venvs[t])
     for t in sorted({cores, 1}):
-        sides[f"rollout per drive step, {t} thread(s)"] = ("rollout", RolloutLoop(models, datas, 0 if t == 1 else t,
+        sides[f"rollout per drive step, {t} thread(s)"] = ("physics", RolloutLoop(models, datas, 0 if t == 1 else t,
                                                                                   per_drive, drive_steps))
     for t in sorted({cores, 1}):
-        sides[f"rollout per env step, {t} thread(s)"] = ("rollout", RolloutLoop(models, datas, 0 if t == 1 else t,
+        sides[f"rollout per env step, {t} thread(s)"] = ("physics", RolloutLoop(models, datas, 0 if t == 1 else t,
                                                                                 per_drive * drive_steps, 1))
-    sides["raw mj_step, 1 thread(s)"] = ("rollout", RawLoop(models, datas, per_drive * drive_steps))
+    sides["raw mj_step, 1 thread(s)"] = ("physics", RawLoop(models, datas, per_drive * drive_steps))
     for _, side in sides.values():
         if isinstance(side, RolloutLoop):
             side.step(1)  # untimed
     rates = {name: [] for name in sides}
     for _ in range(args.rounds):
         for name, (kind, side) in sides.items():
-            if kind == "rollout":
+            if kind == "physics":  # a physics loop: each round from the same states
                 side.restart()
             t0 = time.perf_counter()
             if kind == "env":
@@ -181,7 +181,7 @@ def main():
             else:
                 side.step(steps)
             rates[name].append(n * steps / (time.perf_counter() - t0))
-    finite = all(side.finite() for kind, side in sides.values() if kind == "rollout")
+    finite = all(side.finite() for kind, side in sides.values() if kind == "physics")
     for _, side in sides.values():
         side.close()
     ref = float(np.median(rates[f"batched env, {cores} thread(s)"]))

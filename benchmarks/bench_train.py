@@ -49,6 +49,18 @@ def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None =
     return model, venv
 
 
+def amdahl_bound(env_us: float, learner_us: float, cores: float) -> float:
+    """The most a run can gain over the dummy run with its env `cores` times faster and its
+    learner (serial) as it is: (env + learner) / (env / cores + learner)."""
+    return (env_us + learner_us) / (env_us / cores + learner_us)
+
+
+def learner_needed(env_us: float, cores: int, target: float = 1.6) -> float:
+    """The learner's time per env step at which amdahl_bound reaches `target` on these cores (0:
+    out of reach whatever the learner)."""
+    return env_us * (1 - target / cores) / (target - 1) if cores > target else 0.0
+
+
 def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None = None) -> dict:
     """Seconds in env stepping, in PPO updates and in the rest, over `rollouts` rollouts after one
     untimed warm-up rollout."""
@@ -150,7 +162,7 @@ def main():
     ratio = sorted(b / d for d, b in pairs)
     env_us, learner_us = 1e6 * s["env_s"] / n, 1e6 * (s["update_s"] + s["rest_s"]) / n
     cores = len(os.sched_getaffinity(0))
-    bound = (env_us + learner_us) / (env_us / cores + learner_us)
+    bound = amdahl_bound(env_us, learner_us, cores)
     print(f"   batched against dummy, in alternation: {', '.join(f'dummy {d:.0f}, batched {b:.0f}' for d, b in pairs)} "
           f"env steps/s; ratio {ratio[0]:.2f} and {ratio[1]:.2f}")
     print(f"   in the same alternation, batched with its threads spinning {1e3 * before:.2f} ms at most (the rule "
@@ -158,8 +170,8 @@ def main():
           f"{' and '.join(f'{o / d:.2f}' for d, _, o in triples)}")
     print(f"   the learner ({learner_us:.0f} us per env step) is serial: with the env {cores}x faster on {cores} cores "
           f"a run can be at most {bound:.2f}x the dummy run (Amdahl, from the split of 1.)")
-    per_env = (env_us + learner_us) / (env_us / n_envs_cfg + learner_us)
-    need = env_us * (1 - 1.6 / cores) / 0.6 if cores > 1.6 else 0.0
+    per_env = amdahl_bound(env_us, learner_us, n_envs_cfg)
+    need = learner_needed(env_us, cores)
     print(f"   on any number of cores: one thread per env ({n_envs_cfg} envs) at most {per_env:.2f}x, an env that "
           f"took no time at all {(env_us + learner_us) / learner_us:.2f}x; 1.6x on {cores} cores needs the learner "
           f"at {need:.0f} us per env step at most")

@@ -72,49 +72,28 @@ def main():
     for k in range(50):
         v.step(actions[k])
     spent = {"action check": 0.0, "copies' steps": 0.0, "info dict": 0.0}
-    compiled = {"s": 0.0}
-    kernel = vector.advance_copies
+    # within those pieces: the compiled calls, the copies' resets (episodes that ended) and
+    # Gymnasium's merging of their infos
+    inner = {"compiled": 0.0, "reset": 0.0, "merge": 0.0}
+    calls = {}
 
-    def timed_kernel(*a):
-        t0 = time.perf_counter()
-        kernel(*a)
-        compiled["s"] += time.perf_counter() - t0
-
-    def timed(name, fn):
+    def timed(into, name, fn):
         def wrapper(*a, **k):
             t0 = time.perf_counter()
             out = fn(*a, **k)
-            spent[name] += time.perf_counter() - t0
+            into[name] += time.perf_counter() - t0
+            calls[name] = calls.get(name, 0) + 1
             return out
         return wrapper
 
-    check, run, infos = v._check_actions, v._stepper.run_shares, v._step_infos
-    v._check_actions = timed("action check", check)
-    v._stepper.run_shares = timed("copies' steps", run)
-    v._step_infos = timed("info dict", infos)
-    resets = {"n": 0, "s": 0.0, "merge": 0.0}  # the copies' resets (episodes that ended) and their infos' merging
-
-    def timed_reset(fn):
-        def wrapper(*a, **k):
-            t0 = time.perf_counter()
-            out = fn(*a, **k)
-            resets["n"] += 1
-            resets["s"] += time.perf_counter() - t0
-            return out
-        return wrapper
-
+    kernel, check, run, infos = vector.advance_copies, v._check_actions, v._stepper.run_shares, v._step_infos
+    v._check_actions = timed(spent, "action check", check)
+    v._stepper.run_shares = timed(spent, "copies' steps", run)
+    v._step_infos = timed(spent, "info dict", infos)
     for c in v._copies:
-        c.reset = timed_reset(c.reset)
-    add_info = v._add_info
-
-    def timed_add_info(*a):
-        t0 = time.perf_counter()
-        out = add_info(*a)
-        resets["merge"] += time.perf_counter() - t0
-        return out
-
-    v._add_info = timed_add_info
-    vector.advance_copies = timed_kernel
+        c.reset = timed(inner, "reset", c.reset)
+    v._add_info = timed(inner, "merge", v._add_info)
+    vector.advance_copies = timed(inner, "compiled", kernel)
     t0 = time.perf_counter()
     for k in range(50, 50 + args.batches):
         v.step(actions[k])
@@ -127,14 +106,14 @@ def main():
     for name, s in spent.items():
         print(f"  {name:14} {s / b * 1e6:8.1f}")
         if name == "copies' steps":
-            print(f"    of which compiled {compiled['s'] / b * 1e6:8.1f} (advance_copies, without the GIL)")
+            print(f"    of which compiled {inner['compiled'] / b * 1e6:8.1f} (advance_copies, without the GIL)")
     rest = total - sum(spent.values())
-    serial = total - compiled["s"]
+    serial = total - inner["compiled"]
     print(f"  rest of step {rest / b * 1e6:8.1f}")
-    print(f"  of the serial part, the copies' resets ({resets['n']} in all, where an episode ended) "
-          f"{resets['s'] / b * 1e6:.1f} and Gymnasium's merging of their infos {resets['merge'] / b * 1e6:.1f}")
+    print(f"  of the serial part, the copies' resets ({calls.get('reset', 0)} in all, where an episode ended) "
+          f"{inner['reset'] / b * 1e6:.1f} and Gymnasium's merging of their infos {inner['merge'] / b * 1e6:.1f}")
     print(f"  serial part (all but the compiled steps) {serial / b * 1e6:.1f} us = {serial / total:.1%} of a batch")
-    step = compiled["s"] / (b * n)  # one copy's compiled step
+    step = inner["compiled"] / (b * n)  # one copy's compiled step
     for c in cores:  # a batch takes at least the serial part and ceil(n / c) copies' steps one after another
         bound = n * step / (serial / b + -(-n // c) * step)
         print(f"  on {c} cores, were the compiled steps to scale perfectly: at most {bound:.1f}x the copies' "
