@@ -289,6 +289,26 @@ def test_copies_times_episode_length_is_bounded_before_the_tables_are_made(monke
         gym.make_vec("cspr_gym/Ellipse-v0", num_envs=8, vectorization_mode="vector_entry_point", periods=40)
 
 
+def test_the_batch_memory_check_counts_each_copys_mujoco_model_and_data_beside_its_tables(monkeypatch):
+    import gymnasium as gym
+
+    import cspr_gym.envs.vector as vector
+
+    env = gym.make("cspr_gym/Ellipse-v0").unwrapped
+    tables, mujoco_bytes = vector.copy_bytes(env)
+    # by hand: the tables' rows at TABLE_ROW_BYTES; MuJoCo's own buffer sizes of the model and of two MjData
+    assert tables == len(env.table.t) * vector.TABLE_ROW_BYTES
+    assert mujoco_bytes == env.plant.model.nbuffer + 2 * env.plant.data.nbuffer > 1 << 20
+    # a machine where 64 copies' tables fit in MEMORY_SHARE, and their tables with their models do not
+    memory = int(64 * (tables + mujoco_bytes / 2) / vector.MEMORY_SHARE)
+    assert 64 * tables < vector.MEMORY_SHARE * memory < 64 * (tables + mujoco_bytes)
+    monkeypatch.setattr(vector, "physical_memory", lambda: memory)
+    with pytest.raises(ValueError, match=r"num_envs=64 copies .* GiB of reference tables, 0\.3 GiB of MuJoCo models"):
+        gym.make_vec("cspr_gym/Ellipse-v0", num_envs=64, vectorization_mode="vector_entry_point")
+    envs = gym.make_vec("cspr_gym/Ellipse-v0", num_envs=2, vectorization_mode="vector_entry_point")  # fits
+    envs.close()
+
+
 # ------------------------------------------------------------------ hangs
 def test_physics_dt_has_a_floor_so_a_step_ends():
     import gymnasium as gym

@@ -68,17 +68,28 @@ _NUMBER_COLUMNS = np.array([c for _, _, c in _NUMBER_KEYS], np.intp)
 _NUMBER_PAIRS = tuple(k for key, mkey, _ in _NUMBER_KEYS for k in (key, mkey))  # each number's key, then its mask's
 MAX_ENVS = 1024  # copies of one batched env (each holds its own MuJoCo model and tables)
 TABLE_ROW_BYTES = 900  # what one drive step of a copy's reference tables holds (measured: 880 bytes)
-MEMORY_SHARE = 0.25  # the batch's tables may take at most this share of the machine's memory
+MEMORY_SHARE = 0.25  # the batch's copies may take at most this share of the machine's memory
 
 
-def check_batch_memory(num_envs: int, rows: int) -> None:
-    """Refuse copies x episode length whose tables would exceed MEMORY_SHARE of the machine's
-    memory, before the second copy is made (each copy alone is bounded by MAX_TABLE_ROWS)."""
-    total, memory = num_envs * rows * TABLE_ROW_BYTES, physical_memory()
+def copy_bytes(env: CsprTrackingEnv) -> tuple[int, int]:
+    """What one copy like `env` holds: (its reference tables, its MuJoCo model and data) in bytes.
+    The data is counted twice: a plant whose configs change keeps a scratch MjData for
+    mj_setConst (CablePlant.set_config)."""
+    plant = env.plant
+    return len(env.table.t) * TABLE_ROW_BYTES, int(plant.model.nbuffer) + 2 * int(plant.data.nbuffer)
+
+
+def check_batch_memory(num_envs: int, env: CsprTrackingEnv) -> None:
+    """Refuse num_envs copies like `env` (the first, already made) whose tables and MuJoCo models
+    and data would exceed MEMORY_SHARE of the machine's memory, before the second copy is made
+    (each copy's tables alone are bounded by MAX_TABLE_ROWS)."""
+    tables, mujoco_bytes = (num_envs * b for b in copy_bytes(env))
+    total, memory = tables + mujoco_bytes, physical_memory()
     if memory is not None and total > MEMORY_SHARE * memory:
-        raise ValueError(f"num_envs={num_envs} copies of an episode of {rows:,} drive steps need about "
-                         f"{total / 2**30:.1f} GiB of reference tables, over {MEMORY_SHARE:.0%} of this machine's "
-                         f"{memory / 2**30:.1f} GiB: fewer copies or a shorter episode (periods)")
+        raise ValueError(f"num_envs={num_envs} copies of an episode of {len(env.table.t):,} drive steps need about "
+                         f"{total / 2**30:.1f} GiB ({tables / 2**30:.1f} GiB of reference tables, "
+                         f"{mujoco_bytes / 2**30:.1f} GiB of MuJoCo models and data), over {MEMORY_SHARE:.0%} of "
+                         f"this machine's {memory / 2**30:.1f} GiB: fewer copies or a shorter episode (periods)")
 
 
 def default_threads(num_envs: int) -> int:
@@ -468,7 +479,7 @@ class CsprVectorEnv(SyncVectorEnv):
         if n_threads is not None:
             check_int("n_threads", n_threads, low=1, high=num_envs)
         first = CsprTrackingEnv(**env_kwargs)  # checks every keyword, and sizes one copy's tables
-        check_batch_memory(num_envs, len(first.table.t))
+        check_batch_memory(num_envs, first)
         fns = [lambda: first] + [lambda: CsprTrackingEnv(**env_kwargs) for _ in range(num_envs - 1)]
         super().__init__(fns, copy=True, autoreset_mode=autoreset_mode)
         self._stepper = Stepper(num_envs, n_threads or default_threads(num_envs))
