@@ -305,6 +305,8 @@ def _add_scoreboard_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", metavar="DIR", help="write tracking-error and tension plots")
     p.add_argument("--plants", choices=("test", "validation"), default="test",
                    help="held-out plant set (default test; validation to choose between models)")
+    p.add_argument("--workers", type=int, default=None, help="processes for the episodes (default: one per core "
+                   "this process may use; the same figures with any number)")
 
 
 def default_agent() -> str:
@@ -312,6 +314,13 @@ def default_agent() -> str:
     from cspr_gym.training.agents import shipped_agent_dir
 
     return str(shipped_agent_dir("combined"))
+
+
+def _workers_arg(workers):
+    """--workers, or one per core (scoreboard.default_workers)."""
+    from cspr_gym.evaluation.scoreboard import default_workers
+
+    return default_workers() if workers is None else workers
 
 
 def _controllers_arg(text):
@@ -345,7 +354,7 @@ def cmd_evaluate(args) -> int:
         check_output_folder(args.plot, "--plot", ("tracking_error.png", "tensions.png"))
     rep = evaluate(agent, episodes=args.episodes, seed=args.seed, plot_dir=args.plot, plant_set=args.plants,
                    env_overrides=parse_sets(args.set), controllers=_controllers_arg(args.controllers),
-                   against=args.against)
+                   against=args.against, workers=_workers_arg(args.workers))
     if args.write_report:
         write_report(agent, rep)
     if args.json:
@@ -381,7 +390,7 @@ def cmd_compare(args) -> int:
         check_output_folder(args.plot, "--plot", ("tracking_error.png", "tensions.png"))
     rep = compare_controllers(env_id(args.name), parse_sets(args.set), episodes=args.episodes, seed=args.seed,
                               plant_set=args.plants, controllers=_controllers_arg(args.controllers),
-                              plot_dir=args.plot, subject=args.subject)
+                              plot_dir=args.plot, subject=args.subject, workers=_workers_arg(args.workers))
     if args.json:
         print(json.dumps(rep, indent=2))
         return 0
@@ -416,7 +425,7 @@ def cmd_robustness(args) -> int:
     if args.plot is not None:
         _check_output_file("--plot", args.plot, suffixes=(".png",))
     rep = robustness(agent, vary, episodes=args.episodes, seed=args.seed, plant_set=args.plants,
-                     env_overrides=parse_sets(args.set))
+                     env_overrides=parse_sets(args.set), workers=_workers_arg(args.workers))
     if args.out:
         write_json(rep, args.out)
     if args.plot:
@@ -447,6 +456,8 @@ def add_robustness(sub) -> None:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="change an env keyword of every row")
     p.add_argument("--out", metavar="FILE.json", help="write the report as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="plot each metric against each parameter")
+    p.add_argument("--workers", type=int, default=None, help="processes for the episodes (default: one per core "
+                   "this process may use; the same figures with any number)")
     p.set_defaults(func=cmd_robustness)
 
 

@@ -290,3 +290,74 @@ def test_the_compiled_step_is_the_numpy_formulas_bit_for_bit(name, gains):
         if name == "repetitive":
             assert np.array_equal(c.memory, twin.memory), k
     assert np.abs(c.integral).max() > 0 and (name != "repetitive" or np.abs(c.memory).max() > 0)
+
+
+def test_a_scoreboard_on_worker_processes_is_the_same_report_as_on_one_process():
+    """compare_controllers and evaluate with workers > 1 (forked processes, `cspr evaluate`'s
+    default of one per core) give the report of one process, every figure and every episode's."""
+    import json
+
+    from cspr_gym.evaluation.evaluate import compare_controllers, evaluate
+
+    same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # noqa: E731
+    short = {"periods": 1}
+    one = compare_controllers("cspr_gym/Ellipse-v0", short, episodes=3, controllers=["task_pi", "repetitive"])
+    assert same(one, compare_controllers("cspr_gym/Ellipse-v0", short, episodes=3,
+                                         controllers=["task_pi", "repetitive"], workers=3))
+    assert len(one["controllers"]["task_pi"]["per_episode_rms_position_mm"]) == 3
+    one = evaluate("agents/ellipse", episodes=2, seed=1, env_overrides=short, controllers=["feedforward", "policy"])
+    assert same(one, evaluate("agents/ellipse", episodes=2, seed=1, env_overrides=short,
+                              controllers=["feedforward", "policy"], workers=2))
+
+
+class _Env:
+    """An env of one step whose policy decides what a worker does."""
+
+    def reset(self, seed=None, options=None):
+        return np.zeros(1), {}
+
+    def step(self, action):
+        from cspr_gym.evaluation.scoreboard import _RECORD
+
+        return np.zeros(1), 0.0, True, False, {**{k: float(action) for k in _RECORD}, "termination_reason": None}
+
+
+def _raises(obs):
+    raise ValueError("this policy fails on plant 7")
+
+
+def _dies(obs):
+    import os
+
+    os._exit(3)
+
+
+def test_worker_processes_raise_an_episodes_error_and_a_dead_worker_instead_of_hanging():
+    from concurrent.futures.process import BrokenProcessPool
+
+    from cspr_gym.evaluation.scoreboard import run_episodes
+
+    ok = lambda obs: 2.0  # noqa: E731
+    records = run_episodes([(_Env(), ok, 0, 0, None), (_Env(), lambda obs: 5.0, 1, 1, None)], workers=2)
+    assert [float(r["t"][0]) for r in records] == [2.0, 5.0]  # in the jobs' order
+    with pytest.raises(ValueError, match="this policy fails on plant 7"):
+        run_episodes([(_Env(), ok, 0, 0, None), (_Env(), _raises, 7, 7, None)], workers=2)
+    with pytest.raises(BrokenProcessPool):
+        run_episodes([(_Env(), ok, 0, 0, None), (_Env(), _dies, 1, 1, None)], workers=2)
+
+
+def test_bad_workers_are_refused_by_name_before_any_episode(capsys):
+    from cspr_gym.evaluation.evaluate import compare_controllers, evaluate
+    from cspr_gym.evaluation.robustness import parse_vary, robustness
+
+    for bad in (0, 2.0, True, 257):
+        with pytest.raises(ValueError, match=rf"workers must be a whole number in \[1, 256\]; got {bad}$"):
+            compare_controllers("cspr_gym/Ellipse-v0", episodes=1, workers=bad)
+        with pytest.raises(ValueError, match=rf"workers must be a whole number in \[1, 256\]; got {bad}$"):
+            evaluate("agents/ellipse", episodes=1, workers=bad)
+        with pytest.raises(ValueError, match=rf"workers must be a whole number in \[1, 256\]; got {bad}$"):
+            robustness("agents/ellipse", parse_vary(["kp=100"]), episodes=1, workers=bad)
+    assert main(["evaluate", "agents/ellipse", "--workers", "0"]) == 2
+    assert "workers must be a whole number in [1, 256]; got 0" in capsys.readouterr().err
+    assert main(["robustness", "agents/ellipse", "--vary", "kp=100", "--workers", "300"]) == 2
+    assert "workers must be a whole number in [1, 256]; got 300" in capsys.readouterr().err

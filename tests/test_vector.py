@@ -470,6 +470,8 @@ def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_ap
     ("bench_spin.py", ["--round-steps", "0"], "--round-steps must be a whole number >= 1; got 0"),
     ("bench_spin.py", ["--gap-us", "-5"], r"--gap-us must be a number of microseconds in \[0, 1e6\]; got -5.0"),
     ("bench_memory.py", ["--copies", "1"], r"--copies must be a whole number in \[2, 256\]; got 1"),
+    ("bench_evaluate.py", ["--workers", "1"], r"--workers must be a whole number in \[2, 256\]; got 1"),
+    ("bench_evaluate.py", ["--workers", "2", "--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
 ])
 def test_benchmarks_refuse_bad_arguments_by_name_before_any_work(monkeypatch, script, argv, message):
     import importlib.util

@@ -16,12 +16,14 @@ from cspr_gym.evaluation.scoreboard import (
     FEEDFORWARD,
     METRIC_KEYS,
     POLICY,
+    check_workers,
     classical,
     column_color,
     format_scoreboard,
     held_out_plant_seeds,
     held_out_trajectory_pairs,
     run_controllers,
+    run_episodes,
     scoreboard,
 )
 from cspr_gym.training.agents import deterministic_policy, load_agent
@@ -57,14 +59,17 @@ def _check_overrides(overrides: dict) -> None:
 
 def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | None = None,
              plant_set: str = "test", env_overrides: dict | None = None, controllers=None,
-             against: str | None = None) -> dict:
+             against: str | None = None, workers: int = 1) -> dict:
     """The policy, the feedforward baseline and the classical controllers on `episodes` held-out
     plants: the test set (the reported figures) or the validation set (for choosing between
     models without looking at the test set). env_overrides: env keywords to change from the
     agent's config (e.g. a robustness study). controllers: which to run (default all).
     against: another agent, run on its own env with the same plants and noise (a generalist
-    against a specialist: both envs must track the same trajectory), compared with the policy."""
+    against a specialist: both envs must track the same trajectory), compared with the policy.
+    workers: processes for the episodes (the same report with any number; `cspr evaluate`
+    gives one per core)."""
     _check_count(episodes, seed)
+    check_workers(workers)
     names = _controller_list(controllers, all_controllers())
     if POLICY not in names:
         raise ValueError(f"controllers must include 'policy' to evaluate an agent; got {names!r} "
@@ -91,13 +96,11 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     skipped = {} if controllers is None else None  # the default columns leave out what cannot run here
     runs, transition_s = run_controllers(cfg["env_id"], env_kwargs, [n for n in names if n != POLICY], seeds, noise,
                                          extra={POLICY: (env, policy)}, trajectory_seeds=trajectories,
-                                         skipped=skipped)
+                                         skipped=skipped, workers=workers)
     names = [n for n in names if n not in (skipped or {})]
     if other is not None:
-        from cspr_gym.evaluation.scoreboard import run_episode
-
         other_env, other_policy = other
-        runs[AGAINST] = [run_episode(other_env, other_policy, s, n) for s, n in zip(seeds, noise)]
+        runs[AGAINST] = run_episodes([(other_env, other_policy, s, n, None) for s, n in zip(seeds, noise)], workers)
         other_env.close()
         names = [*names, AGAINST]
     runs = {n: runs[n] for n in names}
@@ -142,10 +145,12 @@ def _against_env(agent_dir: str, env_id: str, env, plant_set: str, overrides: di
 
 def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: int = 50, seed: int = 0,
                         plant_set: str = "test", controllers=None, plot_dir: str | None = None,
-                        subject: str | None = None) -> dict:
+                        subject: str | None = None, workers: int = 1) -> dict:
     """`cspr compare`: the feedforward baseline and the classical controllers, no agent; each
-    classical controller against the baseline, or `subject` against every other controller."""
+    classical controller against the baseline, or `subject` against every other controller.
+    workers: processes for the episodes (the same report with any number)."""
     _check_count(episodes, seed)
+    check_workers(workers)
     names = _controller_list(controllers, (FEEDFORWARD, *classical()))
     if FEEDFORWARD not in names:
         names = [FEEDFORWARD, *names]
@@ -165,7 +170,7 @@ def compare_controllers(env_id: str, env_kwargs: dict | None = None, episodes: i
                                                          plant_set)
     runs, transition_s = run_controllers(env_id, run_kwargs, names, seeds,
                                          [1000 * seed + i for i in range(episodes)], skipped=skipped,
-                                         trajectory_seeds=trajectories)
+                                         trajectory_seeds=trajectories, workers=workers)
     if subject is not None and subject not in runs:
         raise ValueError(f"subject {subject!r} cannot run on this env: {skipped[subject]}")
     report = scoreboard(runs, transition_s, subject=subject, seed=seed)

@@ -21,6 +21,7 @@ from cspr_gym.envs.keywords import defaults, noise_keywords
 from cspr_gym.evaluation.scoreboard import (
     FEEDFORWARD,
     POLICY,
+    check_workers,
     classical,
     column_color,
     compare,
@@ -113,10 +114,12 @@ def label(name: str, value) -> str:
 
 
 def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, seed: int = 0,
-               plant_set: str = "test", env_overrides: dict | None = None) -> dict:
+               plant_set: str = "test", env_overrides: dict | None = None, workers: int = 1) -> dict:
     """The rows of the study: the agent's own env first ("nominal"), then one per (parameter,
-    value); every controller on the same `episodes` held-out plants and noise in every row."""
+    value); every controller on the same `episodes` held-out plants and noise in every row.
+    workers: processes for each row's episodes (the same report with any number)."""
     check_int("episodes", episodes, low=1, high=1000)
+    check_workers(workers)
     seeds = held_out_plant_seeds(episodes, seed, plant_set)
     noise = [1000 * seed + i for i in range(episodes)]
     import torch
@@ -142,7 +145,7 @@ def robustness(agent_dir: str, vary: list[tuple[str, list]], episodes: int = 8, 
         skipped = {}
         runs, transition_s = run_controllers(cfg["env_id"], kwargs, (FEEDFORWARD, *classical()), seeds, noise,
                                              extra={POLICY: (env, policy)}, trajectory_seeds=trajectories,
-                                             skipped=skipped)
+                                             skipped=skipped, workers=workers)
         env.close()
         metrics = {n: summary(eps, transition_s) for n, eps in runs.items()}
         best = min((n for n in classical() if n in runs), key=lambda n: metrics[n]["rms_position_mm"])

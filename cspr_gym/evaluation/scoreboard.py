@@ -12,6 +12,9 @@ plants, never samples within an episode.
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 
 import gymnasium as gym
 import numpy as np
@@ -100,6 +103,51 @@ def run_episode(env, policy, plant_seed: int, noise_seed: int, trajectory_seed: 
     out = {k: np.asarray(v) for k, v in rec.items()}
     out["termination_reason"] = reason
     return out
+
+
+MAX_WORKERS = 256  # processes of one scoreboard's episodes
+_FORKED_JOBS: list = []  # the episodes a forked worker runs: inherited from the parent at the fork, never pickled
+
+
+def default_workers() -> int:
+    """One worker process per core this process may use, where processes can be forked (else 1)."""
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, MAX_WORKERS))
+
+
+def check_workers(workers) -> int:
+    """workers: a whole number in [1, MAX_WORKERS]; more than one needs forked processes."""
+    check_int("workers", workers, low=1, high=MAX_WORKERS)
+    if workers > 1 and "fork" not in multiprocessing.get_all_start_methods():
+        raise ValueError(f"workers={workers} runs episodes in forked processes, which this platform cannot "
+                         f"make (start methods {multiprocessing.get_all_start_methods()}); give workers=1")
+    return int(workers)
+
+
+def _forked_episode(i: int) -> dict:
+    return run_episode(*_FORKED_JOBS[i])
+
+
+def run_episodes(jobs: list, workers: int = 1) -> list[dict]:
+    """run_episode(env, policy, plant_seed, noise_seed, trajectory_seed) of each job, in order.
+    With workers > 1, on that many processes forked from this one: each inherits the envs and
+    policies as they are (nothing is pickled but the job's number and its episode's record), and
+    an episode depends only on its seeds (each starts with a reset of the env and the policy), so
+    the records are the same as one after another in this process (tests/test_evaluation.py)."""
+    global _FORKED_JOBS
+    workers = min(check_workers(workers), len(jobs))
+    if workers <= 1:
+        return [run_episode(*job) for job in jobs]
+    _FORKED_JOBS = list(jobs)
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+    try:
+        futures = [pool.submit(_forked_episode, i) for i in range(len(jobs))]
+        return [f.result() for f in futures]  # a worker that dies raises BrokenProcessPool here
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        _FORKED_JOBS = []
 
 
 def summary(episodes: list[dict], transition_s: float = 0.0) -> dict:
@@ -199,13 +247,16 @@ def feedforward_env_kwargs(env_kwargs: dict) -> dict:
 
 
 def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_seeds, extra=None,
-                    trajectory_seeds=None, skipped: dict | None = None) -> tuple:
+                    trajectory_seeds=None, skipped: dict | None = None, workers: int = 1) -> tuple:
     """Episodes of the feedforward baseline and of the classical controllers `names`, plus any
     `extra` {name: (env, policy)}, on the same plants, noise (and drawn trajectories, one per
     plant, for an env with a trajectory distribution); returns (runs, transition_s). A
     controller that cannot run on this env (an ILC without a table for it) is refused, or, with
-    a `skipped` dict given, left out with its reason recorded there."""
+    a `skipped` dict given, left out with its reason recorded there. workers: processes for the
+    episodes (run_episodes; the same records with any number)."""
     import cspr_gym  # noqa: F401
+
+    check_workers(workers)
 
     env = gym.make(env_id, **feedforward_env_kwargs(env_kwargs)).unwrapped
     zero = np.zeros(6, np.float32)
@@ -225,8 +276,9 @@ def run_controllers(env_id: str, env_kwargs: dict, names, plant_seeds, noise_see
             raise ValueError(f"unknown controller {name!r}; choose from {[FEEDFORWARD, *classical()]}")
     policies.update(extra or {})
     trajs = [None] * len(plant_seeds) if trajectory_seeds is None else list(trajectory_seeds)
-    runs = {name: [run_episode(e, pol, s, n, tr) for s, n, tr in zip(plant_seeds, noise_seeds, trajs)]
-            for name, (e, pol) in policies.items()}
+    jobs = [(e, pol, s, n, tr) for e, pol in policies.values() for s, n, tr in zip(plant_seeds, noise_seeds, trajs)]
+    records, k = run_episodes(jobs, workers), len(plant_seeds)
+    runs = {name: records[j * k:(j + 1) * k] for j, name in enumerate(policies)}
     transition_s = env.reference.duration
     env.close()
     return runs, transition_s
