@@ -475,7 +475,7 @@ def cmd_tune(args) -> int:
     from cspr_gym.evaluation.tuning import tune
 
     rep = tune(args.controller, env_id(args.name), plants=args.plants, max_slack_ratio=args.max_slack_ratio,
-               env_kwargs=parse_sets(args.set))
+               env_kwargs=parse_sets(args.set), workers=_workers_arg(args.workers))
     if args.json:
         print(json.dumps(rep, indent=2))
     return 0
@@ -491,6 +491,8 @@ def add_tune(sub) -> None:
                    help="most slack time allowed, as a multiple of the baseline's (default 4)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="an env keyword")
     p.add_argument("--json", action="store_true", help="also print every candidate as JSON")
+    p.add_argument("--workers", type=int, default=None, help="processes for the episodes (default: one per core "
+                   "this process may use; the same figures with any number)")
     p.set_defaults(func=cmd_tune)
 
 
@@ -535,7 +537,8 @@ def add_learn_ilc(sub) -> None:
                              ("seed", int, "which training plants and noise")):
         p.add_argument("--" + flag.replace("_", "-"), dest=flag, type=kind, default=getattr(d, flag),
                        help=f"{what} (default {getattr(d, flag)})")
-    p.add_argument("--workers", type=int, help="processes for the episodes (default: 2 or the cores there are)")
+    p.add_argument("--workers", type=int, help="processes for the episodes (default: one per core this process "
+                   "may use, at most 64; the same table with any number)")
     p.add_argument("--json", action="store_true", help="also print the record as JSON")
     p.set_defaults(func=cmd_learn_ilc)
 

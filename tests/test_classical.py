@@ -361,3 +361,25 @@ def test_bad_workers_are_refused_by_name_before_any_episode(capsys):
     assert "workers must be a whole number in [1, 256]; got 0" in capsys.readouterr().err
     assert main(["robustness", "agents/ellipse", "--vary", "kp=100", "--workers", "300"]) == 2
     assert "workers must be a whole number in [1, 256]; got 300" in capsys.readouterr().err
+
+
+def test_tune_on_worker_processes_chooses_from_the_same_figures_as_one_episode_at_a_time(monkeypatch):
+    """cspr tune runs the baseline's and every candidate's episodes at once over the workers: the
+    same candidates' figures as on one process, and each candidate's as its own episodes give."""
+    from cspr_gym.control.controllers import CONTROLLERS
+    from cspr_gym.evaluation.scoreboard import run_episode, summary
+    from cspr_gym.evaluation.tuning import training_plants, tune
+
+    monkeypatch.setattr(CONTROLLERS["task_pi"], "tuning_grid", {"kp": [0.1, 0.3]})  # two candidates, quick
+    short = {"periods": 1}
+    one = tune("task_pi", "cspr_gym/Ellipse-v0", plants=1, env_kwargs=short, log=lambda *_: None)
+    assert one == tune("task_pi", "cspr_gym/Ellipse-v0", plants=1, env_kwargs=short, log=lambda *_: None, workers=2)
+    assert [c["gains"]["kp"] for c in one["candidates"]] == [0.1, 0.3]
+    env = gym.make("cspr_gym/Ellipse-v0", **short).unwrapped
+    gains = one["candidates"][1]["gains"]
+    eps = [run_episode(env, classical_policy("task_pi", env, gains), s, i) for i, s in enumerate(training_plants(1))]
+    assert one["candidates"][1]["slack_time_s"] == summary(eps, env.reference.duration)["slack_time_s"]
+    zero = np.zeros(6, np.float32)
+    ff = summary([run_episode(env, lambda obs: zero, s, i) for i, s in enumerate(training_plants(1))],
+                 env.reference.duration)
+    assert one["feedforward"]["rms_position_mm"] == ff["rms_position_mm"]

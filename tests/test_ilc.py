@@ -395,3 +395,17 @@ def test_the_controller_columns_of_an_agent_with_a_residual_scale_act_with_the_w
         errors.append(info["position_error_mm"])
         done = term or trunc
     np.testing.assert_array_equal(runs["ilc"][0]["position_error_mm"], errors)
+
+
+def test_learning_on_worker_processes_gives_the_same_table_and_curve_as_on_one():
+    settings = learner.IlcSettings(iterations=1, batch=2, validation_plants=2, validate_every=1)
+    quiet = lambda *_: None  # noqa: E731
+    one = learner.learn("cspr_gym/Ellipse-v0", SHORT, settings, workers=1, log=quiet)
+    two = learner.learn("cspr_gym/Ellipse-v0", SHORT, settings, workers=2, log=quiet)
+    np.testing.assert_array_equal(one["table"], two["table"])
+    assert np.abs(one["table"]).max() > 0  # it learned something
+    drop = lambda curve: [{k: v for k, v in row.items() if k != "wall_time_s"} for row in curve]  # noqa: E731
+    assert drop(one["curve"]) == drop(two["curve"])
+    for bad in (0, 65, 1.5):
+        with pytest.raises(ValueError, match=rf"workers must be a whole number in \[1, 64\]; got {bad}$"):
+            learner.learn("cspr_gym/Ellipse-v0", SHORT, settings, workers=bad, log=quiet)

@@ -28,7 +28,6 @@ batched` in a config); this module imports no learning library.
 from __future__ import annotations
 
 import functools
-import os
 import threading
 import time
 from collections import deque
@@ -41,7 +40,7 @@ from numba import typed, types
 from numba.extending import intrinsic
 
 from cspr_gym.core.errors import check_int, short_repr
-from cspr_gym.core.files import physical_memory
+from cspr_gym.core.files import physical_memory, usable_cores
 from cspr_gym.envs.tracking import (
     INFO_COLUMNS,
     R_CABLE_SLACK,
@@ -94,8 +93,7 @@ def check_batch_memory(num_envs: int, env: CsprTrackingEnv) -> None:
 
 def default_threads(num_envs: int) -> int:
     """One thread per core this process may use, at most one per copy."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(num_envs, cores))
+    return max(1, min(num_envs, usable_cores()))
 
 
 def check_actions(actions, num_envs: int) -> np.ndarray:

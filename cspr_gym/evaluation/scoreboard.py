@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-import os
 from concurrent.futures import ProcessPoolExecutor
 
 import gymnasium as gym
@@ -22,6 +21,7 @@ import numpy as np
 from cspr_gym.control.controllers import CONTROLLERS, FEEDFORWARD, default_gains, make_controller, unavailable
 from cspr_gym.control.rollout import tracking_metrics
 from cspr_gym.core.errors import check_int
+from cspr_gym.core.files import usable_cores
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.plant.config import CONDITIONS, condition_flags
 
@@ -113,8 +113,7 @@ def default_workers() -> int:
     """One worker process per core this process may use, where processes can be forked (else 1)."""
     if "fork" not in multiprocessing.get_all_start_methods():
         return 1
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(cores, MAX_WORKERS))
+    return min(usable_cores(), MAX_WORKERS)
 
 
 def check_workers(workers) -> int:

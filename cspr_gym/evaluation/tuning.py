@@ -21,7 +21,7 @@ import numpy as np
 from cspr_gym.control.controllers import CONTROLLERS, default_gains
 from cspr_gym.envs.keywords import check_settable
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
-from cspr_gym.evaluation.scoreboard import classical_policy, run_episode, summary
+from cspr_gym.evaluation.scoreboard import check_workers, classical_policy, run_episodes, summary
 
 MAX_TUNING_PLANTS = 1000  # each candidate runs every plant: more would take days, not a better choice
 
@@ -34,17 +34,13 @@ def training_plants(n: int) -> list[int]:
     return list(range(lo, lo + int(n)))
 
 
-def _score(env, policy, seeds) -> dict:
-    eps = [run_episode(env, policy, s, i) for i, s in enumerate(seeds)]
-    return summary(eps, env.reference.duration)
-
-
 def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float = 4.0, base_gains: dict | None = None,
-         env_kwargs: dict | None = None, log=print) -> dict:
+         env_kwargs: dict | None = None, log=print, workers: int = 1) -> dict:
     """Grid-search `controller`'s gains (its class's tuning_grid) on `plants` training plants, on
     top of base_gains (default: the tuned gains of the controller its class names as `tuned_on`,
     if any); returns the choice and every candidate's RMS ratio and slack time against the
-    feedforward baseline."""
+    feedforward baseline. workers: processes for the episodes of the whole grid (run_episodes;
+    the same figures with any number)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose one of {sorted(CONTROLLERS)}")
     if not CONTROLLERS[controller].tuning_grid:
@@ -55,21 +51,25 @@ def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float =
     import cspr_gym  # noqa: F401
 
     check_settable(env_kwargs or {}, "tune's env keywords (--set)")
+    check_workers(workers)
     seeds = training_plants(plants)
     env = gym.make(env_id, **(env_kwargs or {})).unwrapped
     under = getattr(CONTROLLERS[controller], "tuned_on", None)  # the repetitive controller: the tuned PI's gains
     if under is not None and base_gains is None:
         base_gains = default_gains(under, env.reference.trajectory.name)
     zero = np.zeros(6, np.float32)
-    ff = _score(env, lambda obs: zero, seeds)
+    grid = CONTROLLERS[controller].tuning_grid
+    tries = [{**(base_gains or {}), **dict(zip(grid, values))} for values in itertools.product(*grid.values())]
+    policies = [lambda obs: zero, *(classical_policy(controller, env, gains) for gains in tries)]
+    # the baseline's and every candidate's episodes at once, over the workers; each policy on the same plants
+    records = run_episodes([(env, pol, s, i, None) for pol in policies for i, s in enumerate(seeds)], workers)
+    ff, *scores = (summary(records[j * len(seeds):(j + 1) * len(seeds)], env.reference.duration)
+                   for j in range(len(policies)))
     log(f"{env_id}: {controller} on training plants {seeds[0]}..{seeds[-1]}; feedforward RMS "
         f"{ff['rms_position_mm']:.3f} mm, slack {ff['slack_time_s']:.3f} s; slack allowed "
         f"{max_slack_ratio:g} x {ff['slack_time_s']:.3f} s")
-    grid = CONTROLLERS[controller].tuning_grid
     candidates = []
-    for values in itertools.product(*grid.values()):
-        gains = {**(base_gains or {}), **dict(zip(grid, values))}
-        m = _score(env, classical_policy(controller, env, gains), seeds)
+    for gains, m in zip(tries, scores):
         row = {"gains": gains, "ratio_rms_position": m["rms_position_mm"] / ff["rms_position_mm"],
                "slack_time_s": m["slack_time_s"], "rms_orientation_deg": m["rms_orientation_deg"]}
         candidates.append(row)

@@ -28,12 +28,14 @@ import numpy as np
 from cspr_gym.control.controllers import default_gains, make_controller
 from cspr_gym.control.ilc import FORMAT, NormOptimalLaw, fit_fir, p_type_update, save_table
 from cspr_gym.core.errors import check_choice, check_int, check_range
+from cspr_gym.core.files import usable_cores
 from cspr_gym.core.outputs import check_output_file, json_with
 from cspr_gym.envs.keywords import check_settable
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 
 LAWS = ("p_type", "norm_optimal")
 MAX_EPISODES = 5000
+MAX_ILC_WORKERS = 64  # processes of one learner's episodes
 
 
 @dataclass(frozen=True)
@@ -169,6 +171,8 @@ def learn(env_id: str, env_kwargs: dict | None = None, settings: IlcSettings | N
     """Learn a table for the env `env_id` (keywords env_kwargs, its plant drawn from the training
     set); returns the record (settings, curve) and writes the table to `out` if given."""
     s = settings or IlcSettings()
+    workers = min(usable_cores(), MAX_ILC_WORKERS) if workers is None else workers  # a pool starts one per task
+    check_int("workers", workers, low=1, high=MAX_ILC_WORKERS)
     path = None if out is None else check_output(out, force)
     check_settable(env_kwargs or {}, "learn-ilc's env keywords (--set)")
     kwargs = dict(env_kwargs or {})
@@ -182,8 +186,6 @@ def learn(env_id: str, env_kwargs: dict | None = None, settings: IlcSettings | N
     ctx = env.control_context()
     gains = default_gains("task_pi", env.reference.trajectory.name)
     steps, bound = env.n_steps, ctx.action_scale_m
-    workers = workers or min(2, os.cpu_count() or 1)
-    check_int("workers", workers, low=1, high=64)
     rng = np.random.default_rng(s.seed)
     lo, hi = PLANT_SEED_SETS["train"]
     vlo, _ = PLANT_SEED_SETS["validation"]
