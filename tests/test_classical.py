@@ -1,6 +1,7 @@
 """Classical controllers, residuals on a classical base, the scoreboard and its statistics."""
 
 import math
+import pathlib
 
 import gymnasium as gym
 import numpy as np
@@ -383,3 +384,55 @@ def test_tune_on_worker_processes_chooses_from_the_same_figures_as_one_episode_a
     ff = summary([run_episode(env, lambda obs: zero, s, i) for i, s in enumerate(training_plants(1))],
                  env.reference.duration)
     assert one["feedforward"]["rms_position_mm"] == ff["rms_position_mm"]
+
+
+_ORPHAN_PARENT = r"""
+import os, sys, time
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from test_classical import _Env
+from cspr_gym.evaluation.scoreboard import run_episodes
+
+def sleeps(obs):
+    print("worker", os.getpid(), flush=True)
+    time.sleep(120)
+    return 0.0
+
+run_episodes([(_Env(), sleeps, 0, 0, None), (_Env(), sleeps, 1, 1, None)], workers=2)
+"""
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self/stat").exists(), reason="reads a process's state in /proc")
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
+def test_no_worker_outlives_a_scoreboard_killed_by_a_signal(how):
+    """A forked worker holds both ends of its pool's pipes: without die_with_parent it would wait
+    for its next job forever once the process that made it was killed."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    parent = subprocess.Popen([sys.executable, "-c", _ORPHAN_PARENT, str(pathlib.Path(__file__).parent)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        workers = [int(parent.stdout.readline().split()[1]) for _ in range(2)]  # both are in an episode
+    finally:
+        parent.send_signal(getattr(signal, how))
+        parent.wait(timeout=30)
+
+    def alive(pid):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        with open(f"/proc/{pid}/stat") as f:  # a zombie (reaped by init soon) has ended
+            return f.read().split(")")[-1].split()[0] != "Z"
+
+    deadline = time.monotonic() + 10
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [w for w in workers if alive(w)]
+    for w in left:
+        os.kill(w, signal.SIGKILL)
+    assert not left, f"workers {left} outlived their parent ({how})"

@@ -39,14 +39,6 @@ def physical_memory() -> int | None:
         return None
 
 
-def usable_cores() -> int:
-    """The cores this process may run on (its affinity where the system says, else the machine's):
-    what a default count of threads or worker processes follows."""
-    if hasattr(os, "sched_getaffinity"):
-        return max(1, len(os.sched_getaffinity(0)))
-    return os.cpu_count() or 1
-
-
 def check_regular_file(path: str | os.PathLike, what: str, allow_link: bool = False) -> os.stat_result:
     """path is a regular file itself (not a link, a FIFO, a device or a folder); its lstat.
     allow_link: a path the user typed may be a link to a regular file (its stat)."""

@@ -40,7 +40,8 @@ from numba import typed, types
 from numba.extending import intrinsic
 
 from cspr_gym.core.errors import check_int, short_repr
-from cspr_gym.core.files import physical_memory, usable_cores
+from cspr_gym.core.files import physical_memory
+from cspr_gym.core.workers import usable_cores
 from cspr_gym.envs.tracking import (
     INFO_COLUMNS,
     R_CABLE_SLACK,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 
 import gymnasium as gym
@@ -21,7 +22,7 @@ import numpy as np
 from cspr_gym.control.controllers import CONTROLLERS, FEEDFORWARD, default_gains, make_controller, unavailable
 from cspr_gym.control.rollout import tracking_metrics
 from cspr_gym.core.errors import check_int
-from cspr_gym.core.files import usable_cores
+from cspr_gym.core.workers import die_with_parent, usable_cores
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.plant.config import CONDITIONS, condition_flags
 
@@ -140,7 +141,8 @@ def run_episodes(jobs: list, workers: int = 1) -> list[dict]:
     if workers <= 1:
         return [run_episode(*job) for job in jobs]
     _FORKED_JOBS = list(jobs)
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"), initializer=die_with_parent,
+                               initargs=(os.getpid(),))
     try:
         futures = [pool.submit(_forked_episode, i) for i in range(len(jobs))]
         return [f.result() for f in futures]  # a worker that dies raises BrokenProcessPool here

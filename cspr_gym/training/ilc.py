@@ -28,8 +28,8 @@ import numpy as np
 from cspr_gym.control.controllers import default_gains, make_controller
 from cspr_gym.control.ilc import FORMAT, NormOptimalLaw, fit_fir, p_type_update, save_table
 from cspr_gym.core.errors import check_choice, check_int, check_range
-from cspr_gym.core.files import usable_cores
 from cspr_gym.core.outputs import check_output_file, json_with
+from cspr_gym.core.workers import die_with_parent, usable_cores
 from cspr_gym.envs.keywords import check_settable
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 
@@ -89,7 +89,10 @@ class IlcSettings:
 _WORKER: dict = {}
 
 
-def _init_worker(env_id: str, env_kwargs: dict, gains: dict) -> None:
+def _init_worker(env_id: str, env_kwargs: dict, gains: dict, parent: int | None = None) -> None:
+    """A worker's env (parent: the learner's process id, for a worker process: it ends with it)."""
+    if parent is not None:
+        die_with_parent(parent)
     import cspr_gym  # noqa: F401
 
     env = gym.make(env_id, **env_kwargs).unwrapped
@@ -127,7 +130,7 @@ class _Runner:
             import multiprocessing
 
             self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                            initializer=_init_worker, initargs=self.args)
+                                            initializer=_init_worker, initargs=(*self.args, os.getpid()))
         else:
             _init_worker(*self.args)
 
