@@ -387,18 +387,23 @@ def test_tune_on_worker_processes_chooses_from_the_same_figures_as_one_episode_a
 
 
 _ORPHAN_PARENT = r"""
-import os, sys, time
+import os, time
 import numpy as np
-sys.path.insert(0, sys.argv[1])
-from test_classical import _Env
-from cspr_gym.evaluation.scoreboard import run_episodes
+from cspr_gym.evaluation.scoreboard import _RECORD, run_episodes
+
+class Env:
+    def reset(self, seed=None, options=None):
+        return np.zeros(1), {}
+
+    def step(self, action):
+        return np.zeros(1), 0.0, True, False, {**{k: 0.0 for k in _RECORD}, "termination_reason": None}
 
 def sleeps(obs):
     print("worker", os.getpid(), flush=True)
     time.sleep(120)
     return 0.0
 
-run_episodes([(_Env(), sleeps, 0, 0, None), (_Env(), sleeps, 1, 1, None)], workers=2)
+run_episodes([(Env(), sleeps, 0, 0, None), (Env(), sleeps, 1, 1, None)], workers=2)
 """
 
 
@@ -413,13 +418,17 @@ def test_no_worker_outlives_a_scoreboard_killed_by_a_signal(how):
     import sys
     import time
 
-    parent = subprocess.Popen([sys.executable, "-c", _ORPHAN_PARENT, str(pathlib.Path(__file__).parent)],
-                              stdout=subprocess.PIPE, text=True)
+    parent = subprocess.Popen([sys.executable, "-c", _ORPHAN_PARENT], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
     try:
-        workers = [int(parent.stdout.readline().split()[1]) for _ in range(2)]  # both are in an episode
+        lines = [parent.stdout.readline() for _ in range(2)]  # both workers are in an episode
+        assert all(line.startswith("worker ") for line in lines), (lines, parent.poll())
+        workers = [int(line.split()[1]) for line in lines]
     finally:
         parent.send_signal(getattr(signal, how))
         parent.wait(timeout=30)
+        parent.stdout.close()
+        parent.stderr.close()
 
     def alive(pid):
         try:
