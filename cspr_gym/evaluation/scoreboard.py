@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import sys
 from concurrent.futures import ProcessPoolExecutor
 
 import gymnasium as gym
@@ -111,10 +112,10 @@ _FORKED_JOBS: list = []  # the episodes a forked worker runs: inherited from the
 
 
 def default_workers() -> int:
-    """One worker process per core this process may use, where processes can be forked (else 1)."""
-    if "fork" not in multiprocessing.get_all_start_methods():
-        return 1
-    return min(usable_cores(), MAX_WORKERS)
+    """One worker process per core this process may use on Linux, where forking a process that
+    holds MuJoCo, numba and torch is safe; elsewhere 1 (macOS's system libraries are not safe
+    after a fork: give `workers` there at your own risk)."""
+    return min(usable_cores(), MAX_WORKERS) if sys.platform.startswith("linux") else 1
 
 
 def check_workers(workers) -> int:
