@@ -136,7 +136,7 @@ def run_episodes(jobs: list, workers: int = 1) -> list[dict]:
     With workers > 1, on that many processes forked from this one: each inherits the envs and
     policies as they are (nothing is pickled but the job's number and its episode's record), and
     an episode depends only on its seeds (each starts with a reset of the env and the policy), so
-    the records are the same as one after another in this process (tests/test_evaluation.py)."""
+    the records are the same as one after another in this process (tests/test_classical.py)."""
     global _FORKED_JOBS
     workers = min(check_workers(workers), len(jobs))
     if workers <= 1:
