@@ -41,7 +41,6 @@ from numba.extending import intrinsic
 
 from cspr_gym.core.errors import check_int, short_repr
 from cspr_gym.core.files import physical_memory
-from cspr_gym.core.workers import usable_cores
 from cspr_gym.envs.tracking import (
     INFO_COLUMNS,
     R_CABLE_SLACK,
@@ -56,6 +55,7 @@ from cspr_gym.envs.tracking import (
     advance_held,
 )
 from cspr_gym.kernel_cache import PackageLocator  # noqa: F401  (numba's cache of the kernels checked against the whole package)
+from cspr_gym.workers import usable_cores
 
 # the keys of a step's info (CsprTrackingEnv.step_info), their masks' keys, and the rows of the
 # batch's numbers that hold each plain number

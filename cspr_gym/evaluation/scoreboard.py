@@ -23,9 +23,9 @@ import numpy as np
 from cspr_gym.control.controllers import CONTROLLERS, FEEDFORWARD, default_gains, make_controller, unavailable
 from cspr_gym.control.rollout import tracking_metrics
 from cspr_gym.core.errors import check_int
-from cspr_gym.core.workers import die_with_parent, usable_cores
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
 from cspr_gym.plant.config import CONDITIONS, condition_flags
+from cspr_gym.workers import die_with_parent, usable_cores
 
 POLICY = "policy"  # the agent being evaluated
 AGAINST = "against"  # another agent on the same plants (`cspr evaluate --against`)

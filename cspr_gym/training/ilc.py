@@ -29,9 +29,9 @@ from cspr_gym.control.controllers import default_gains, make_controller
 from cspr_gym.control.ilc import FORMAT, NormOptimalLaw, fit_fir, p_type_update, save_table
 from cspr_gym.core.errors import check_choice, check_int, check_range
 from cspr_gym.core.outputs import check_output_file, json_with
-from cspr_gym.core.workers import die_with_parent, usable_cores
 from cspr_gym.envs.keywords import check_settable
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
+from cspr_gym.workers import die_with_parent, usable_cores
 
 LAWS = ("p_type", "norm_optimal")
 MAX_EPISODES = 5000
