@@ -48,6 +48,7 @@ from cspr_gym.training.sweep_grid import (  # noqa: F401  (the arguments: their 
     resolve_key,
 )
 from cspr_gym.training.sweep_stats import METRICS, aggregate, interval_estimates, trial_scores, trial_state  # noqa: F401
+from cspr_gym.workers import usable_cores
 
 SPEC = "sweep_spec.json"
 ADDRESS_TIMEOUT_S = 5.0  # for the Ray head to answer --address
@@ -249,7 +250,7 @@ def _connect_ray(address: str | None, cpus_per_trial: int, num_cpus: int | None)
     previous = signal.signal(signal.SIGALRM, _late)
     signal.setitimer(signal.ITIMER_REAL, RAY_INIT_TIMEOUT_S)
     try:
-        ray.init(address=address or "local", num_cpus=None if address else (num_cpus or os.cpu_count()),
+        ray.init(address=address or "local", num_cpus=None if address else (num_cpus or usable_cores()),
                  include_dashboard=False, log_to_driver=False, configure_logging=False)
     except TimeoutError:
         with contextlib.suppress(Exception):
