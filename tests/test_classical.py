@@ -373,8 +373,10 @@ def test_tune_on_worker_processes_chooses_from_the_same_figures_as_one_episode_a
 
     monkeypatch.setattr(CONTROLLERS["task_pi"], "tuning_grid", {"kp": [0.1, 0.3]})  # two candidates, quick
     short = {"periods": 1}
-    one = tune("task_pi", "cspr_gym/Ellipse-v0", plants=1, env_kwargs=short, log=lambda *_: None)
-    assert one == tune("task_pi", "cspr_gym/Ellipse-v0", plants=1, env_kwargs=short, log=lambda *_: None, workers=2)
+    logs = {1: [], 2: []}
+    one = tune("task_pi", "cspr_gym/Ellipse-v0", plants=1, env_kwargs=short, log=logs[1].append)
+    assert one == tune("task_pi", "cspr_gym/Ellipse-v0", plants=1, env_kwargs=short, log=logs[2].append, workers=2)
+    assert logs[1] == logs[2] and len(logs[1]) == 4  # the baseline, each candidate, the choice
     assert [c["gains"]["kp"] for c in one["candidates"]] == [0.1, 0.3]
     env = gym.make("cspr_gym/Ellipse-v0", **short).unwrapped
     gains = one["candidates"][1]["gains"]

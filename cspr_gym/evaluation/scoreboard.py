@@ -137,16 +137,24 @@ def run_episodes(jobs: list, workers: int = 1) -> list[dict]:
     policies as they are (nothing is pickled but the job's number and its episode's record), and
     an episode depends only on its seeds (each starts with a reset of the env and the policy), so
     the records are the same as one after another in this process (tests/test_classical.py)."""
+    return list(iter_episodes(jobs, workers))
+
+
+def iter_episodes(jobs: list, workers: int = 1):
+    """run_episodes' records one by one, in the jobs' order, each as soon as it and those before
+    it are done (for a caller that reports as it goes)."""
     global _FORKED_JOBS
     workers = min(check_workers(workers), len(jobs))
     if workers <= 1:
-        return [run_episode(*job) for job in jobs]
+        yield from (run_episode(*job) for job in jobs)
+        return
     _FORKED_JOBS = list(jobs)
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"), initializer=die_with_parent,
                                initargs=(os.getpid(),))
     try:
         futures = [pool.submit(_forked_episode, i) for i in range(len(jobs))]
-        return [f.result() for f in futures]  # a worker that dies raises BrokenProcessPool here
+        for f in futures:
+            yield f.result()  # a worker that dies raises BrokenProcessPool here
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         _FORKED_JOBS = []

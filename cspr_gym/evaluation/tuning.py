@@ -21,7 +21,7 @@ import numpy as np
 from cspr_gym.control.controllers import CONTROLLERS, default_gains
 from cspr_gym.envs.keywords import check_settable
 from cspr_gym.envs.tracking import PLANT_SEED_SETS
-from cspr_gym.evaluation.scoreboard import check_workers, classical_policy, run_episodes, summary
+from cspr_gym.evaluation.scoreboard import check_workers, classical_policy, iter_episodes, summary
 
 MAX_TUNING_PLANTS = 1000  # each candidate runs every plant: more would take days, not a better choice
 
@@ -61,20 +61,24 @@ def tune(controller: str, env_id: str, plants: int = 8, max_slack_ratio: float =
     grid = CONTROLLERS[controller].tuning_grid
     tries = [{**(base_gains or {}), **dict(zip(grid, values))} for values in itertools.product(*grid.values())]
     policies = [lambda obs: zero, *(classical_policy(controller, env, gains) for gains in tries)]
-    # the baseline's and every candidate's episodes at once, over the workers; each policy on the same plants
-    records = run_episodes([(env, pol, s, i, None) for pol in policies for i, s in enumerate(seeds)], workers)
-    ff, *scores = (summary(records[j * len(seeds):(j + 1) * len(seeds)], env.reference.duration)
-                   for j in range(len(policies)))
+    # the baseline's and every candidate's episodes at once, over the workers, each on the same plants;
+    # a candidate is printed as soon as its episodes are in
+    k = len(seeds)
+    records = iter_episodes([(env, pol, s, i, None) for pol in policies for i, s in enumerate(seeds)], workers)
+    score = lambda: summary([next(records) for _ in range(k)], env.reference.duration)  # noqa: E731
+    ff = score()
     log(f"{env_id}: {controller} on training plants {seeds[0]}..{seeds[-1]}; feedforward RMS "
         f"{ff['rms_position_mm']:.3f} mm, slack {ff['slack_time_s']:.3f} s; slack allowed "
         f"{max_slack_ratio:g} x {ff['slack_time_s']:.3f} s")
     candidates = []
-    for gains, m in zip(tries, scores):
+    for gains in tries:
+        m = score()
         row = {"gains": gains, "ratio_rms_position": m["rms_position_mm"] / ff["rms_position_mm"],
                "slack_time_s": m["slack_time_s"], "rms_orientation_deg": m["rms_orientation_deg"]}
         candidates.append(row)
         log(f"  {gains}: RMS ratio {row['ratio_rms_position']:.3f}, slack {row['slack_time_s']:.3f} s, "
             f"orientation {row['rms_orientation_deg']:.3f} deg")
+    records.close()
     env.close()
     allowed = [c for c in candidates if c["slack_time_s"] <= max_slack_ratio * ff["slack_time_s"]]
     chosen = (min(allowed, key=lambda c: c["ratio_rms_position"]) if allowed else
