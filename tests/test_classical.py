@@ -415,30 +415,37 @@ def test_no_worker_outlives_a_scoreboard_killed_by_a_signal(how):
     """A forked worker holds both ends of its pool's pipes: without die_with_parent it would wait
     for its next job forever once the process that made it was killed."""
     import os
+    import selectors
     import signal
     import subprocess
     import sys
     import time
 
     parent = subprocess.Popen([sys.executable, "-c", _ORPHAN_PARENT], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)
+                              stderr=subprocess.DEVNULL, text=True)
+    lines, deadline = [], time.monotonic() + 120
     try:
-        lines = [parent.stdout.readline() for _ in range(2)]  # both workers are in an episode
-        assert all(line.startswith("worker ") for line in lines), (lines, parent.poll())
-        workers = [int(line.split()[1]) for line in lines]
+        with selectors.DefaultSelector() as sel:  # both workers in an episode, or the test ends in 120 s
+            sel.register(parent.stdout, selectors.EVENT_READ)
+            while len(lines) < 2 and sel.select(timeout=max(0.0, deadline - time.monotonic())):
+                line = parent.stdout.readline()
+                if not line:
+                    break
+                lines.append(line)
+        assert len(lines) == 2 and all(x.startswith("worker ") for x in lines), (lines, parent.poll())
+        workers = [int(x.split()[1]) for x in lines]
     finally:
         parent.send_signal(getattr(signal, how))
         parent.wait(timeout=30)
         parent.stdout.close()
-        parent.stderr.close()
 
     def alive(pid):
         try:
             os.kill(pid, 0)
-        except ProcessLookupError:
+            with open(f"/proc/{pid}/stat") as f:  # a zombie (reaped by init soon) has ended
+                return f.read().split(")")[-1].split()[0] != "Z"
+        except (ProcessLookupError, FileNotFoundError):
             return False
-        with open(f"/proc/{pid}/stat") as f:  # a zombie (reaped by init soon) has ended
-            return f.read().split(")")[-1].split()[0] != "Z"
 
     deadline = time.monotonic() + 10
     while any(alive(w) for w in workers) and time.monotonic() < deadline:
