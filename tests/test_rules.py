@@ -682,3 +682,23 @@ def test_the_batched_env_with_autoreset_disabled_refuses_to_step_an_ended_copy()
         v.step(np.zeros((2, 6)))
     assert [e.unwrapped._k for e in v.envs] == ks
     v.close()
+
+
+def test_a_training_runs_envs_are_refused_by_memory_before_they_are_made(monkeypatch):
+    """A config's n_envs copies are sized on one env before make_vec_env makes any (n_envs 1024,
+    the config's limit, of a long episode would otherwise take more than a 24 GiB machine has)."""
+    import gymnasium as gym
+
+    import cspr_gym.envs.vector as vector
+    from cspr_gym.training import runs
+
+    made = []
+    monkeypatch.setattr("stable_baselines3.common.env_util.make_vec_env", lambda *a, **k: made.append(1))
+    tables, mujoco_bytes = vector.copy_bytes(gym.make("cspr_gym/Ellipse-v0").unwrapped)
+    monkeypatch.setattr(vector, "physical_memory", lambda: int(64 * (tables + mujoco_bytes / 2) / vector.MEMORY_SHARE))
+    with pytest.raises(ValueError, match=r"n_envs=64 copies of an episode of [\d,]+ drive steps need about .* GiB of "
+                                         r"MuJoCo models and data\), over 25%"):
+        runs.make_env("cspr_gym/Ellipse-v0", 64, {}, seed=0)
+    assert not made  # refused before any env was made
+    runs.make_env("cspr_gym/Ellipse-v0", 2, {}, seed=0)
+    assert made == [1]

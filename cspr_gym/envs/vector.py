@@ -79,14 +79,15 @@ def copy_bytes(env: CsprTrackingEnv) -> tuple[int, int]:
     return len(env.table.t) * TABLE_ROW_BYTES, int(plant.model.nbuffer) + 2 * int(plant.data.nbuffer)
 
 
-def check_batch_memory(num_envs: int, env: CsprTrackingEnv) -> None:
+def check_batch_memory(num_envs: int, env: CsprTrackingEnv, name: str = "num_envs") -> None:
     """Refuse num_envs copies like `env` (the first, already made) whose tables and MuJoCo models
     and data would exceed MEMORY_SHARE of the machine's memory, before the second copy is made
-    (each copy's tables alone are bounded by MAX_TABLE_ROWS)."""
+    (each copy's tables alone are bounded by MAX_TABLE_ROWS). name: the count's name in the
+    refusal (a training config's n_envs)."""
     tables, mujoco_bytes = (num_envs * b for b in copy_bytes(env))
     total, memory = tables + mujoco_bytes, physical_memory()
     if memory is not None and total > MEMORY_SHARE * memory:
-        raise ValueError(f"num_envs={num_envs} copies of an episode of {len(env.table.t):,} drive steps need about "
+        raise ValueError(f"{name}={num_envs} copies of an episode of {len(env.table.t):,} drive steps need about "
                          f"{total / 2**30:.1f} GiB ({tables / 2**30:.1f} GiB of reference tables, "
                          f"{mujoco_bytes / 2**30:.1f} GiB of MuJoCo models and data), over {MEMORY_SHARE:.0%} of "
                          f"this machine's {memory / 2**30:.1f} GiB: fewer copies or a shorter episode (periods)")

@@ -23,6 +23,7 @@ import pathlib
 import platform
 import time
 
+import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -30,7 +31,14 @@ from cspr_gym.core.atomic import TEMP_PREFIX, atomic_json, atomic_write
 from cspr_gym.core.files import check_named_file, load_npz, read_json
 from cspr_gym.core.outputs import RUN_MARKERS
 from cspr_gym.envs.tracking import R_REWARD, R_TRUNCATED, ROW, CsprTrackingEnv
-from cspr_gym.envs.vector import HeldArguments, Stepper, advance_copies, check_actions, default_threads
+from cspr_gym.envs.vector import (
+    HeldArguments,
+    Stepper,
+    advance_copies,
+    check_actions,
+    check_batch_memory,
+    default_threads,
+)
 from cspr_gym.training.agent_files import NormStats, save_model
 
 PROGRESS = "progress.json"
@@ -54,14 +62,21 @@ def machine() -> str:
 
 def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str = "dummy",
              plant_seeds: str = "train", n_threads: int | None = None):
-    """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3. n_threads: the
-    batched env's threads, at most one per env (None: one per core this process may use)."""
+    """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3, refused before they
+    are made if they would not fit the machine's memory (vector.check_batch_memory). n_threads:
+    the batched env's threads, at most one per env (None: one per core this process may use)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
     kwargs = {**env_kwargs, "plant_seeds": plant_seeds}
     if env_kwargs.get("trajectory_distribution") is not None:  # drawn trajectories from the same set as plants
         kwargs["trajectory_seeds"] = plant_seeds
+    if n_envs > 1:  # the copies' memory, checked on one before any of them is made
+        probe = gym.make(env_id, **kwargs).unwrapped
+        try:
+            check_batch_memory(n_envs, probe, "n_envs")
+        finally:
+            probe.close()
     cls = {"subproc": SubprocVecEnv, "batched": ThreadedVecEnv}.get(vec_env, DummyVecEnv)
     # "cspr_gym:<id>" imports cspr_gym (registering the ids) in every worker process
     extra = {"vec_env_kwargs": {"n_threads": min(n_threads, n_envs)}} if vec_env == "batched" and n_threads else {}
