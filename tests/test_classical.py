@@ -401,7 +401,7 @@ class Env:
         return np.zeros(1), 0.0, True, False, {**{k: 0.0 for k in _RECORD}, "termination_reason": None}
 
 def sleeps(obs):
-    print("worker", os.getpid(), flush=True)
+    os.write(1, f"worker {os.getpid()}\n".encode())  # one write: the two workers' lines never interleave
     time.sleep(120)
     return 0.0
 
@@ -422,16 +422,17 @@ def test_no_worker_outlives_a_scoreboard_killed_by_a_signal(how):
     import time
 
     parent = subprocess.Popen([sys.executable, "-c", _ORPHAN_PARENT], stdout=subprocess.PIPE,
-                              stderr=subprocess.DEVNULL, text=True)
-    lines, deadline = [], time.monotonic() + 120
+                              stderr=subprocess.DEVNULL, bufsize=0)
+    out, deadline = b"", time.monotonic() + 120
     try:
         with selectors.DefaultSelector() as sel:  # both workers in an episode, or the test ends in 120 s
             sel.register(parent.stdout, selectors.EVENT_READ)
-            while len(lines) < 2 and sel.select(timeout=max(0.0, deadline - time.monotonic())):
-                line = parent.stdout.readline()
-                if not line:
+            while out.count(b"\n") < 2 and sel.select(timeout=max(0.0, deadline - time.monotonic())):
+                chunk = os.read(parent.stdout.fileno(), 4096)  # unbuffered: select sees all that is unread
+                if not chunk:
                     break
-                lines.append(line)
+                out += chunk
+        lines = out.decode().splitlines()
         assert len(lines) == 2 and all(x.startswith("worker ") for x in lines), (lines, parent.poll())
         workers = [int(x.split()[1]) for x in lines]
     finally:
