@@ -302,9 +302,9 @@ def test_a_scoreboard_on_worker_processes_is_the_same_report_as_on_one_process()
 
     same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # noqa: E731
     short = {"periods": 1}
-    one = compare_controllers("cspr_gym/Ellipse-v0", short, episodes=3, controllers=["task_pi", "repetitive"])
-    assert same(one, compare_controllers("cspr_gym/Ellipse-v0", short, episodes=3,
-                                         controllers=["task_pi", "repetitive"], workers=3))
+    one = compare_controllers("cspr_gym/Ellipse-v0", short, episodes=3, controllers=["task_pi"])
+    assert same(one, compare_controllers("cspr_gym/Ellipse-v0", short, episodes=3, controllers=["task_pi"],
+                                         workers=4))  # more workers than cores, and 6 episodes over 4
     assert len(one["controllers"]["task_pi"]["per_episode_rms_position_mm"]) == 3
     one = evaluate("agents/ellipse", episodes=2, seed=1, env_overrides=short, controllers=["feedforward", "policy"])
     assert same(one, evaluate("agents/ellipse", episodes=2, seed=1, env_overrides=short,

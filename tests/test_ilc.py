@@ -397,6 +397,7 @@ def test_the_controller_columns_of_an_agent_with_a_residual_scale_act_with_the_w
     np.testing.assert_array_equal(runs["ilc"][0]["position_error_mm"], errors)
 
 
+@pytest.mark.slow  # spawns two workers, each importing the package and making its env
 def test_learning_on_worker_processes_gives_the_same_table_and_curve_as_on_one():
     settings = learner.IlcSettings(iterations=1, batch=2, validation_plants=2, validate_every=1)
     quiet = lambda *_: None  # noqa: E731
