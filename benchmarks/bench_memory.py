@@ -12,6 +12,8 @@ import json
 import subprocess
 import sys
 
+from cspr_gym.envs.vector import TABLE_ROW_BYTES
+
 CASES = (("cspr_gym/Ellipse-v0", {"periods": 1}), ("cspr_gym/Ellipse-v0", {}),
          ("cspr_gym/Combined-v1", {"base_controller": "task_pi"}), ("cspr_gym/Ellipse-v0", {"periods": 10}))
 
@@ -36,7 +38,8 @@ for _ in range(3):
     envs.step(np.zeros((n, 6)))
 after = resident()
 first = envs.unwrapped._copies[0]
-print(json.dumps({"rows": len(first.table.t), "counted": copy_bytes(first), "resident": (after - before) / n}))
+print(json.dumps({"rows": len(first.table.t), "counted": copy_bytes(first), "resident": (after - before) / n,
+                  "model": first.plant.model.nbuffer, "data": first.plant.data.nbuffer}))
 """
 
 
@@ -49,6 +52,7 @@ def main():
     print(f"per copy, {args.copies} copies in a fresh process each (MB = 1e6 bytes)")
     print(f"{'env':<22} {'keywords':<28} {'drive steps':>11} {'tables':>7} {'MuJoCo':>7} {'counted':>8} "
           f"{'resident':>9} {'counted/resident':>17} {'tables only/resident':>21}")
+    rows = []
     for env_id, kwargs in CASES:
         out = subprocess.run([sys.executable, "-c", CHILD, env_id, json.dumps(kwargs), str(args.copies)],
                              capture_output=True, text=True, check=True)
@@ -58,6 +62,13 @@ def main():
         print(f"{env_id.split('/')[1]:<22} {json.dumps(kwargs):<28} {r['rows']:>11,} {tables / 1e6:>7.2f} "
               f"{mujoco_bytes / 1e6:>7.2f} {counted / 1e6:>8.2f} {r['resident'] / 1e6:>9.2f} "
               f"{counted / r['resident']:>17.2f} {tables / r['resident']:>21.2f}")
+        rows.append(r)
+    print(f"the MuJoCo column: the model's buffer {rows[0]['model'] / 1e6:.2f} MB and two MjData's of "
+          f"{rows[0]['data'] / 1e6:.3f} MB each")
+    short, long = min(rows, key=lambda r: r["rows"]), max(rows, key=lambda r: r["rows"])
+    print(f"resident growth per drive step, from the shortest episode to the longest: "
+          f"{(long['resident'] - short['resident']) / (long['rows'] - short['rows']):.0f} bytes "
+          f"(the tables' count: {TABLE_ROW_BYTES})")
 
 
 if __name__ == "__main__":
