@@ -362,6 +362,30 @@ def test_bad_workers_are_refused_by_name_before_any_episode(capsys):
     assert "workers must be a whole number in [1, 256]; got 0" in capsys.readouterr().err
     assert main(["robustness", "agents/ellipse", "--vary", "kp=100", "--workers", "300"]) == 2
     assert "workers must be a whole number in [1, 256]; got 300" in capsys.readouterr().err
+    assert main(["tune", "task_pi", "ellipse", "--workers", "-1"]) == 2
+    assert "workers must be a whole number in [1, 256]; got -1" in capsys.readouterr().err
+    assert main(["compare", "ellipse", "--workers", "0"]) == 2
+    assert "workers must be a whole number in [1, 256]; got 0" in capsys.readouterr().err
+    assert main(["learn-ilc", "ellipse", "--workers", "0"]) == 2
+    assert "workers must be a whole number in [1, 64]; got 0" in capsys.readouterr().err
+
+
+def test_more_than_one_worker_is_refused_where_processes_cannot_be_forked_and_is_not_the_default_off_linux(
+        monkeypatch):
+    import multiprocessing
+
+    from cspr_gym.evaluation import scoreboard
+
+    assert scoreboard.check_workers(1) == 1
+    monkeypatch.setattr(multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    with pytest.raises(ValueError, match=r"workers=2 runs episodes in forked processes, which this platform cannot "
+                                         r"make \(start methods \['spawn'\]\); give workers=1"):
+        scoreboard.check_workers(2)
+    assert scoreboard.check_workers(1) == 1
+    monkeypatch.setattr(scoreboard.sys, "platform", "darwin")
+    assert scoreboard.default_workers() == 1
+    monkeypatch.setattr(scoreboard.sys, "platform", "linux")
+    assert scoreboard.default_workers() == min(scoreboard.usable_cores(), scoreboard.MAX_WORKERS)
 
 
 def test_tune_on_worker_processes_chooses_from_the_same_figures_as_one_episode_at_a_time(monkeypatch):
