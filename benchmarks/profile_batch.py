@@ -2,11 +2,12 @@
 the calling thread runs while no copy steps, timed in place (after the copies' compiled steps
 have run through the caches) and then each piece alone in a loop (its caches warm).
 
-In place: the action check, the copies' steps (the stepper's run_shares: the compiled calls,
-advance_copies, with the copies' noise draws, and the few lines of Python around them), the info dict of
-arrays, and the rest of step() (the rewards, terminations and truncations read off the rows, the
-arrays returned), per batch. The serial part is all but the compiled calls: on many cores it
-bounds the speed-up, as a batch takes at least it plus one copy's step.
+In place: the action check, the copies' steps (the stepper's run_compiled, or its run_shares
+where a copy resets: the compiled calls, advance_copies, with the copies' noise draws, and the
+few lines of Python around them), the info dict of arrays, and the rest of step() (the rewards,
+terminations and truncations read off the rows, the arrays returned), per batch. The serial
+part is all but the compiled calls: on many cores it bounds the speed-up, as a batch takes at
+least it plus one copy's step.
 
 It also prints the bound that serial part sets on C cores (--cores): N copies' compiled steps,
 one after another, against the serial part plus ceil(N / C) of them. A bound, not a forecast:
@@ -86,9 +87,11 @@ def main():
             return out
         return wrapper
 
-    kernel, check, run, infos = vector.advance_copies, v._check_actions, v._stepper.run_shares, v._step_infos
+    kernel, check, infos = vector.advance_copies, v._check_actions, v._step_infos
     v._check_actions = timed(spent, "action check", check)
-    v._stepper.run_shares = timed(spent, "copies' steps", run)
+    # the copies' steps: the whole batch compiled (run_compiled), or with Python on its threads where a copy resets
+    v._stepper.run_compiled = timed(spent, "copies' steps", v._stepper.run_compiled)
+    v._stepper.run_shares = timed(spent, "copies' steps", v._stepper.run_shares)
     v._step_infos = timed(spent, "info dict", infos)
     for c in v._copies:
         c.reset = timed(inner, "reset", c.reset)

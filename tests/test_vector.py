@@ -198,6 +198,96 @@ def test_advance_copies_steps_each_unclaimed_copy_once_as_its_own_env_would():
     assert copies[1]._k == 0  # never stepped
 
 
+def _compiled_batch_copies(n: int):
+    """n copies and n single envs beside them, reset alike, and the copies' held arguments."""
+    from cspr_gym.envs.vector import HeldArguments
+
+    copies = [gym.make("cspr_gym/Ellipse-v0", **SHORT, base_controller="task_pi").unwrapped for _ in range(n)]
+    singles = [gym.make("cspr_gym/Ellipse-v0", **SHORT, base_controller="task_pi").unwrapped for _ in range(n)]
+    for i in range(n):
+        copies[i].reset(seed=i)
+        singles[i].reset(seed=i)
+    return copies, singles, HeldArguments(copies)
+
+
+def test_compiled_batches_step_every_copy_once_on_the_arrays_of_the_batch():
+    """Stepper.run_compiled: the workers step their shares in their compiled loop, on the arrays
+    bound to them; each batch steps every free copy exactly once, as its own env would, also
+    when new arrays come (the workers take them), after the workers fell asleep (batches far
+    apart), and when the calling thread's spin runs out before a worker is done (it looks
+    again every WAKE_S: a worker's compiled loop tells no condition)."""
+    import threading
+    import time
+
+    from cspr_gym.envs.vector import Stepper
+
+    n = 4
+    copies, singles, holder = _compiled_batch_copies(n)
+    stepper = Stepper(n, 2)
+    rng = np.random.default_rng(1)
+    actions = np.zeros((n, 6))
+
+    def arrays():  # a batch's arrays, kept from batch to batch (new ones are bound anew)
+        return (np.zeros(n, np.int64), np.zeros((n, copies[0].obs_dim), np.float32),
+                np.zeros((n, copies[0]._row.shape[0])), np.zeros((n, 18)), np.zeros(n, np.int64))
+
+    first, second = arrays(), arrays()
+    # batches back to back keep the worker in its compiled loop (it spins twice the last gap)
+    plan = ([(first, None)] * 3 + [(second, None), (first, None)] + [(first, None)] * 2 + [(first, "asleep")]
+            + [(first, None)] * 3 + [(first, "wait runs out")] * 3 + [(second, None)] * 3
+            + [(second, "wait runs out")] * 2)
+    for step, ((claimed, obs, rows, draws, codes), how) in enumerate(plan):
+        obs[:], rows[:] = -7.0, -7.0  # what a copy that did not step would leave
+        if how == "asleep":
+            time.sleep(0.05)  # far apart: the worker sleeps, and the batch wakes it
+        stepper._wait_spins = 0 if how == "wait runs out" else stepper._wait_spins
+        # the calling thread's own copies (0 and 2) are not to step: it takes copy 3 or waits for the worker
+        claimed[:] = [-1, 0, -1, 0] if how == "wait runs out" else [0, 0, 0, 0]
+        actions[...] = rng.uniform(-1, 1, (n, 6))
+        held = holder.current()
+        done = threading.Thread(target=stepper.run_compiled, args=(claimed, held, actions, obs, rows, draws, codes))
+        done.start()
+        done.join(timeout=60)
+        assert not done.is_alive(), f"batch {step} ({how}) did not come back"
+        stepped = [i for i in range(n) if claimed[i] != -1]
+        assert all(claimed[i] in (1, 2) for i in stepped), (step, claimed)
+        for i in range(n):
+            if i not in stepped:
+                assert (obs[i] == -7.0).all(), (step, i)
+                continue
+            o, row = np.empty(copies[0].obs_dim, np.float32), np.zeros_like(rows[i])
+            assert singles[i].advance(actions[i], o, row) is None
+            assert np.array_equal(o, obs[i]) and np.array_equal(row, rows[i]), (step, i)
+    waits = sum(how == "wait runs out" for _, how in plan)
+    assert [c._k for c in copies] == [s._k for s in singles] == [len(plan) - waits, len(plan)] * 2
+    stepper.close()
+    assert not any(t.is_alive() for t in stepper._threads)
+
+
+def test_an_idle_stepper_takes_no_core_after_compiled_batches():
+    """After compiled batches back to back, none for a while: the workers' compiled loop gives up
+    its spin and they sleep (an idle batched env burns no CPU between a training run's rollouts)."""
+    import time
+
+    from cspr_gym.envs.vector import Stepper
+
+    n = 2
+    copies, _, holder = _compiled_batch_copies(n)
+    stepper = Stepper(n, 2)
+    obs, rows = np.zeros((n, copies[0].obs_dim), np.float32), np.zeros((n, copies[0]._row.shape[0]))
+    args = (holder.current(), np.zeros((n, 6)), obs, rows, np.zeros((n, 18)), np.zeros(n, np.int64))
+    claimed = np.zeros(n, np.int64)
+    for _ in range(20):  # back to back: the worker waits in its compiled loop, spinning
+        claimed[:] = 0
+        stepper.run_compiled(claimed, *args)
+    time.sleep(0.05)  # then none for a while: its spin runs out, and it sleeps
+    c0, t0 = time.process_time(), time.perf_counter()
+    time.sleep(0.5)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    stepper.close()
+    assert cpu < 0.1 * wall, (cpu, wall)  # a worker spinning all along would take about the whole wall time
+
+
 def test_only_copies_whose_episodes_end_take_python_of_their_own(monkeypatch):
     """A batch's common path is one compiled call per thread: a copy's Python (after_advance)
     runs only in the step that ends its episode (or logs MuJoCo's warnings), and a copy's own

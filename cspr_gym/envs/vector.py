@@ -193,6 +193,19 @@ def _claim(typingctx, array, index, value):
     return types.boolean(array, index, types.int64), codegen
 
 
+@intrinsic
+def _store_release(typingctx, array, index, value):
+    """array[index] = value (int64) with an atomic release store: a thread that reads it with
+    _load_acquire also sees every store this thread made before it (a copy's row, its
+    observation)."""
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        builder.store_atomic(args[2], builder.gep(ary.data, [args[1]]), ordering="release", align=8)
+        return context.get_dummy_value()
+
+    return types.void(array, index, types.int64), codegen
+
+
 @numba.njit(nogil=True, cache=True)
 def advance_copies(order, claimed, who, held, actions, obs, rows, draws, codes):
     """The steps of a batch's copies, in one call without the GIL: each copy i of `order` not yet
@@ -221,7 +234,40 @@ def _spin(flags, index, value, equal, spins):
     return False
 
 
+# what a worker is to do with a batch (_Batches.kinds): run the batch's Python task, or step its
+# copies with the bound arguments (Stepper.run_compiled: in its compiled loop, _serve), or the same
+# with arguments bound anew (which a worker takes in Python, so its loop gets them)
+PYTHON_TASK, COMPILED, COMPILED_REBOUND = 0, 1, 2
+
+
+@numba.njit(nogil=True, cache=True)
+def _serve(go, done, kinds, k, seen, spins, min_spins, limit_spins,
+           order, claimed, held, actions, obs, rows, draws, codes):
+    """Worker k's loop without the GIL: wait for a batch (go[k] != seen) spinning for at most
+    `spins` reads; a COMPILED batch it steps here (advance_copies over its order, as thread k + 1
+    of the batch) and says done (done[k], a release store), then waits for the next, spinning as
+    worker_spins would from the gap before this one (in reads: twice it, between min_spins and
+    limit_spins; none from limit_spins on). Returns (seen, spins, came, spun): the last batch it
+    stepped, the next spin, whether a batch that needs Python has come (go[k], and a kind other
+    than COMPILED, or an end: the caller handles it) or else the spin ran out (the caller sleeps),
+    and the reads of that last spin. With spins at 0 after a batch, the next spin runs out at once."""
+    while True:
+        n = 0
+        while n < spins and _load_acquire(go, k) == seen:
+            n += 1
+        if n >= spins:
+            return seen, 0, False, n
+        spins = max(min_spins, min(limit_spins, 2 * n)) if n < limit_spins else 0
+        batch = _load_acquire(go, k)
+        if batch < 0 or kinds[k] != COMPILED:
+            return seen, spins, True, n
+        advance_copies(order, claimed, k + 1, held, actions, obs, rows, draws, codes)
+        _store_release(done, k, batch)
+        seen = batch
+
+
 SPINS = 250_000  # reads a waiting thread spins for at least (0.2 ms on the 2-core machine of docs/benchmarks.md)
+WAKE_S = 0.0002  # how often the calling thread, asleep after its spin ran out, looks whether the batch is done
 SPIN_LIMIT_S = 0.003  # the longest a thread spins before it sleeps (waking one: benchmarks/bench_spin.py)
 
 
@@ -266,6 +312,8 @@ class _Batches:
         self.task = None  # what a thread runs of a batch: _step_copies or _run_share
         self.queues: list = []  # each group's copies not yet taken in this batch
         self.spin_limit_s = SPIN_LIMIT_S  # the longest a worker spins between batches (worker_spins)
+        self.kinds = np.zeros(len(groups), np.int64)  # what each worker is to do with the batch
+        self.bound = None  # each thread's arguments of advance_copies (Stepper.run_compiled)
 
 
 def _step_copies(shared: _Batches, k: int) -> None:
@@ -301,20 +349,45 @@ def _work(shared: _Batches, k: int) -> None:
     spins while batches come close together (worker_spins: up to twice the last gap, at most
     SPIN_LIMIT_S), as a training run's steps come between its learner's inference; batches
     farther apart (a learner's update, an idle env) it waits for asleep, so that it takes no
-    core from the learner or another run."""
+    core from the learner or another run. Once the stepper has bound the copies' arguments
+    (Stepper.run_compiled), it waits in the compiled loop (_serve) and steps the COMPILED
+    batches there, holding no GIL from one batch to the next; it comes back to Python to sleep
+    and for a batch that needs Python."""
     seen, spins = 0, SPINS
     while True:
         t0 = time.perf_counter()
-        if not (spins and _spin(shared.go, k, seen, False, spins)):
-            with shared.cond:
-                while shared.go[k] == seen:
-                    shared.cond.wait()
-        spins = worker_spins(time.perf_counter() - t0, shared.spin_limit_s)
+        if shared.bound is not None and spins:
+            try:
+                seen, spins, came, spun = _serve(shared.go, shared.done, shared.kinds, k, seen, spins, SPINS,
+                                                 _spins_for(shared.spin_limit_s), *shared.bound[k])
+            except BaseException as e:  # a COMPILED batch's error, raised by Stepper.run in the calling thread
+                shared.errors[k] = e
+                seen = int(shared.go[k])
+                shared.done[k] = seen
+                with shared.cond:
+                    shared.cond.notify_all()
+                continue
+            if not came:  # the spin ran out: asleep, the gap counted from the spin's start
+                t0 = time.perf_counter() - spun * _spin_seconds() / SPINS
+                with shared.cond:
+                    while shared.go[k] == seen:
+                        shared.cond.wait()
+                spins = worker_spins(time.perf_counter() - t0, shared.spin_limit_s)
+        else:
+            if not (spins and _spin(shared.go, k, seen, False, spins)):
+                with shared.cond:
+                    while shared.go[k] == seen:
+                        shared.cond.wait()
+            spins = worker_spins(time.perf_counter() - t0, shared.spin_limit_s)
         seen = int(shared.go[k])
         if seen < 0:
             return
         try:
-            shared.task(shared, k)
+            if shared.kinds[k] == PYTHON_TASK:
+                shared.task(shared, k)
+            else:  # a compiled batch come to Python (asleep before it, or its arguments bound anew)
+                order, claimed, *rest = shared.bound[k]
+                advance_copies(order, claimed, k + 1, *rest)
         except BaseException as e:  # raised by Stepper.run in the calling thread
             shared.errors[k] = e
         shared.done[k] = seen
@@ -347,6 +420,7 @@ class Stepper:
                                                   for i in reversed(self.groups[(k + j) % n_threads])], np.int64)
                        for k in range(n_threads)]
         self._shared = _Batches(self.groups)
+        self._bound = None  # the arguments of run_compiled the workers hold
         self._batch = 0
         self.set_spin_limit(SPIN_LIMIT_S)
         self._threads = [threading.Thread(target=_work, args=(self._shared, k), name=f"cspr-vector-{k}", daemon=True)
@@ -378,7 +452,23 @@ class Stepper:
             return
         self._run(fn, _run_share)
 
-    def _run(self, fn, task) -> None:
+    def run_compiled(self, claimed, held, actions, obs, rows, draws, codes) -> None:
+        """advance_copies over every thread's order (self.orders[k], as thread k + 1), at once, on
+        these arguments: the whole batch compiled, the workers stepping their shares in their
+        compiled loop (_serve) without taking the GIL. The arguments are bound to the workers
+        (each thread's order with them) until other arrays come; the caller keeps the same
+        arrays from batch to batch and writes each batch's actions into `actions` in place."""
+        args = (claimed, held, actions, obs, rows, draws, codes)
+        if self._batch >= 0 and not self._threads:
+            advance_copies(self.orders[0], claimed, 1, *args[1:])
+            return
+        kind = COMPILED
+        if self._bound is None or any(a is not b for a, b in zip(args, self._bound)):
+            self._bound, kind = args, COMPILED_REBOUND  # the workers take them in Python
+            self._shared.bound = [(order, *args) for order in self.orders]
+        self._run(lambda k: advance_copies(self.orders[0], claimed, 1, *args[1:]), _run_share, kind)
+
+    def _run(self, fn, task, kind: int = PYTHON_TASK) -> None:
         if self._batch < 0:
             raise RuntimeError("the batched env's threads have ended (close() was called)")
         shared = self._shared
@@ -386,7 +476,8 @@ class Stepper:
         b, shared.fn, shared.task = self._batch, fn, task
         if task is _step_copies:
             shared.queues = [deque(group) for group in self.groups]
-        shared.go[1:] = b
+        shared.kinds[1:] = kind
+        shared.go[1:] = b  # after the kind: a worker that sees the batch sees its kind
         with shared.cond:
             shared.cond.notify_all()  # a worker that fell asleep
         try:
@@ -394,9 +485,9 @@ class Stepper:
         finally:
             for k in range(1, len(self.groups)):  # the rest of a copy's step, spinning: this thread has nothing else
                 if not _spin(shared.done, k, b, True, self._wait_spins):
-                    with shared.cond:
+                    with shared.cond:  # a worker's compiled loop tells no condition: looked at every 0.2 ms
                         while shared.done[k] != b:
-                            shared.cond.wait()
+                            shared.cond.wait(WAKE_S)
             shared.fn = None
         errors = [e for e in shared.errors if e is not None]
         shared.errors = [None] * len(self.groups)
@@ -487,6 +578,7 @@ class CsprVectorEnv(SyncVectorEnv):
         self._rows = np.zeros((num_envs, ROW))  # each copy's numbers of the last step (CsprTrackingEnv.advance)
         self._reasons: list = [None] * num_envs
         self._noise = np.zeros((num_envs, 18))  # each copy's observation-noise draws of the step (advance_copies)
+        self._actions = np.zeros((num_envs, 6))  # the step's checked actions, where the workers read them
         self._all_stepped = np.ones(num_envs, np.bool_)  # read only
         self._held = HeldArguments(self._copies)
         self._claimed = np.zeros(num_envs, np.int64)  # who stepped each copy in the batch (advance_copies)
@@ -618,7 +710,11 @@ class CsprVectorEnv(SyncVectorEnv):
                 reset(i)
             advance_copies(orders[k], claimed, k + 1, held, actions, obs, rows, noise, codes)
 
-        self._stepper.run_shares(share)
+        if resets is self._no_resets:  # the common step: no Python on any thread
+            self._actions[...] = actions
+            self._stepper.run_compiled(claimed, held, self._actions, obs, rows, noise, codes)
+        else:
+            self._stepper.run_shares(share)
         if copies[0].render_mode == "human":  # each copy that stepped, before a SAME_STEP reset
             for i in np.flatnonzero(claimed > 0):
                 copies[i].render()

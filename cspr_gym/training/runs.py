@@ -300,9 +300,10 @@ class ThreadedVecEnv(DummyVecEnv):
     passive checks); after that each thread steps the envs it takes in one compiled call
     without the GIL (cspr_gym.envs.vector.advance_copies: each env as CsprTrackingEnv.advance
     would, its observation noise drawn from its own generator, its observation into the batch's
-    buffer, its numbers into a row), with the actions checked once for the batch; then,
-    holding the GIL, it makes the info dicts SB3 takes of those envs (Monitor's record kept by
-    monitor_step) while the other threads may still be stepping. An env that is not a cspr_gym
+    buffer, its numbers into a row), with the actions checked once for the batch, the workers
+    in their compiled loop (Stepper.run_compiled: no worker takes the GIL); then the calling
+    thread makes the info dicts SB3 takes of those envs (Monitor's record kept by
+    monitor_step) and resets the envs whose episodes ended. An env that is not a cspr_gym
     tracking env under those wrappers is stepped through its wrappers, by the threads, as
     DummyVecEnv steps it."""
 
@@ -321,8 +322,8 @@ class ThreadedVecEnv(DummyVecEnv):
         self._held = HeldArguments(self._copies)
         self._claimed = np.zeros(self.num_envs, np.int64)  # which thread stepped each env (advance_copies)
         self._codes = np.zeros(self.num_envs, np.int64)
+        self._actions = np.zeros((self.num_envs, 6))  # the step's checked actions, where the workers read them
         self._all_once = False  # every env's first step has gone through its wrappers
-        self._no_firsts = tuple(() for _ in self._stepper.groups)
 
     def _monitor(self, env):
         """The env's Monitor if its wrappers are only the known ones (else None)."""
@@ -349,26 +350,27 @@ class ThreadedVecEnv(DummyVecEnv):
         buf, rows, codes, claimed = self.buf_obs[None], self._rows, self._codes, self._claimed
         held, orders = self._held.current(), self._stepper.orders
         self._all_once = self._all_once or bool(once.all())
-        if self._all_once:
+        if self._all_once:  # the common step: the whole batch compiled, the Python of its envs after it
             claimed[:] = 0
-            firsts = self._no_firsts
-        else:
-            claimed[:] = np.where(once, 0, -1)  # an env's first step goes through its wrappers instead
+            self._actions[...] = actions
+            self._stepper.run_compiled(claimed, held, self._actions, buf, rows, self._noise, codes)
+        else:  # an env's first step goes through its wrappers instead, on its group's thread
+            claimed[:] = np.where(once, 0, -1)
             firsts = [[i for i in group if not once[i]] for group in self._stepper.groups]
 
-        def share(k):
-            for i in firsts[k]:
-                self._step_through_wrappers(i)
-            advance_copies(orders[k], claimed, k + 1, held, actions, buf, rows, self._noise, codes)
-            for i in np.flatnonzero(claimed == k + 1):  # the envs this thread stepped
-                c = self._copies[i]
-                reason = c.after_advance(int(codes[i]), rows[i])
-                terminated, truncated = reason is not None, bool(rows[i, R_TRUNCATED])
-                info = c.step_info(rows[i], reason)
-                monitor_step(self._monitors[i], float(rows[i, R_REWARD]), terminated or truncated, info)
-                self._finish(i, buf[i], float(rows[i, R_REWARD]), terminated, truncated, info)
+            def share(k):
+                for i in firsts[k]:
+                    self._step_through_wrappers(i)
+                advance_copies(orders[k], claimed, k + 1, held, actions, buf, rows, self._noise, codes)
 
-        self._stepper.run_shares(share)
+            self._stepper.run_shares(share)
+        for i in np.flatnonzero(claimed > 0):  # the envs stepped in the compiled calls
+            c = self._copies[i]
+            reason = c.after_advance(int(codes[i]), rows[i])
+            terminated, truncated = reason is not None, bool(rows[i, R_TRUNCATED])
+            info = c.step_info(rows[i], reason)
+            monitor_step(self._monitors[i], float(rows[i, R_REWARD]), terminated or truncated, info)
+            self._finish(i, buf[i], float(rows[i, R_REWARD]), terminated, truncated, info)
         # every info is the step's own dict (none is reused by the next step): a list of them
         return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
 
