@@ -236,30 +236,41 @@ def test_compiled_batches_step_every_copy_once_on_the_arrays_of_the_batch():
     plan = ([(first, None)] * 3 + [(second, None), (first, None)] + [(first, None)] * 2 + [(first, "asleep")]
             + [(first, None)] * 3 + [(first, "wait runs out")] * 3 + [(second, None)] * 3
             + [(second, "wait runs out")] * 2)
-    for step, ((claimed, obs, rows, draws, codes), how) in enumerate(plan):
-        obs[:], rows[:] = -7.0, -7.0  # what a copy that did not step would leave
-        if how == "asleep":
-            time.sleep(0.05)  # far apart: the worker sleeps, and the batch wakes it
-        stepper._wait_spins = 0 if how == "wait runs out" else stepper._wait_spins
-        # the calling thread's own copies (0 and 2) are not to step: it takes copy 3 or waits for the worker
-        claimed[:] = [-1, 0, -1, 0] if how == "wait runs out" else [0, 0, 0, 0]
-        actions[...] = rng.uniform(-1, 1, (n, 6))
-        held = holder.current()
-        done = threading.Thread(target=stepper.run_compiled, args=(claimed, held, actions, obs, rows, draws, codes))
-        done.start()
-        done.join(timeout=60)
-        assert not done.is_alive(), f"batch {step} ({how}) did not come back"
-        stepped = [i for i in range(n) if claimed[i] != -1]
-        assert all(claimed[i] in (1, 2) for i in stepped), (step, claimed)
+    wanted, got = [], []
+
+    def batches():  # each batch's single-env steps before it, so that batches come evenly apart
+        for (claimed, obs, rows, draws, codes), how in plan:
+            free = [1] if how == "wait runs out" else [0, 1, 2, 3]
+            actions[...] = rng.uniform(-1, 1, (n, 6))
+            ref = {i: (np.empty(copies[0].obs_dim, np.float32), np.zeros(rows.shape[1])) for i in free}
+            for i in free:
+                assert singles[i].advance(actions[i], *ref[i]) is None
+            wanted.append(ref)
+            obs[:], rows[:] = -7.0, -7.0  # what a copy that did not step would leave
+            # "wait runs out": only the worker's first copy is to step, and the calling thread waits
+            # for it (or takes it, where the worker is slow to wake)
+            claimed[:] = [0 if i in free else -1 for i in range(n)]
+            if how == "asleep":
+                time.sleep(0.05)  # far apart: the worker sleeps, and the batch wakes it
+            stepper._wait_spins = 0 if how == "wait runs out" else wait_spins
+            stepper.run_compiled(claimed, holder.current(), actions, obs, rows, draws, codes)
+            got.append((claimed.copy(), obs.copy(), rows.copy()))
+
+    wait_spins = stepper._wait_spins
+    caller = threading.Thread(target=batches, daemon=True)
+    caller.start()
+    caller.join(timeout=120)
+    assert not caller.is_alive(), f"batch {len(got)} of {len(plan)} did not come back"
+    assert len(got) == len(plan)
+    for step, (ref, (claimed, obs, rows)) in enumerate(zip(wanted, got)):
+        assert all(claimed[i] in (1, 2) for i in ref), (step, claimed)  # each free copy stepped once
         for i in range(n):
-            if i not in stepped:
-                assert (obs[i] == -7.0).all(), (step, i)
-                continue
-            o, row = np.empty(copies[0].obs_dim, np.float32), np.zeros_like(rows[i])
-            assert singles[i].advance(actions[i], o, row) is None
-            assert np.array_equal(o, obs[i]) and np.array_equal(row, rows[i]), (step, i)
+            if i not in ref:
+                assert claimed[i] == -1 and (obs[i] == -7.0).all(), (step, i)
+            else:  # as its own env would
+                assert np.array_equal(ref[i][0], obs[i]) and np.array_equal(ref[i][1], rows[i]), (step, i)
     waits = sum(how == "wait runs out" for _, how in plan)
-    assert [c._k for c in copies] == [s._k for s in singles] == [len(plan) - waits, len(plan)] * 2
+    assert [c._k for c in copies] == [s._k for s in singles] == [len(plan) - waits, len(plan)] + [len(plan) - waits] * 2
     stepper.close()
     assert not any(t.is_alive() for t in stepper._threads)
 

@@ -12,7 +12,9 @@ truncations and the info (Gymnasium's dict of arrays) off them once. The actions
 once per batch in the calling thread; each copy's observation noise is drawn in the compiled
 call from its own generator. Python runs per copy only where a copy resets, ends its episode or
 logs MuJoCo's warnings. A thread done with its own copies takes those another thread has not
-reached (each copy claimed by an atomic compare-and-swap). Every copy is the single env itself, and which
+reached (each copy claimed by an atomic compare-and-swap). In a common step (no copy resets)
+no worker takes the GIL: each waits for the batch, steps its share and says it is done in one
+compiled loop (_serve, Stepper.run_compiled). Every copy is the single env itself, and which
 thread steps it changes nothing, so the batched env equals N single envs bit for bit
 (tests/test_vector.py): same keywords, spaces, reward terms, info, termination, seeding
 (`reset(seed=s)` seeds copy i with s + i) and autoreset (Gymnasium's NEXT_STEP by default: the
@@ -408,9 +410,12 @@ class Stepper:
     The T - 1 worker threads live as long as the stepper. Between batches a worker waits for
     the next one spinning without the GIL while batches come at most SPIN_LIMIT_S apart (as in a
     training run, its learner's inference between two steps), else asleep (_work); the calling
-    thread waits for the workers' last copies spinning, for up to SPIN_LIMIT_S. A sleeping
-    thread takes 0.16-0.5 ms to wake on a virtual machine, once per batch per thread, which the
-    spin saves (docs/benchmarks.md)."""
+    thread waits for the workers' last copies spinning, for up to SPIN_LIMIT_S, then asleep,
+    looking every WAKE_S. A sleeping thread takes 0.16-0.5 ms to wake on a virtual machine, once
+    per batch per thread, which the spin saves (docs/benchmarks.md). run_compiled's batches a
+    worker waits for and steps in its compiled loop (_serve), holding no GIL from one batch to the
+    next: a worker that took the GIL after its wait and after its share waited for it while the
+    calling thread held it (docs/benchmarks.md, 2026-12-24)."""
 
     def __init__(self, num_envs: int, n_threads: int):
         self.groups = [list(range(k, num_envs, n_threads)) for k in range(n_threads)]
