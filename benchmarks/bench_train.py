@@ -13,8 +13,10 @@
                   runs and with batched runs whose threads spin 0.2 ms at most before they sleep
                   (the rule before 2026-12-21), and the most the learner's serial share lets it
                   reach (Amdahl): on these cores, with one thread per env on any number of cores,
-                  and with an env that took no time; and the learner's time per env step that a
-                  1.6x run on these cores would need.
+                  and with an env that took no time; the learner's time per env step that a
+                  1.6x run on these cores would need; and the most a run could make were the
+                  rollout's own Python to run beside the env's steps (an asynchronous collector,
+                  EnvPool's way), only PPO's update serial.
 3. The learner's share on the batched env at n_envs 4, 8, 16, 32 (n_steps scaled so a rollout
    keeps the config's n_envs x n_steps samples): env, update and the rest per env step.
 
@@ -175,6 +177,11 @@ def main():
     print(f"   on any number of cores: one thread per env ({n_envs_cfg} envs) at most {per_env:.2f}x, an env that "
           f"took no time at all {(env_us + learner_us) / learner_us:.2f}x; 1.6x on {cores} cores needs the learner "
           f"at {need:.0f} us per env step at most")
+    update_us, rest_us = 1e6 * s["update_s"] / n, 1e6 * s["rest_s"] / n
+    overlapped = (env_us + learner_us) / (update_us + (env_us + rest_us) / cores)
+    print(f"   were the rollout's own Python (inference, buffer, normalisation: {rest_us:.0f} us) to run beside the "
+          f"env's steps on the {cores} cores, perfectly (only the update serial: {update_us:.0f} us), a run could "
+          f"make at most {overlapped:.2f}x the dummy run")
     print("3. the learner's share on the batched env, per env step (us):")
     print(f"   {'n_envs':>6} {'n_steps':>7} {'steps/s':>8} {'env':>6} {'update':>7} {'rest':>6}")
     for n_envs in table_envs:
