@@ -347,6 +347,28 @@ def test_worker_processes_raise_an_episodes_error_and_a_dead_worker_instead_of_h
         run_episodes([(_Env(), ok, 0, 0, None), (_Env(), _dies, 1, 1, None)], workers=2)
 
 
+def test_a_scoreboard_that_runs_while_another_starts_its_workers_keeps_its_own_episodes(monkeypatch):
+    """Two scoreboards at once (from two threads, say): one whose pool is being made while
+    another runs from start to end gives its workers its own jobs, not the other's or none
+    (the jobs go to the workers with the fork, not through a global of this process)."""
+    from cspr_gym.evaluation import scoreboard
+
+    real = scoreboard.ProcessPoolExecutor
+    other = {}
+
+    def another_scoreboard_first(*args, **kwargs):  # another scoreboard runs whole, then this pool is made
+        if not other:
+            other["started"] = True  # its own pool is made as it comes
+            other["records"] = scoreboard.run_episodes([(_Env(), lambda obs: 7.0, 3, 3, None)] * 2, workers=2)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(scoreboard, "ProcessPoolExecutor", another_scoreboard_first)
+    records = scoreboard.run_episodes([(_Env(), lambda obs: 2.0, 0, 0, None), (_Env(), lambda obs: 5.0, 1, 1, None)],
+                                      workers=2)
+    assert [float(r["t"][0]) for r in records] == [2.0, 5.0]
+    assert [float(r["t"][0]) for r in other["records"]] == [7.0, 7.0]
+
+
 def test_bad_workers_are_refused_by_name_before_any_episode(capsys):
     from cspr_gym.evaluation.evaluate import compare_controllers, evaluate
     from cspr_gym.evaluation.robustness import parse_vary, robustness

@@ -108,7 +108,7 @@ def run_episode(env, policy, plant_seed: int, noise_seed: int, trajectory_seed: 
 
 
 MAX_WORKERS = 256  # processes of one scoreboard's episodes
-_FORKED_JOBS: list = []  # the episodes a forked worker runs: inherited from the parent at the fork, never pickled
+_FORKED_JOBS: list = []  # in a forked worker, the episodes its pool runs (set by _start_forked_worker)
 
 
 def default_workers() -> int:
@@ -127,6 +127,15 @@ def check_workers(workers) -> int:
     return int(workers)
 
 
+def _start_forked_worker(parent: int, jobs: list) -> None:
+    """A forked worker's start: it dies with its parent, and holds its pool's jobs (handed over
+    at the fork as they are, never pickled; the parent keeps no global of them, so scoreboards
+    run at once from several threads each give their workers their own)."""
+    global _FORKED_JOBS
+    die_with_parent(parent)
+    _FORKED_JOBS = jobs
+
+
 def _forked_episode(i: int) -> dict:
     return run_episode(*_FORKED_JOBS[i])
 
@@ -143,21 +152,20 @@ def run_episodes(jobs: list, workers: int = 1) -> list[dict]:
 def iter_episodes(jobs: list, workers: int = 1):
     """run_episodes' records one by one, in the jobs' order, each as soon as it and those before
     it are done (for a caller that reports as it goes)."""
-    global _FORKED_JOBS
     workers = min(check_workers(workers), len(jobs))
     if workers <= 1:
         yield from (run_episode(*job) for job in jobs)
         return
-    _FORKED_JOBS = list(jobs)
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"), initializer=die_with_parent,
-                               initargs=(os.getpid(),))
+    # with fork, a pool's processes are all made at its first submit, each with the initializer's
+    # arguments as they are in this process (not pickled)
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                               initializer=_start_forked_worker, initargs=(os.getpid(), list(jobs)))
     try:
         futures = [pool.submit(_forked_episode, i) for i in range(len(jobs))]
         for f in futures:
             yield f.result()  # a worker that dies raises BrokenProcessPool here
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-        _FORKED_JOBS = []
 
 
 def summary(episodes: list[dict], transition_s: float = 0.0) -> dict:
