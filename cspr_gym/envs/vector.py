@@ -236,6 +236,27 @@ def _spin(flags, index, value, equal, spins):
     return False
 
 
+@numba.njit(cache=True)  # keeps the GIL: a store per worker
+def _publish(flags, value):
+    """flags[1:] = value, each a release store: a worker that sees its flag with _load_acquire
+    (in _spin or _serve) also sees everything the calling thread stored before (the batch's
+    kind, actions and claims), on any CPU (a plain store from numpy orders nothing on ARM)."""
+    for k in range(1, flags.shape[0]):
+        _store_release(flags, k, value)
+
+
+@numba.njit(cache=True)
+def _acquired(flags, index):
+    """flags[index], read with an acquire load (see _publish)."""
+    return _load_acquire(flags, index)
+
+
+@numba.njit(cache=True)
+def _release(flags, index, value):
+    """flags[index] = value, a release store (see _publish): a worker's done after its share."""
+    _store_release(flags, index, value)
+
+
 # what a worker is to do with a batch (_Batches.kinds): run the batch's Python task, or step its
 # copies with the bound arguments (Stepper.run_compiled: in its compiled loop, _serve), or the same
 # with arguments bound anew (which a worker takes in Python, so its loop gets them)
@@ -364,8 +385,8 @@ def _work(shared: _Batches, k: int) -> None:
                                                  _spins_for(shared.spin_limit_s), *shared.bound[k])
             except BaseException as e:  # a COMPILED batch's error, raised by Stepper.run in the calling thread
                 shared.errors[k] = e
-                seen = int(shared.go[k])
-                shared.done[k] = seen
+                seen = int(_acquired(shared.go, k))
+                _release(shared.done, k, seen)
                 with shared.cond:
                     shared.cond.notify_all()
                 continue
@@ -381,7 +402,7 @@ def _work(shared: _Batches, k: int) -> None:
                     while shared.go[k] == seen:
                         shared.cond.wait()
             spins = worker_spins(time.perf_counter() - t0, shared.spin_limit_s)
-        seen = int(shared.go[k])
+        seen = int(_acquired(shared.go, k))
         if seen < 0:
             return
         try:
@@ -392,7 +413,7 @@ def _work(shared: _Batches, k: int) -> None:
                 advance_copies(order, claimed, k + 1, *rest)
         except BaseException as e:  # raised by Stepper.run in the calling thread
             shared.errors[k] = e
-        shared.done[k] = seen
+        _release(shared.done, k, seen)
         with shared.cond:
             shared.cond.notify_all()
 
@@ -482,7 +503,7 @@ class Stepper:
         if task is _step_copies:
             shared.queues = [deque(group) for group in self.groups]
         shared.kinds[1:] = kind
-        shared.go[1:] = b  # after the kind: a worker that sees the batch sees its kind
+        _publish(shared.go, b)  # after the kind, the actions and the claims: a worker that sees the batch sees them
         with shared.cond:
             shared.cond.notify_all()  # a worker that fell asleep
         try:
@@ -491,7 +512,7 @@ class Stepper:
             for k in range(1, len(self.groups)):  # the rest of a copy's step, spinning: this thread has nothing else
                 if not _spin(shared.done, k, b, True, self._wait_spins):
                     with shared.cond:  # a worker's compiled loop tells no condition: looked at every 0.2 ms
-                        while shared.done[k] != b:
+                        while _acquired(shared.done, k) != b:
                             shared.cond.wait(WAKE_S)
             shared.fn = None
         errors = [e for e in shared.errors if e is not None]
