@@ -164,20 +164,27 @@ def test_a_copy_that_raises_stops_the_batch_and_the_threads_end_at_close():
     assert not names & {t.name for t in threading.enumerate() if t.is_alive()}
 
 
-def test_advance_copies_steps_each_unclaimed_copy_once_as_its_own_env_would():
-    """Threads share a batch through the claimed array: a copy whose slot is taken (by another
-    thread, or -1: it resets) is not stepped again; one that is free is stepped exactly as its
-    env's own step (its noise drawn from its own generator, also one set since its reset), and
-    its slot then names who stepped it."""
-    from cspr_gym.envs.vector import HeldArguments, advance_copies
+def _compiled_batch_copies(n: int):
+    """n copies and n single envs beside them, reset alike, and the copies' held arguments."""
+    from cspr_gym.envs.vector import HeldArguments
 
-    n = 4
     copies = [gym.make("cspr_gym/Ellipse-v0", **SHORT, base_controller="task_pi").unwrapped for _ in range(n)]
     singles = [gym.make("cspr_gym/Ellipse-v0", **SHORT, base_controller="task_pi").unwrapped for _ in range(n)]
     for i in range(n):
         copies[i].reset(seed=i)
         singles[i].reset(seed=i)
-    holder = HeldArguments(copies)
+    return copies, singles, HeldArguments(copies)
+
+
+def test_advance_copies_steps_each_unclaimed_copy_once_as_its_own_env_would():
+    """Threads share a batch through the claimed array: a copy whose slot is taken (by another
+    thread, or -1: it resets) is not stepped again; one that is free is stepped exactly as its
+    env's own step (its noise drawn from its own generator, also one set since its reset), and
+    its slot then names who stepped it."""
+    from cspr_gym.envs.vector import advance_copies
+
+    n = 4
+    copies, singles, holder = _compiled_batch_copies(n)
     rng = np.random.default_rng(1)
     obs, draws = np.zeros((n, copies[0].obs_dim), np.float32), np.zeros((n, 18))
     rows, codes = np.zeros((n, copies[0]._row.shape[0])), np.zeros(n, np.int64)
@@ -196,18 +203,6 @@ def test_advance_copies_steps_each_unclaimed_copy_once_as_its_own_env_would():
             assert np.array_equal(o, obs[i]) and np.array_equal(row, rows[i]), (step, i)
             assert copies[i]._k == singles[i]._k == step + 1 and copies[i].base.k == singles[i].base.k
     assert copies[1]._k == 0  # never stepped
-
-
-def _compiled_batch_copies(n: int):
-    """n copies and n single envs beside them, reset alike, and the copies' held arguments."""
-    from cspr_gym.envs.vector import HeldArguments
-
-    copies = [gym.make("cspr_gym/Ellipse-v0", **SHORT, base_controller="task_pi").unwrapped for _ in range(n)]
-    singles = [gym.make("cspr_gym/Ellipse-v0", **SHORT, base_controller="task_pi").unwrapped for _ in range(n)]
-    for i in range(n):
-        copies[i].reset(seed=i)
-        singles[i].reset(seed=i)
-    return copies, singles, HeldArguments(copies)
 
 
 def test_compiled_batches_step_every_copy_once_on_the_arrays_of_the_batch():

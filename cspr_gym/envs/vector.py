@@ -379,32 +379,29 @@ def _work(shared: _Batches, k: int) -> None:
     seen, spins = 0, SPINS
     while True:
         t0 = time.perf_counter()
+        gap_rule = True  # the next spin from this wait's gap (worker_spins); _serve sets it itself
         if shared.bound is not None and spins:
             try:
                 seen, spins, came, spun = _serve(shared.go, shared.done, shared.kinds, k, seen, spins, SPINS,
                                                  _spins_for(shared.spin_limit_s), *shared.bound[k])
             except BaseException as e:  # a COMPILED batch's error, raised by Stepper.run in the calling thread
-                shared.errors[k] = e
-                seen = int(_acquired(shared.go, k))
-                _release(shared.done, k, seen)
-                with shared.cond:
-                    shared.cond.notify_all()
+                _say_done(shared, k, int(_acquired(shared.go, k)), e)
                 continue
-            if not came:  # the spin ran out: asleep, the gap counted from the spin's start
+            gap_rule = not came
+            if not came:  # the spin ran out: the gap counted from its start
                 t0 = time.perf_counter() - spun * _spin_seconds() / SPINS
-                with shared.cond:
-                    while shared.go[k] == seen:
-                        shared.cond.wait()
-                spins = worker_spins(time.perf_counter() - t0, shared.spin_limit_s)
         else:
-            if not (spins and _spin(shared.go, k, seen, False, spins)):
-                with shared.cond:
-                    while shared.go[k] == seen:
-                        shared.cond.wait()
+            came = bool(spins) and _spin(shared.go, k, seen, False, spins)
+        if not came:
+            with shared.cond:
+                while shared.go[k] == seen:
+                    shared.cond.wait()
+        if gap_rule:
             spins = worker_spins(time.perf_counter() - t0, shared.spin_limit_s)
         seen = int(_acquired(shared.go, k))
         if seen < 0:
             return
+        error = None
         try:
             if shared.kinds[k] == PYTHON_TASK:
                 shared.task(shared, k)
@@ -412,10 +409,17 @@ def _work(shared: _Batches, k: int) -> None:
                 order, claimed, *rest = shared.bound[k]
                 advance_copies(order, claimed, k + 1, *rest)
         except BaseException as e:  # raised by Stepper.run in the calling thread
-            shared.errors[k] = e
-        _release(shared.done, k, seen)
-        with shared.cond:
-            shared.cond.notify_all()
+            error = e
+        _say_done(shared, k, seen, error)
+
+
+def _say_done(shared: _Batches, k: int, batch: int, error: BaseException | None) -> None:
+    """Worker k has done `batch` (its error, if any, for the calling thread to raise)."""
+    if error is not None:
+        shared.errors[k] = error
+    _release(shared.done, k, batch)
+    with shared.cond:
+        shared.cond.notify_all()
 
 
 class Stepper:
@@ -485,14 +489,18 @@ class Stepper:
         (each thread's order with them) until other arrays come; the caller keeps the same
         arrays from batch to batch and writes each batch's actions into `actions` in place."""
         args = (claimed, held, actions, obs, rows, draws, codes)
+
+        def own_share(k):  # the calling thread's, as thread 1
+            advance_copies(self.orders[0], claimed, 1, held, actions, obs, rows, draws, codes)
+
         if self._batch >= 0 and not self._threads:
-            advance_copies(self.orders[0], claimed, 1, *args[1:])
+            own_share(0)
             return
         kind = COMPILED
         if self._bound is None or any(a is not b for a, b in zip(args, self._bound)):
             self._bound, kind = args, COMPILED_REBOUND  # the workers take them in Python
             self._shared.bound = [(order, *args) for order in self.orders]
-        self._run(lambda k: advance_copies(self.orders[0], claimed, 1, *args[1:]), _run_share, kind)
+        self._run(own_share, _run_share, kind)
 
     def _run(self, fn, task, kind: int = PYTHON_TASK) -> None:
         if self._batch < 0:
