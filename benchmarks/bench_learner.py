@@ -13,8 +13,16 @@ torch_threads), after one rollout. Timed per env step, on one core, in rounds ta
 and with each lever, alone:
   - no_validation: torch.distributions without the checks of their arguments (set_default_validate_args);
   - foreach:       Adam's foreach path (one call over all parameters) instead of one per tensor;
-  - threads:       the update on as many torch threads as this process has cores (on the batched env
-                   its threads are idle during the update).
+  - threads:       the inference and the update on as many torch threads as this process has cores (on
+                   the batched env its threads are idle during the update);
+and three that change the update's last bits, not its arithmetic's meaning:
+  - update_threads: the update alone on as many torch threads as cores, the inference on the config's;
+  - fused:         Adam's fused CPU kernel (one kernel over all parameters, `fused=True`);
+  - fast_tanh:     the policy's tanh by numpy's SIMD tanh in the forward pass (torch's CPU tanh here
+                   takes several times as long as numpy's on a minibatch's 256 x 128: the script
+                   prints both),
+                   the backward pass torch's own tanh_backward of the result;
+  - all:           update_threads, fused and fast_tanh together.
 For each lever: its inference and update times, and whether the weights after its update are the
 unlevered update's bit for bit. Then the bound of bench_train.py on these cores from this split,
 with the learner as it is and with the levers that keep the bits and save time, and the learner's time per
@@ -36,7 +44,33 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-LEVERS = ("none", "no_validation", "foreach", "threads")
+LEVERS = ("none", "no_validation", "foreach", "threads", "update_threads", "fused", "fast_tanh", "all")
+_PARTS = {"all": ("update_threads", "fused", "fast_tanh")}
+
+
+def _numpy_tanh():
+    """An nn.Module that computes tanh with numpy in the forward pass (zero-copy on a contiguous
+    float32 CPU tensor) and differentiates it with torch's own tanh_backward of the result, as
+    torch's autograd does for torch.tanh."""
+    import torch
+
+    class _F(torch.autograd.Function):
+        @staticmethod
+        def forward(ctx, x):
+            y = torch.from_numpy(np.tanh(x.detach().contiguous().numpy()))
+            ctx.save_for_backward(y)
+            return y
+
+        @staticmethod
+        def backward(ctx, grad):
+            (y,) = ctx.saved_tensors
+            return torch.ops.aten.tanh_backward(grad, y)
+
+    class NumpyTanh(torch.nn.Module):
+        def forward(self, x):
+            return _F.apply(x)
+
+    return NumpyTanh
 
 
 class _Lever:
@@ -44,21 +78,27 @@ class _Lever:
 
     def __init__(self, model, name: str, cores: int):
         self.model, self.name, self.cores = model, name, cores
+        self.parts = _PARTS.get(name, (name,))
+        self.update_threads = cores if "update_threads" in self.parts else None
 
     def __enter__(self):
         import torch
 
         self._threads = torch.get_num_threads()
         self._validate = torch.distributions.Distribution._validate_args
-        groups = self.model.policy.optimizer.param_groups
-        self._foreach = [g.get("foreach") for g in groups]
-        if self.name == "no_validation":
+        self._tanh = []  # (sequential, index, module) of each tanh swapped
+        if "no_validation" in self.parts:
             torch.distributions.Distribution.set_default_validate_args(False)
-        elif self.name == "foreach":
-            for g in groups:
-                g["foreach"] = True
-        elif self.name == "threads":
+        if "threads" in self.parts:
             torch.set_num_threads(self.cores)
+        if "fast_tanh" in self.parts:
+            fast = _numpy_tanh()
+            for seq in self.model.policy.mlp_extractor.modules():
+                if isinstance(seq, torch.nn.Sequential):
+                    for i, m in enumerate(seq):
+                        if isinstance(m, torch.nn.Tanh):
+                            self._tanh.append((seq, i, m))
+                            seq[i] = fast()
         return self
 
     def __exit__(self, *exc):
@@ -66,8 +106,16 @@ class _Lever:
 
         torch.set_num_threads(self._threads)
         torch.distributions.Distribution.set_default_validate_args(self._validate)
-        for g, f in zip(self.model.policy.optimizer.param_groups, self._foreach):
-            g["foreach"] = f
+        for seq, i, m in self._tanh:
+            seq[i] = m
+
+
+    def set_groups(self):
+        """Adam's path for this lever, set after the optimiser's state is loaded (load_state_dict
+        brings back the saved groups' foreach and fused along with their hyperparameters)."""
+        for g in self.model.policy.optimizer.param_groups:
+            g["foreach"] = True if "foreach" in self.parts else None
+            g["fused"] = True if "fused" in self.parts else None
 
 
 def _weights(model):
@@ -98,14 +146,20 @@ def main():
                                                                                    *venv.observation_space.shape))
     start = (copy.deepcopy(model.policy.state_dict()), copy.deepcopy(model.policy.optimizer.state_dict()))
 
-    def update() -> float:
+    def update(lever: _Lever) -> float:
         model.policy.load_state_dict(start[0])
         # a copy: load_state_dict keeps the state's own tensors, which the update changes in place
         model.policy.optimizer.load_state_dict(copy.deepcopy(start[1]))
+        lever.set_groups()
         np.random.seed(0)  # the rollout buffer's minibatch order
+        threads = torch.get_num_threads()
+        if lever.update_threads:
+            torch.set_num_threads(lever.update_threads)
         t0 = time.perf_counter()
         model.train()
-        return time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        torch.set_num_threads(threads)
+        return dt
 
     def inference() -> float:
         t0 = time.perf_counter()
@@ -118,9 +172,9 @@ def main():
     bits = {}
     for _ in range(args.rounds):
         for lever in LEVERS:
-            with _Lever(model, lever, cores):
+            with _Lever(model, lever, cores) as on:
                 times[lever]["inference"].append(inference())
-                times[lever]["update"].append(update())
+                times[lever]["update"].append(update(on))
                 bits.setdefault(lever, _weights(model))
     venv.close()
     n = s["steps"]
@@ -153,6 +207,20 @@ def main():
           f"learner as it is ({learner['none']:.0f} us), {bound(best):.2f}x with the levers that keep the bits and "
           f"save time ({', '.join(kept) or 'none'}: {best:.0f} us); 1.6x needs the learner at {need:.0f} us per "
           "env step at most")
+    print(f"with every lever that changes only the last bits (all: {', '.join(_PARTS['all'])}): "
+          f"{bound(learner['all']):.2f}x ({learner['all']:.0f} us)")
+    x = torch.randn(model.batch_size, 128)
+    fast = _numpy_tanh()()
+    tanh_us = {}
+    for name, f in (("torch.tanh", torch.tanh), ("numpy's tanh", fast)):
+        f(x)
+        t0 = time.perf_counter()
+        for _ in range(args.calls):
+            f(x)
+        tanh_us[name] = 1e6 * (time.perf_counter() - t0) / args.calls
+    print(f"tanh of a {model.batch_size} x 128 float32 batch on {torch.get_num_threads()} torch thread(s): "
+          + ", ".join(f"{k} {v:.1f} us" for k, v in tanh_us.items())
+          + f"; largest difference {float((fast(x) - torch.tanh(x)).abs().max()):.1e}")
 
 
 if __name__ == "__main__":

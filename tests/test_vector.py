@@ -583,6 +583,53 @@ def test_benchmarks_refuse_bad_arguments_by_name_before_any_work(monkeypatch, sc
         module.main()
 
 
+def test_the_learners_levers_are_on_in_the_update_and_off_after_it():
+    """bench_learner._Lever: Adam's path is set after the optimiser's state is loaded (a load
+    brings the saved groups' foreach and fused back), numpy's tanh stands in for each tanh of the
+    policy's networks while the lever is on, with torch's gradient (central differences), and
+    everything is as before after it."""
+    import importlib.util
+    import pathlib
+    import types
+
+    import torch
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_learner.py"
+    spec = importlib.util.spec_from_file_location("bench_learner", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Tanh(), torch.nn.Linear(4, 2), torch.nn.Tanh())
+    policy = types.SimpleNamespace(mlp_extractor=torch.nn.Module(), optimizer=torch.optim.Adam(net.parameters()))
+    policy.mlp_extractor.net = net
+    model = types.SimpleNamespace(policy=policy)
+    saved = policy.optimizer.state_dict()
+    tanhs = [net[1], net[3]]
+    with module._Lever(model, "all", 2) as on:
+        assert on.update_threads == 2
+        policy.optimizer.load_state_dict(saved)
+        on.set_groups()
+        assert all(g["fused"] is True and g["foreach"] is None for g in policy.optimizer.param_groups)
+        assert not any(isinstance(m, torch.nn.Tanh) for m in net)
+        x = torch.linspace(-3, 3, 12, dtype=torch.float64).reshape(4, 3)
+        fast = net[1]
+        y = fast(x.clone().requires_grad_())
+        assert torch.allclose(y, torch.tanh(x), atol=1e-15)
+        xg = x.clone().requires_grad_()
+        fast(xg).sum().backward()
+        h = 1e-6
+        numeric = (torch.tanh(x + h) - torch.tanh(x - h)) / (2 * h)
+        assert torch.allclose(xg.grad, numeric, atol=1e-8)
+    assert [net[1], net[3]] == tanhs
+    with module._Lever(model, "foreach", 2) as on:
+        assert on.update_threads is None
+        policy.optimizer.load_state_dict(saved)
+        on.set_groups()
+        assert all(g["foreach"] is True and g["fused"] is None for g in policy.optimizer.param_groups)
+    with module._Lever(model, "none", 2) as on:
+        on.set_groups()
+        assert all(g["foreach"] is None and g["fused"] is None for g in policy.optimizer.param_groups)
+
+
 def test_the_ceilings_waiting_threads_raise_a_loads_error_and_do_not_hang():
     """bench_cores.WaitingThreads (bench_env.py's ceiling): loads run together on threads that wait
     for them; a load that raises is raised in the caller, and the threads still end."""
