@@ -563,6 +563,11 @@ def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_ap
     ("bench_mujoco_rollout.py", ["--round-steps", "-1"], "--round-steps must be a whole number >= 1; got -1"),
     ("bench_learner.py", ["--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
     ("bench_learner.py", ["--calls", "-3"], "--calls must be a whole number >= 1; got -3"),
+    ("soak_batched.py", ["--steps", "0"], "--steps must be a whole number >= 1; got 0"),
+    ("soak_batched.py", ["--copies", "1"], r"--copies must be a whole number in \[2, 64\]; got 1"),
+    ("soak_batched.py", ["--copies", "4", "--threads", "5"],
+     r"--threads must be a whole number in \[2, --copies \(4\)\]; got 5"),
+    ("soak_batched.py", ["--hang-s", "0.5"], r"--hang-s must be a number of seconds in \[1, 3600\]; got 0.5"),
     ("bench_spin.py", ["--round-steps", "0"], "--round-steps must be a whole number >= 1; got 0"),
     ("bench_spin.py", ["--gap-us", "-5"], r"--gap-us must be a number of microseconds in \[0, 1e6\]; got -5.0"),
     ("bench_memory.py", ["--copies", "1"], r"--copies must be a whole number in \[2, 256\]; got 1"),
@@ -628,6 +633,62 @@ def test_the_learners_levers_are_on_in_the_update_and_off_after_it():
     with module._Lever(model, "none", 2) as on:
         on.set_groups()
         assert all(g["foreach"] is None and g["fused"] is None for g in policy.optimizer.param_groups)
+
+
+def _soak_batched():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "soak_batched.py"
+    spec = importlib.util.spec_from_file_location("soak_batched", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_short_soak_of_the_batched_envs_threads_finds_every_step_equal_to_one_threads():
+    """benchmarks/soak_batched.py, short: the batched env and the SB3 adapter on 2 threads, with
+    hostile actions and episodes that end every few dozen steps, equal step by step to one thread
+    (and to DummyVecEnv)."""
+    lines = []
+    total = _soak_batched().soak(60, copies=3, threads=2, hang_s=120.0, log=lines.append)
+    assert len(lines) == 6
+    assert total["differ"] == 0 and total["steps"] == 6 * 60 * 3 and total["ends"] >= 10
+
+
+def test_the_batched_soak_counts_a_side_that_differs(monkeypatch):
+    """The soak's comparison sees a difference: the threaded side made with another reward scale."""
+    import gymnasium as gym
+
+    module = _soak_batched()
+    make_vec = gym.make_vec
+
+    def other_scale(env_id, n_threads=None, **kw):
+        if n_threads != 1:
+            kw["position_scale_mm"] = 16.0
+        return make_vec(env_id, n_threads=n_threads, **kw)
+
+    monkeypatch.setattr(module.gym, "make_vec", other_scale)
+    dog = module.Watchdog(120.0)
+    try:
+        r = module.soak_vector("cspr_gym/Ellipse-v0", {}, 5, 2, 2, 0, dog)
+    finally:
+        dog.close()
+    assert r["differ"] == 5
+
+
+def test_the_batched_soaks_watchdog_ends_a_hung_process_and_names_where():
+    import pathlib
+    import subprocess
+    import sys
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "soak_batched.py"
+    code = (f"import importlib.util, time; spec = importlib.util.spec_from_file_location('s', {str(path)!r}); "
+            "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m); "
+            "d = m.Watchdog(1.0); d.tick('case x step 7'); time.sleep(30)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 3
+    assert "HANG: no step ended in 1 s, at case x step 7" in out.stdout
 
 
 def test_the_ceilings_waiting_threads_raise_a_loads_error_and_do_not_hang():
