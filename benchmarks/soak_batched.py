@@ -70,51 +70,51 @@ def _differs(x, y) -> bool:
     return not all(np.array_equal(a, b) for a, b in zip(x, y))
 
 
-def soak_vector(env_id: str, kw: dict, steps: int, copies: int, threads: int, seed: int, dog: Watchdog) -> dict:
-    """The batched env on `threads` threads against the same on one thread."""
-    make = lambda n: gym.make_vec(env_id, num_envs=copies, vectorization_mode="vector_entry_point",  # noqa: E731
-                                  n_threads=n, **kw)
-    ref, env = make(1), make(threads)
+def _side_by_side(ref, env, reset, step, steps: int, copies: int, seed: int, dog: Watchdog, where: str) -> dict:
+    """`steps` batches of the same actions on both sides. reset(side) gives its first observation;
+    step(side, actions) its (observation, reward, termination, truncation) to compare and its
+    terminal observations (None for an env whose episode goes on); both sides are closed after."""
     rng = np.random.default_rng(seed)
     try:
-        o1, _ = ref.reset(seed=seed)
-        o2, _ = env.reset(seed=seed)
-        out = {"steps": 0, "ends": 0, "differ": int(not np.array_equal(o1, o2))}
+        out = {"steps": 0, "ends": 0, "differ": int(not np.array_equal(reset(ref), reset(env)))}
         for t in range(steps):
             a = _actions(rng, t, copies)
-            r1, r2 = ref.step(a)[:4], env.step(a)[:4]
-            out["differ"] += _differs(r1, r2)
-            out["ends"] += int(np.count_nonzero(r1[2] | r1[3]))
+            (r1, last1), (r2, last2) = step(ref, a), step(env, a)
+            out["differ"] += _differs(r1, r2) or any((x is None) != (y is None) or (
+                x is not None and not np.array_equal(x, y)) for x, y in zip(last1, last2))
+            out["ends"] += sum(x is not None for x in last1)
             out["steps"] += copies
-            dog.tick(f"{env_id} {kw} batched step {t}")
+            dog.tick(f"{where} step {t}")
     finally:
         ref.close()
         env.close()
     return out
+
+
+def soak_vector(env_id: str, kw: dict, steps: int, copies: int, threads: int, seed: int, dog: Watchdog) -> dict:
+    """The batched env on `threads` threads against the same on one thread."""
+    make = lambda n: gym.make_vec(env_id, num_envs=copies, vectorization_mode="vector_entry_point",  # noqa: E731
+                                  n_threads=n, **kw)
+
+    def step(env, a):
+        r = env.step(a)
+        return r[:4], [r[0][i] if end else None for i, end in enumerate(r[2] | r[3])]
+
+    return _side_by_side(make(1), make(threads), lambda env: env.reset(seed=seed)[0], step, steps, copies, seed,
+                         dog, f"{env_id} {kw} batched env")
 
 
 def soak_adapter(env_id: str, kw: dict, steps: int, copies: int, threads: int, seed: int, dog: Watchdog) -> dict:
     """The SB3 adapter (ThreadedVecEnv) against SB3's DummyVecEnv of the same envs."""
     from cspr_gym.training.runs import make_env
 
-    ref = make_env(env_id, copies, kw, seed, vec_env="dummy")
-    env = make_env(env_id, copies, kw, seed, vec_env="batched", n_threads=threads)
-    rng = np.random.default_rng(seed)
-    try:
-        out = {"steps": 0, "ends": 0, "differ": int(not np.array_equal(ref.reset(), env.reset()))}
-        for t in range(steps):
-            a = _actions(rng, t, copies).astype(np.float32)
-            r1, r2 = ref.step(a), env.step(a)
-            out["differ"] += _differs(r1[:3], r2[:3]) or any(
-                not np.array_equal(i1["terminal_observation"], i2["terminal_observation"])
-                for i1, i2 in zip(r1[3], r2[3]) if "terminal_observation" in i1)
-            out["ends"] += int(np.count_nonzero(r1[2]))
-            out["steps"] += copies
-            dog.tick(f"{env_id} {kw} adapter step {t}")
-    finally:
-        ref.close()
-        env.close()
-    return out
+    def step(env, a):
+        obs, rewards, dones, infos = env.step(a.astype(np.float32))
+        return (obs, rewards, dones), [i.get("terminal_observation") if d else None for d, i in zip(dones, infos)]
+
+    return _side_by_side(make_env(env_id, copies, kw, seed, vec_env="dummy"),
+                         make_env(env_id, copies, kw, seed, vec_env="batched", n_threads=threads),
+                         lambda env: env.reset(), step, steps, copies, seed, dog, f"{env_id} {kw} SB3 adapter")
 
 
 def soak(steps: int, copies: int = 7, threads: int = 2, seed: int = 0, hang_s: float = 120.0,
