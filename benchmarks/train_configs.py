@@ -1,9 +1,12 @@
 """Every committed config (configs/*.yaml) trained end to end by `cspr train` on the batched env
 (`vec_env: batched`) and on SB3's DummyVecEnv (`vec_env: dummy`), side by side, for a few
 rollouts each: the wall time of each run (its setup and validations included: not a rate; that
-is bench_train.py's), and whether the two runs ended with the same weights and normalisation
-(they should: the batched env steps each env as DummyVecEnv does, bit for bit;
-tests/test_vector.py checks it on a small config). Run on an otherwise idle machine; the runs
+is bench_train.py's), whether the two runs ended with the same weights and normalisation, and
+whether their validations (eval/evaluations.npz: every evaluation's returns, lengths and RMS
+errors, its wall time aside) are the same (they should: the batched env steps each env as
+DummyVecEnv does, bit for bit; tests/test_vector.py checks it on a small config). With
+--rollouts large enough for a run to reach its config's eval_freq, the validations are compared
+too; before it, the column says "none yet". Run on an otherwise idle machine; the runs
 alternate, dummy then batched, config by config.
 
     python benchmarks/train_configs.py [--rollouts 2] [--configs configs/a.yaml,...] [--out DIR]
@@ -46,10 +49,12 @@ def main():
     from stable_baselines3 import PPO
 
     from cspr_gym.training.config import load_config
+    from cspr_gym.training.runs import read_evaluations
     from cspr_gym.training.train import train
 
     print(f"{len(configs)} configs, {args.rollouts} rollouts each, {len(os.sched_getaffinity(0))} cores; runs in {out}")
-    print(f"{'config':28} {'n_envs':>6} {'steps':>6} {'dummy s':>8} {'batched s':>9}  same weights")
+    print(f"{'config':28} {'n_envs':>6} {'steps':>7} {'dummy s':>8} {'batched s':>9}  same weights  "
+          "same validations")
     for path in configs:
         text = texts[path]
         zoo = load_config(path)["zoo"]
@@ -67,8 +72,13 @@ def main():
         same = a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
         x, y = (np.load(runs[v] / "vecnormalize.npz") for v in ("dummy", "batched"))
         same = same and all(np.array_equal(x[k], y[k]) for k in x.files)
-        print(f"{name:28} {n_envs:6d} {steps:6d} {wall['dummy']:8.1f} {wall['batched']:9.1f}  "
-              f"{'yes' if same else 'NO'}", flush=True)
+        e, f = (read_evaluations(runs[v]) for v in ("dummy", "batched"))
+        n_eval = len(e.get("timesteps", ()))
+        same_eval = e.keys() == f.keys() and all(np.array_equal(e[k], f[k], equal_nan=True)
+                                                 for k in e if k != "wall_time_s")
+        evals = "none yet" if not e and not f else f"{'yes' if same_eval else 'NO'} ({n_eval} evaluations)"
+        print(f"{name:28} {n_envs:6d} {steps:7d} {wall['dummy']:8.1f} {wall['batched']:9.1f}  "
+              f"{'yes' if same else 'NO':12}  {evals}", flush=True)
 
 
 if __name__ == "__main__":
