@@ -18,10 +18,9 @@ and with each lever, alone:
 and three that change the update's last bits, not its arithmetic's meaning:
   - update_threads: the update alone on as many torch threads as cores, the inference on the config's;
   - fused:         Adam's fused CPU kernel (one kernel over all parameters, `fused=True`);
-  - fast_tanh:     the policy's tanh by numpy's SIMD tanh in the forward pass (torch's CPU tanh here
-                   takes several times as long as numpy's on a minibatch's 256 x 128: the script
-                   prints both),
-                   the backward pass torch's own tanh_backward of the result;
+  - fast_tanh:     the policy's tanh by numpy's SIMD tanh in the forward pass, and torch's own
+                   tanh_backward of the result in the backward pass (torch's CPU tanh here takes
+                   several times as long as numpy's on a minibatch's 256 x 128: the script prints both);
   - all:           update_threads, fused and fast_tanh together.
 For each lever: its inference and update times, and whether the weights after its update are the
 unlevered update's bit for bit. Then the bound of bench_train.py on these cores from this split,
@@ -108,7 +107,6 @@ class _Lever:
         torch.distributions.Distribution.set_default_validate_args(self._validate)
         for seq, i, m in self._tanh:
             seq[i] = m
-
 
     def set_groups(self):
         """Adam's path for this lever, set after the optimiser's state is loaded (load_state_dict
