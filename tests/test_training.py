@@ -312,6 +312,40 @@ def test_shipped_agents_meet_the_target_and_their_report(name):
                                        rtol=0.01, atol=1e-9, err_msg=f"{side} {key}")
 
 
+def test_a_runs_record_names_the_versions_its_bits_depend_on(tiny_run, tmp_path):
+    """agent.json's versions: the installed packages (as each package says of itself) and, where
+    cspr_gym runs from a git checkout, its commit (as .git's own files name it); cspr ship copies
+    them and cspr evaluate reports them."""
+    import mujoco
+    import numba
+    import stable_baselines3
+    import torch
+
+    import cspr_gym
+    from cspr_gym.training.agents import ship_agent
+
+    _, out = tiny_run
+    v = json.loads((out / "agent.json").read_text())["versions"]
+    assert (v["numpy"], v["numba"], v["mujoco"], v["gymnasium"], v["torch"], v["stable_baselines3"]) == (
+        np.__version__, numba.__version__, mujoco.__version__, gym.__version__, torch.__version__,
+        stable_baselines3.__version__)
+    root = pathlib.Path(cspr_gym.__file__).resolve().parents[1]
+    git = root / ".git"
+    if git.is_dir():  # a checkout: HEAD names a ref, or is detached
+        head = (git / "HEAD").read_text().strip()
+        if head.startswith("ref: "):
+            ref = head[5:]
+            loose = git / ref
+            head = loose.read_text().strip() if loose.is_file() else next(
+                line.split()[0] for line in (git / "packed-refs").read_text().splitlines() if line.endswith(" " + ref))
+        assert v["cspr_gym_commit"] == head and isinstance(v["cspr_gym_modified"], bool)
+    elif not git.exists():  # an installed copy: no commit to name
+        assert v["cspr_gym_commit"] is None and v["cspr_gym_modified"] is None
+    shipped = ship_agent(out, tmp_path / "agent")
+    assert json.loads((shipped / "agent.json").read_text())["versions"] == v
+    assert evaluate(str(shipped), episodes=1)["agent"]["versions"] == v
+
+
 def test_ship_copies_the_best_model_with_its_record(tiny_run, tmp_path):
     from cspr_gym.training.agents import ship_agent
 

@@ -112,7 +112,8 @@ def evaluate(agent_dir: str, episodes: int = 50, seed: int = 0, plot_dir: str | 
     report.update(env_id=cfg["env_id"], plant_set=plant_set, env_overrides=overrides, transition_s=transition_s,
                   plant_seeds=seeds, episodes=episodes, trajectory_seeds=trajectories,
                   base_controller=env.base_controller_name, skipped_controllers=skipped or {})
-    report["agent"] = {k: meta.get(k) for k in ("num_timesteps", "wall_time_s", "env_steps_per_s", "machine", "seed",
+    report["agent"] = {k: meta.get(k) for k in ("num_timesteps", "wall_time_s", "env_steps_per_s", "machine",
+                                                "versions", "seed",
                                                 "num_timesteps_including_init",
                                                 "wall_time_to_this_model_including_init_s") if k in meta}
     if plot_dir:

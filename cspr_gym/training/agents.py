@@ -163,7 +163,7 @@ def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path, force
         steps_best, steps_all = int(chosen["num_timesteps"]), int(final["num_timesteps"])
         info = {
             "env_id": final["env_id"], "seed": final["seed"], "num_timesteps": steps_best,
-            "run_num_timesteps": steps_all, "machine": final["machine"],
+            "run_num_timesteps": steps_all, "machine": final["machine"], "versions": final.get("versions"),
             "n_envs": final["n_envs"], "vec_env": final["vec_env"], "vec_env_threads": final.get("vec_env_threads"),
             "validation_mean_reward": chosen.get("validation_mean_reward"),
             "validation_ratio_rms_position": chosen.get("validation_ratio_rms_position"),

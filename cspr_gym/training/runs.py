@@ -60,6 +60,42 @@ def machine() -> str:
            f"Python {platform.python_version()}"
 
 
+RECORDED_PACKAGES = ("cspr_gym", "numpy", "numba", "mujoco", "gymnasium", "torch", "stable_baselines3", "sb3_contrib")
+
+
+def versions() -> dict:
+    """What a run's bits depend on besides its config and seed, for its record: the installed
+    versions of RECORDED_PACKAGES (None for one not installed) and, where cspr_gym runs from a git
+    checkout, its commit and whether tracked files differ from it ("cspr_gym_commit",
+    "cspr_gym_modified"; None where git cannot tell within 5 s). The env's last bits have changed
+    between cspr_gym commits (10868ce, a compiled step), and a training run diverges from such a
+    difference: the same config and seed on another commit or library is another run."""
+    import subprocess
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in RECORDED_PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    root = pathlib.Path(__file__).resolve().parents[2]
+
+    def git(*args):
+        try:
+            r = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=5)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return r.stdout.strip() if r.returncode == 0 else None
+
+    out["cspr_gym_commit"], out["cspr_gym_modified"] = None, None
+    if (root / ".git").exists() and (root / "cspr_gym").is_dir():
+        out["cspr_gym_commit"] = git("rev-parse", "HEAD")
+        status = git("status", "--porcelain", "--untracked-files=no", "--", "cspr_gym", "models", "pyproject.toml")
+        out["cspr_gym_modified"] = None if status is None else bool(status)
+    return out
+
+
 def make_env(env_id: str, n_envs: int, env_kwargs: dict, seed: int, vec_env: str = "dummy",
              plant_seeds: str = "train", n_threads: int | None = None):
     """n_envs envs of env_id drawing plants from a seed set, vectorised by SB3, refused before they

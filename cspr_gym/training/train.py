@@ -42,6 +42,7 @@ from cspr_gym.training.runs import (
     remove_own_temporaries,
     run_segment,
     save_checkpoint,
+    versions,
     write_learning_curve,
 )
 
@@ -85,7 +86,8 @@ def _initial_agent(path: str, venv):
                              f"{e}") from None
 
     record = {"agent": str(path), "env_id": init_cfg["env_id"], **{k: meta.get(k) for k in (
-        "num_timesteps", "wall_time_s", "wall_time_to_this_model_s", "env_steps_per_s", "machine", "seed")}}
+        "num_timesteps", "wall_time_s", "wall_time_to_this_model_s", "env_steps_per_s", "machine", "versions",
+        "seed")}}
     if meta.get("init_from"):
         record["init_from"] = meta["init_from"]
     return venv, load_weights, record
@@ -303,7 +305,8 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         "env_id": cfg["env_id"], "seed": seed, "num_timesteps": int(model.num_timesteps),
         "total_timesteps": total, "interrupted": interrupted, "wall_time_s": clock(),
         "env_steps_per_s": done_steps / segment_s if done_steps > 0 and segment_s > 0 else None,
-        "machine": machine(), "n_envs": int(cfg["zoo"].get("n_envs", 1)), "vec_env": cfg["cspr"]["vec_env"],
+        "machine": machine(), "versions": versions(), "n_envs": int(cfg["zoo"].get("n_envs", 1)),
+        "vec_env": cfg["cspr"]["vec_env"],
         "vec_env_threads": vec_env_threads(venv),
         "stopped_by_wall_time_limit": stopped_by_wall_time,
     }
