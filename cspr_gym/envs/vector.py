@@ -100,16 +100,22 @@ def default_threads(num_envs: int) -> int:
     return max(1, min(num_envs, usable_cores()))
 
 
-def check_actions(actions, num_envs: int) -> np.ndarray:
+def check_actions(actions, num_envs: int, out: np.ndarray | None = None) -> np.ndarray:
     """The batch of actions as float64, refused as a whole (before any copy steps) unless real
-    numbers of shape (num_envs, 6), finite and in [-1, 1]."""
+    numbers of shape (num_envs, 6), finite and in [-1, 1]. out: a float64 (num_envs, 6) array to
+    convert them into (an env's own buffer, which its threads read), else a new one; refused
+    actions leave it holding them, unread until the next batch writes it again."""
     arr = np.asarray(actions)
     if arr.dtype.kind not in "fiu":
         raise ValueError(f"actions must be real numbers (float or int); got {short_repr(actions)} of dtype "
                          f"{arr.dtype}")
     if arr.shape != (num_envs, 6):
         raise ValueError(f"actions must have shape (num_envs, 6) = ({num_envs}, 6); got {arr.shape}")
-    a = arr.astype(np.float64)
+    if out is None:
+        a = arr.astype(np.float64)
+    else:
+        a = out
+        np.copyto(a, arr, casting="unsafe")  # as astype converts
     if _first_bad_row(a) >= 0:
         bad = ~(np.abs(a) <= 1.0).all(axis=1)  # True for NaN too
         i = int(np.flatnonzero(bad)[0])
@@ -629,7 +635,7 @@ class CsprVectorEnv(SyncVectorEnv):
     def _check_actions(self, actions) -> np.ndarray:
         """check_actions, no step before every copy's first reset (as SyncVectorEnv's copies refuse
         it), and no step while a copy's episode is over with autoreset DISABLED."""
-        arr = check_actions(actions, self.num_envs)
+        arr = check_actions(actions, self.num_envs, out=self._actions)
         if not self._all_reset:
             never = [i for i, c in enumerate(self._copies) if c._episode_over == "before reset()"]
             if never:
@@ -745,8 +751,7 @@ class CsprVectorEnv(SyncVectorEnv):
             advance_copies(orders[k], claimed, k + 1, held, actions, obs, rows, noise, codes)
 
         if resets is self._no_resets:  # the common step: no Python on any thread
-            self._actions[...] = actions
-            self._stepper.run_compiled(claimed, held, self._actions, obs, rows, noise, codes)
+            self._stepper.run_compiled(claimed, held, actions, obs, rows, noise, codes)
         else:
             self._stepper.run_shares(share)
         if copies[0].render_mode == "human":  # each copy that stepped, before a SAME_STEP reset

@@ -378,7 +378,7 @@ class ThreadedVecEnv(DummyVecEnv):
         if not self._direct:
             self._stepper.run(self._step_through_wrappers)
             return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
-        actions = check_actions(self.actions, self.num_envs)
+        actions = check_actions(self.actions, self.num_envs, out=self._actions)
         for i, c in enumerate(self._copies):
             if c._episode_over is not None:
                 raise RuntimeError(f"env {i}: step() called {c._episode_over}; call reset()")
@@ -388,8 +388,7 @@ class ThreadedVecEnv(DummyVecEnv):
         self._all_once = self._all_once or bool(once.all())
         if self._all_once:  # the common step: the whole batch compiled, the Python of its envs after it
             claimed[:] = 0
-            self._actions[...] = actions
-            self._stepper.run_compiled(claimed, held, self._actions, buf, rows, self._noise, codes)
+            self._stepper.run_compiled(claimed, held, actions, buf, rows, self._noise, codes)
         else:  # an env's first step goes through its wrappers instead, on its group's thread
             claimed[:] = np.where(once, 0, -1)
             firsts = [[i for i in group if not once[i]] for group in self._stepper.groups]
