@@ -79,7 +79,7 @@ def versions() -> dict:
             out[name] = version(name)
         except PackageNotFoundError:
             out[name] = None
-    root = pathlib.Path(__file__).resolve().parents[2]
+    root = pathlib.Path(__file__).resolve().parents[2]  # the folder cspr_gym/ is in
 
     def git(*args):
         try:
@@ -89,7 +89,7 @@ def versions() -> dict:
         return r.stdout.strip() if r.returncode == 0 else None
 
     out["cspr_gym_commit"], out["cspr_gym_modified"] = None, None
-    if (root / ".git").exists() and (root / "cspr_gym").is_dir():
+    if (root / ".git").exists():  # a checkout (an installed copy's folder is site-packages)
         out["cspr_gym_commit"] = git("rev-parse", "HEAD")
         status = git("status", "--porcelain", "--untracked-files=no", "--", "cspr_gym", "models", "pyproject.toml")
         out["cspr_gym_modified"] = None if status is None else bool(status)
