@@ -4,6 +4,7 @@ restarted that loses nothing, and aggregates checked against a computation by ha
 import csv
 import json
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -90,10 +91,59 @@ def test_aggregate_iqm_and_mean_agree_with_a_computation_by_hand():
     assert est[2][0] < est[0] < est[2][1] and est[3][0] < est[1] < est[3][1]
 
 
+def _session(sid: int) -> list[int]:
+    """The live processes of session sid (a process started with start_new_session leads its own):
+    the driver, and what it started that did not leave the session (Ray's workers keep it)."""
+    pids = []
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue  # gone while we looked
+        if int(fields[3]) == sid and fields[0] != "Z":
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+def _kill_session(sid: int) -> int:
+    pids = _session(sid)
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return len(pids)
+
+
+def test_a_trial_folder_in_use_by_another_process_is_waited_for_then_refused(tmp_path, monkeypatch):
+    """A worker of a killed driver that is still dying holds its trial's lock: a new one waits for
+    it, and names the folder when the wait runs out."""
+    d = tmp_path / "trial"
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import fcntl, pathlib, sys, time; d = pathlib.Path(sys.argv[1]); d.mkdir(); f = open(d / '.lock', 'a+');"
+        " fcntl.flock(f, fcntl.LOCK_EX); print('held', flush=True); time.sleep(float(sys.argv[2]))"),
+        str(d), "3"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        held_at = time.time()
+        monkeypatch.setattr(sw, "LOCK_WAIT_S", 0.5)
+        t0 = time.time()
+        with pytest.raises(sw.SweepError, match=f"trial folder '{d}' is still in use by another process after"):
+            with sw._trial_lock(d):
+                pass
+        assert time.time() - t0 >= 0.5
+        monkeypatch.setattr(sw, "LOCK_WAIT_S", 30.0)
+        with sw._trial_lock(d):  # the holder exits after 3 s; the wait ends then, well inside 30 s
+            assert time.time() - held_at >= 2.5
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 @pytest.mark.slow
 def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
-    """2 seeds x 2 grid values of a tiny config on a local Ray. The driver is SIGKILLed once a
-    trial has a checkpoint and before it finishes; the same command then resumes every unfinished
+    """2 seeds x 2 grid values of a tiny config on a local Ray. The driver and all it started are
+    SIGKILLed once a trial has a checkpoint and before it finishes; the same command then resumes every unfinished
     trial (each one's evaluations from step 0 kept), and a third run trains nothing."""
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY.replace("checkpoint_freq: 512", "checkpoint_freq: 512\n  vec_env: batched")
@@ -113,12 +163,17 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
                 killed_at = trial
                 break
         if killed_at:
-            os.kill(driver.pid, signal.SIGKILL)
+            # the command and all it started, at once: Ray's workers outlive a driver killed alone by
+            # seconds (3.5 s measured), in which a tiny trial can finish and leave nothing to resume
+            assert _kill_session(driver.pid) >= 3  # the driver, Ray's raylet, a trial's worker at least
             break
         time.sleep(0.2)
     driver.wait(timeout=60)
     assert killed_at is not None, driver.stdout.read()
-    time.sleep(6)  # Ray's workers share the driver's fate; a trial's lock covers a slow one
+    deadline = time.time() + 30
+    while _session(driver.pid) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not _session(driver.pid), _session(driver.pid)
     steps_before = json.loads((killed_at / "checkpoint" / "state.json").read_text())["num_timesteps"]
     assert sw.trial_state(killed_at)["status"] == "resumable"
 
