@@ -34,6 +34,7 @@ import time
 def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None = None):
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import VecNormalize
 
     from cspr_gym.training.config import learner_kwargs, load_config, normalize_kwargs
@@ -48,6 +49,7 @@ def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None =
                     vec_env or cs["vec_env"], "train")
     venv = VecNormalize(venv, **normalize_kwargs(zoo))
     model = PPO(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, **learner_kwargs(zoo))
+    model.set_logger(Logger(None, []))  # a logger of its own: SB3's default makes a /tmp/SB3-<date> folder per learn()
     return model, venv
 
 
