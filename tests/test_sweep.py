@@ -121,11 +121,11 @@ def test_a_trial_folder_in_use_by_another_process_is_waited_for_then_refused(tmp
     d = tmp_path / "trial"
     holder = subprocess.Popen([sys.executable, "-c", (
         "import fcntl, pathlib, sys, time; d = pathlib.Path(sys.argv[1]); d.mkdir(); f = open(d / '.lock', 'a+');"
-        " fcntl.flock(f, fcntl.LOCK_EX); print('held', flush=True); time.sleep(float(sys.argv[2]))"),
-        str(d), "3"], stdout=subprocess.PIPE, text=True)
+        " fcntl.flock(f, fcntl.LOCK_EX); print('held', flush=True); time.sleep(float(sys.argv[2]));"
+        " (d / 'letting go').touch()"),  # then exits, and its lock goes with it
+        str(d), "5"], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
-        held_at = time.time()
         monkeypatch.setattr(sw, "LOCK_WAIT_S", 0.5)
         t0 = time.time()
         with pytest.raises(sw.SweepError, match=f"trial folder '{d}' is still in use by another process after"):
@@ -133,8 +133,8 @@ def test_a_trial_folder_in_use_by_another_process_is_waited_for_then_refused(tmp
                 pass
         assert time.time() - t0 >= 0.5
         monkeypatch.setattr(sw, "LOCK_WAIT_S", 30.0)
-        with sw._trial_lock(d):  # the holder exits after 3 s; the wait ends then, well inside 30 s
-            assert time.time() - held_at >= 2.5
+        with sw._trial_lock(d):  # the holder lets go after 5 s; the wait ends then, well inside 30 s
+            assert (d / "letting go").is_file()
     finally:
         holder.kill()
         holder.wait()
