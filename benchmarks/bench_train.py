@@ -65,6 +65,38 @@ def learner_needed(env_us: float, cores: int, target: float = 1.6) -> float:
     return env_us * (1 - target / cores) / (target - 1) if cores > target else 0.0
 
 
+def pipelining_changes_the_bits(n_envs: int, act_dim: int) -> tuple[bool, bool]:
+    """Whether a collector that steps half of the envs while the learner serves the other half
+    (EnvPool's asynchronous way) would be another learner, not this one bit for bit: (does env 0's
+    normalised observation change with env 1's, as SB3's VecNormalize makes it, which updates its
+    running statistics with the whole batch before it normalises any; does torch draw the policy's
+    noise for n_envs x act_dim actions at once unlike two draws of half as many rows each)."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    rng = np.random.default_rng(0)
+    dim = 4
+    venv = DummyVecEnv([lambda: gym.make("CartPole-v1")] * n_envs)  # only its observation's shape (4) is used
+    batch = rng.normal(size=(n_envs, dim)).astype(np.float32)
+    other = batch.copy()
+    other[1] += 1.0  # env 1 sees something else, env 0 the same
+    firsts = []
+    for b in (batch, other):
+        vn = VecNormalize(venv, norm_reward=False)
+        vn.obs_rms.update(b)  # as VecNormalize.step_wait does with the batch, before normalize_obs
+        firsts.append(vn.normalize_obs(b)[0])
+    coupled = not np.array_equal(firsts[0], firsts[1])
+    dist = torch.distributions.Normal(torch.zeros(n_envs, act_dim), torch.ones(n_envs, act_dim))
+    half = torch.distributions.Normal(torch.zeros(n_envs // 2, act_dim), torch.ones(n_envs // 2, act_dim))
+    torch.manual_seed(0)
+    whole = dist.rsample()
+    torch.manual_seed(0)
+    halves = torch.cat([half.rsample(), half.rsample()])
+    return coupled, not torch.equal(whole, halves)
+
+
 def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None = None) -> dict:
     """Seconds in env stepping, in PPO updates and in the rest, over `rollouts` rollouts after one
     untimed warm-up rollout."""
@@ -184,6 +216,12 @@ def main():
     print(f"   were the rollout's own Python (inference, buffer, normalisation: {rest_us:.0f} us) to run beside the "
           f"env's steps on the {cores} cores, perfectly (only the update serial: {update_us:.0f} us), a run could "
           f"make at most {overlapped:.2f}x the dummy run")
+    if n_envs_cfg >= 2:
+        coupled, draws = pipelining_changes_the_bits(n_envs_cfg, int(model.action_space.shape[0]))
+        print(f"   and that collector would be another learner, not this one bit for bit: env 0's normalised "
+              f"observation changes with env 1's (VecNormalize's statistics take the whole batch first): "
+              f"{'yes' if coupled else 'no'}; the policy's noise for {n_envs_cfg} x {model.action_space.shape[0]} "
+              f"actions drawn at once differs from two draws of half the rows: {'yes' if draws else 'no'}")
     print("3. the learner's share on the batched env, per env step (us):")
     print(f"   {'n_envs':>6} {'n_steps':>7} {'steps/s':>8} {'env':>6} {'update':>7} {'rest':>6}")
     for n_envs in table_envs:

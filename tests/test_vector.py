@@ -715,3 +715,39 @@ def test_the_ceilings_waiting_threads_raise_a_loads_error_and_do_not_hang():
         waiting.ratio(5)
     waiting.close()
     assert not any(t.is_alive() for t in waiting._threads)
+
+
+def test_why_a_pipelined_collector_would_be_another_learner():
+    """bench_train's reason that a collector stepping half of the envs while the learner serves the
+    other half cannot keep PPO's bits: VecNormalize normalises env 0 with statistics that env 1's
+    observation moved (checked here by hand from its formula), and torch's draw of the policy's
+    noise for 4 x 6 actions at once is not two draws of 2 x 6 (both of 2 x 6 one row at a time are)."""
+    import importlib.util
+    import pathlib
+
+    import torch
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_train.py"
+    spec = importlib.util.spec_from_file_location("bench_train", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.pipelining_changes_the_bits(4, 6) == (True, True)
+    assert bench.pipelining_changes_the_bits(2, 6) == (True, False)  # 12 draws: torch's one-at-a-time path
+    # VecNormalize's statistics by hand (Chan's parallel update of mean 0, var 1, count 1e-4 by the
+    # batch), and env 0's normalised observation from them: env 1's observation moves it
+    def env0(batch):
+        n, c0 = len(batch), 1e-4
+        delta = batch.mean(0)
+        mean = delta * n / (c0 + n)
+        var = (c0 + batch.var(0) * n + delta ** 2 * c0 * n / (c0 + n)) / (c0 + n)
+        return np.clip((batch[0] - mean) / np.sqrt(var + 1e-8), -10, 10)
+
+    x = np.array([[1.0, 2.0], [3.0, -1.0]])
+    y = x.copy()
+    y[1] += 1.0
+    assert np.all(env0(x) != env0(y)) and np.array_equal(x[0], y[0])
+    torch.manual_seed(0)
+    a = torch.normal(torch.zeros(2, 6), torch.ones(2, 6))
+    torch.manual_seed(0)
+    b = torch.cat([torch.normal(torch.zeros(1, 6), torch.ones(1, 6)) for _ in range(2)])
+    assert torch.equal(a, b)
