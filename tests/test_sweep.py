@@ -164,7 +164,7 @@ def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
                 break
         if killed_at:
             # the command and all it started, at once: Ray's workers outlive a driver killed alone by
-            # seconds (3.5 s measured), in which a tiny trial can finish and leave nothing to resume
+            # seconds (1.8-3.5 s measured), in which a tiny trial can finish and leave nothing to resume
             assert _kill_session(driver.pid) >= 3  # the driver, Ray's raylet, a trial's worker at least
             break
         time.sleep(0.2)
