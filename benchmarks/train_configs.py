@@ -76,7 +76,8 @@ def main():
         n_eval = len(e.get("timesteps", ()))
         same_eval = e.keys() == f.keys() and all(np.array_equal(e[k], f[k], equal_nan=True)
                                                  for k in e if k != "wall_time_s")
-        evals = "none yet" if not e and not f else f"{'yes' if same_eval else 'NO'} ({n_eval} evaluations)"
+        counted = f"{n_eval} evaluation{'' if n_eval == 1 else 's'}"
+        evals = "none yet" if not e and not f else f"{'yes' if same_eval else 'NO'} ({counted})"
         print(f"{name:28} {n_envs:6d} {steps:7d} {wall['dummy']:8.1f} {wall['batched']:9.1f}  "
               f"{'yes' if same else 'NO':12}  {evals}", flush=True)
 
