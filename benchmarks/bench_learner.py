@@ -1,5 +1,5 @@
-"""Where the learner's time goes in a training run, and what three levers that need no change to
-PPO would take off it: the learner's time per env step is what bounds a training run on the
+"""Where the learner's time goes in a training run, and what the levers that need no change to
+PPO's arithmetic would take off it: the learner's time per env step is what bounds a training run on the
 batched env (bench_train.py: at most (env + learner) / (env / cores + learner) x the dummy run).
 
 PPO as `cspr train` makes it from the config (n_envs in one process, VecNormalize, the config's
@@ -13,6 +13,9 @@ torch_threads), after one rollout. Timed per env step, on one core, in rounds ta
 and with each lever, alone:
   - no_validation: torch.distributions without the checks of their arguments (set_default_validate_args);
   - foreach:       Adam's foreach path (one call over all parameters) instead of one per tensor;
+  - branches:      each minibatch's forward and backward pass in the update as two branches at once,
+                   the actor's on the main thread and the critic's on a second one (branch_train);
+                   they share no parameter, so the gradients are the same bits;
   - threads:       the inference and the update on as many torch threads as this process has cores (on
                    the batched env its threads are idle during the update);
 and three that change the update's last bits, not its arithmetic's meaning:
@@ -38,13 +41,67 @@ import os
 import pathlib
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-LEVERS = ("none", "no_validation", "foreach", "threads", "update_threads", "fused", "fast_tanh", "all")
+LEVERS = ("none", "no_validation", "foreach", "branches", "threads", "update_threads", "fused", "fast_tanh", "all")
 _PARTS = {"all": ("update_threads", "fused", "fast_tanh")}
+
+
+def branch_train(model, pool) -> None:
+    """PPO.train as SB3 2.9.2 computes it, each minibatch's forward and backward pass in two
+    branches at once: the actor's (its log-probabilities, entropy and clipped surrogate loss) on
+    this thread and the critic's (its values and value loss) on `pool`'s one worker, each on the
+    config's torch threads. The two share no parameter (separate pi and vf networks, a features
+    extractor without parameters), and a sum's backward passes its gradient to each term as it
+    is, so every parameter gets the gradient that `loss.backward()` of the sum gives it, bit for
+    bit; the norm clipping and Adam's step follow, on both branches' gradients, as in SB3."""
+    import torch as th
+    import torch.nn.functional as F
+
+    policy = model.policy
+    if any(p.requires_grad for p in policy.features_extractor.parameters()) or not policy.share_features_extractor:
+        raise ValueError("branch_train: the policy's features extractor has parameters, or pi and vf have one each")
+    if model.clip_range_vf is not None or model.target_kl is not None:
+        raise ValueError("branch_train: only PPO without clip_range_vf and target_kl")
+    policy.set_training_mode(True)
+    model._update_learning_rate(policy.optimizer)
+    clip_range = model.clip_range(model._current_progress_remaining)
+
+    def critic(rollout_data, features):
+        values = policy.value_net(policy.mlp_extractor.forward_critic(features)).flatten()
+        value_loss = F.mse_loss(rollout_data.returns, values)
+        (model.vf_coef * value_loss).backward()
+        return value_loss.item()
+
+    for _ in range(model.n_epochs):
+        for rollout_data in model.rollout_buffer.get(model.batch_size):
+            policy.optimizer.zero_grad()
+            features = policy.extract_features(rollout_data.observations, policy.pi_features_extractor)
+            value_part = pool.submit(critic, rollout_data, features)
+            distribution = policy._get_action_dist_from_latent(policy.mlp_extractor.forward_actor(features))
+            log_prob = distribution.log_prob(rollout_data.actions)
+            entropy = distribution.entropy()
+            advantages = rollout_data.advantages
+            if model.normalize_advantage and len(advantages) > 1:
+                advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+            ratio = th.exp(log_prob - rollout_data.old_log_prob)
+            clipped = advantages * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
+            policy_loss = -th.min(advantages * ratio, clipped).mean()
+            policy_loss.item(), th.mean((th.abs(ratio - 1) > clip_range).float()).item()  # SB3's logging, timed too
+            entropy_loss = -th.mean(entropy) if entropy is not None else -th.mean(-log_prob)
+            entropy_loss.item()
+            with th.no_grad():
+                log_ratio = log_prob - rollout_data.old_log_prob
+                th.mean((th.exp(log_ratio) - 1) - log_ratio).cpu().numpy()
+            (policy_loss + model.ent_coef * entropy_loss).backward()
+            value_part.result()
+            th.nn.utils.clip_grad_norm_(policy.parameters(), model.max_grad_norm)
+            policy.optimizer.step()
+        model._n_updates += 1
 
 
 def _numpy_tanh():
@@ -143,6 +200,7 @@ def main():
     obs = torch.as_tensor(model.rollout_buffer.observations[: args.calls].reshape(-1, model.n_envs,
                                                                                    *venv.observation_space.shape))
     start = (copy.deepcopy(model.policy.state_dict()), copy.deepcopy(model.policy.optimizer.state_dict()))
+    pool = ThreadPoolExecutor(1)  # the critic's branch of the branches lever
 
     def update(lever: _Lever) -> float:
         model.policy.load_state_dict(start[0])
@@ -154,7 +212,10 @@ def main():
         if lever.update_threads:
             torch.set_num_threads(lever.update_threads)
         t0 = time.perf_counter()
-        model.train()
+        if "branches" in lever.parts:
+            branch_train(model, pool)
+        else:
+            model.train()
         dt = time.perf_counter() - t0
         torch.set_num_threads(threads)
         return dt
@@ -175,6 +236,7 @@ def main():
                 times[lever]["update"].append(update(on))
                 bits.setdefault(lever, _weights(model))
     venv.close()
+    pool.shutdown()
     n = s["steps"]
     infer_us = {k: 1e6 * float(np.median(v["inference"])) / model.n_envs for k, v in times.items()}
     update_us = {k: 1e6 * float(np.median(v["update"])) / per_rollout for k, v in times.items()}

@@ -751,3 +751,44 @@ def test_why_a_pipelined_collector_would_be_another_learner():
     torch.manual_seed(0)
     b = torch.cat([torch.normal(torch.zeros(1, 6), torch.ones(1, 6)) for _ in range(2)])
     assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("ent_coef", [0.0, 0.01])
+def test_the_branches_lever_gives_ppos_update_bit_for_bit(ent_coef):
+    """bench_learner.branch_train (the actor's and the critic's forward and backward passes at
+    once, on two threads) ends with the weights and Adam's state that SB3's PPO.train gives from
+    the same start and minibatch order, bit for bit; and it refuses a PPO it does not compute."""
+    import copy
+    import importlib.util
+    import pathlib
+    from concurrent.futures import ThreadPoolExecutor
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_learner.py"
+    spec = importlib.util.spec_from_file_location("bench_learner", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    model = PPO("MlpPolicy", "Pendulum-v1", n_steps=256, batch_size=64, n_epochs=2, ent_coef=ent_coef, seed=0,
+                device="cpu", policy_kwargs={"net_arch": {"pi": [32, 32], "vf": [32, 32]}})
+    model.set_logger(Logger(None, []))
+    model.learn(256)  # a rollout in the buffer
+    start = (copy.deepcopy(model.policy.state_dict()), copy.deepcopy(model.policy.optimizer.state_dict()))
+    ends = []
+    with ThreadPoolExecutor(1) as pool:
+        for update in (model.train, lambda: module.branch_train(model, pool)):
+            model.policy.load_state_dict(start[0])
+            model.policy.optimizer.load_state_dict(copy.deepcopy(start[1]))
+            before = torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+            np.random.seed(0)  # the minibatch order
+            update()
+            adam = model.policy.optimizer.state_dict()["state"]
+            ends.append((torch.cat([p.detach().flatten() for p in model.policy.parameters()]),
+                         torch.cat([s[k].flatten() for s in adam.values() for k in ("exp_avg", "exp_avg_sq")])))
+        assert not torch.equal(ends[0][0], before)  # it learned
+        assert torch.equal(ends[0][0], ends[1][0]) and torch.equal(ends[0][1], ends[1][1])
+        model.clip_range_vf = lambda _: 0.2
+        with pytest.raises(ValueError, match="only PPO without clip_range_vf and target_kl"):
+            module.branch_train(model, pool)
