@@ -15,7 +15,8 @@ and with each lever, alone:
   - foreach:       Adam's foreach path (one call over all parameters) instead of one per tensor;
   - branches:      each minibatch's forward and backward pass in the update as two branches at once,
                    the actor's on the main thread and the critic's on a second one (branch_train);
-                   they share no parameter, so the gradients are the same bits;
+                   they share no parameter, so the gradients are the same bits (timed last, in
+                   rounds of its own with none: see LATE_LEVERS);
   - threads:       the inference and the update on as many torch threads as this process has cores (on
                    the batched env its threads are idle during the update);
 and three that change the update's last bits, not its arithmetic's meaning:
@@ -47,7 +48,11 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-LEVERS = ("none", "no_validation", "foreach", "branches", "threads", "update_threads", "fused", "fast_tanh", "all")
+LEVERS = ("none", "no_validation", "foreach", "threads", "update_threads", "fused", "fast_tanh", "all")
+# timed after the others, in rounds of its own with none: with its second thread, which runs torch, in
+# the rotation, torch's threads in the main thread lost their gain (update_threads 71-72 us per env
+# step, against 59-61 without it, on 2 cores here), even with the thread ended after each update
+LATE_LEVERS = ("branches",)
 _PARTS = {"all": ("update_threads", "fused", "fast_tanh")}
 
 
@@ -200,7 +205,6 @@ def main():
     obs = torch.as_tensor(model.rollout_buffer.observations[: args.calls].reshape(-1, model.n_envs,
                                                                                    *venv.observation_space.shape))
     start = (copy.deepcopy(model.policy.state_dict()), copy.deepcopy(model.policy.optimizer.state_dict()))
-    pool = ThreadPoolExecutor(1)  # the critic's branch of the branches lever
 
     def update(lever: _Lever) -> float:
         model.policy.load_state_dict(start[0])
@@ -211,12 +215,17 @@ def main():
         threads = torch.get_num_threads()
         if lever.update_threads:
             torch.set_num_threads(lever.update_threads)
+        # the critic's thread of the branches lever lives for its update only: while a second thread
+        # that ran torch lives, torch's threads in the main one lose their speed-up (or worse)
+        pool = ThreadPoolExecutor(1) if "branches" in lever.parts else None
         t0 = time.perf_counter()
-        if "branches" in lever.parts:
+        if pool is not None:
             branch_train(model, pool)
         else:
             model.train()
         dt = time.perf_counter() - t0
+        if pool is not None:
+            pool.shutdown()
         torch.set_num_threads(threads)
         return dt
 
@@ -235,8 +244,15 @@ def main():
                 times[lever]["inference"].append(inference())
                 times[lever]["update"].append(update(on))
                 bits.setdefault(lever, _weights(model))
+    late = {lever: {"update": [], "inference": []} for lever in ("none", *LATE_LEVERS)}
+    for _ in range(args.rounds):
+        for lever in late:
+            with _Lever(model, lever, cores) as on:
+                late[lever]["inference"].append(inference())
+                late[lever]["update"].append(update(on))
+                if lever != "none":
+                    bits.setdefault(lever, _weights(model))
     venv.close()
-    pool.shutdown()
     n = s["steps"]
     infer_us = {k: 1e6 * float(np.median(v["inference"])) / model.n_envs for k, v in times.items()}
     update_us = {k: 1e6 * float(np.median(v["update"])) / per_rollout for k, v in times.items()}
@@ -250,13 +266,24 @@ def main():
     print(f"{'lever':>14} {'inference':>10} {'update':>8} {'learner':>8} {'saved':>6}  weights after the update")
     print(f"{'':>14} {'us/step':>10} {'us/step':>8} {'us/step':>8} {'us':>6}")
     learner = {k: infer_us[k] + update_us[k] + other_us for k in LEVERS}
-    for k in LEVERS:
+    for k in LATE_LEVERS:  # its saving against the none of its own rounds, taken off the table's none
+        med = {j: {part: 1e6 * float(np.median(late[j][part])) / div for part, div in
+                   (("inference", model.n_envs), ("update", per_rollout))} for j in ("none", k)}
+        infer_us[k] = infer_us["none"] + med[k]["inference"] - med["none"]["inference"]
+        update_us[k] = update_us["none"] + med[k]["update"] - med["none"]["update"]
+        learner[k] = infer_us[k] + update_us[k] + other_us
+    rows = (*LEVERS, *LATE_LEVERS)
+    for k in rows:
         same = "the unlevered update's" if k == "none" else (
             "equal bit for bit" if torch.equal(bits[k], bits["none"]) else
             f"differ (largest {float((bits[k] - bits['none']).abs().max()):.1e})")
         print(f"{k:>14} {infer_us[k]:>10.0f} {update_us[k]:>8.0f} {learner[k]:>8.0f} "
               f"{learner['none'] - learner[k]:>6.0f}  {same}")
-    kept = [k for k in LEVERS[1:] if torch.equal(bits[k], bits["none"]) and learner[k] < learner["none"]]
+    late_none = 1e6 * float(np.median(late["none"]["update"])) / per_rollout
+    print(f"({', '.join(LATE_LEVERS)}: timed after the others, in {args.rounds} rounds of its own with none, "
+          f"whose update took {late_none:.0f} us per env step there; the row is its saving against that none, "
+          "taken off the none above)")
+    kept = [k for k in rows[1:] if torch.equal(bits[k], bits["none"]) and learner[k] < learner["none"]]
     best = learner["none"] - sum(learner["none"] - learner[k] for k in kept)
 
     def bound(learner_us: float) -> float:
