@@ -49,9 +49,9 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 LEVERS = ("none", "no_validation", "foreach", "threads", "update_threads", "fused", "fast_tanh", "all")
-# timed after the others, in rounds of its own with none: with its second thread, which runs torch, in
-# the rotation, torch's threads in the main thread lost their gain (update_threads 71-72 us per env
-# step, against 59-61 without it, on 2 cores here), even with the thread ended after each update
+# timed after the others, in rounds of its own with none, so that its second thread, which runs torch,
+# cannot touch the other levers' rounds. (The thread levers' gain on this 2-core VM varies from run to
+# run: update_threads took 59-61 us per env step in some runs and 71-74 in others, 2026-12-24.)
 LATE_LEVERS = ("branches",)
 _PARTS = {"all": ("update_threads", "fused", "fast_tanh")}
 
