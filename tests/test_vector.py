@@ -13,6 +13,18 @@ from cspr_gym.training.runs import ThreadedVecEnv
 SHORT = {"transition_periods": 3, "periods": 1}  # 491 steps: the shortest feasible episode
 
 
+def _benchmark(script: str):
+    """A script of benchmarks/, imported as a module (its main() not run)."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / script
+    spec = importlib.util.spec_from_file_location(script.removesuffix(".py"), path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _assert_infos_equal(a: dict, b: dict, where: str) -> None:
     assert set(a) == set(b), (where, set(a) ^ set(b))
     for key in a:
@@ -447,14 +459,9 @@ def test_a_training_run_on_the_batched_env_is_the_dummy_run_bit_for_bit(tmp_path
     (["--configs", "NO_VEC_ENV", "--out", "NEW"], "no cspr.vec_env line to set"),
 ])
 def test_train_configs_refuses_bad_arguments_by_name(tmp_path, monkeypatch, argv, message):
-    import importlib.util
-    import pathlib
     import sys
 
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "train_configs.py"
-    spec = importlib.util.spec_from_file_location("train_configs", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("train_configs.py")
     (tmp_path / "given").mkdir()
     bare = tmp_path / "given" / "bare.yaml"
     bare.write_text("cspr_gym/Ellipse-v0:\n  n_steps: 8\ncspr:\n  seed: 0\n")
@@ -575,14 +582,9 @@ def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_ap
     ("bench_evaluate.py", ["--workers", "2", "--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
 ])
 def test_benchmarks_refuse_bad_arguments_by_name_before_any_work(monkeypatch, script, argv, message):
-    import importlib.util
-    import pathlib
     import sys
 
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / script
-    spec = importlib.util.spec_from_file_location(script[:-3], path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark(script)
     monkeypatch.setattr(sys, "argv", [script, *argv])
     with pytest.raises(SystemExit, match=message):
         module.main()
@@ -593,16 +595,11 @@ def test_the_learners_levers_are_on_in_the_update_and_off_after_it():
     brings the saved groups' foreach and fused back), numpy's tanh stands in for each tanh of the
     policy's networks while the lever is on, with torch's gradient (central differences), and
     everything is as before after it."""
-    import importlib.util
-    import pathlib
     import types
 
     import torch
 
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_learner.py"
-    spec = importlib.util.spec_from_file_location("bench_learner", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("bench_learner.py")
     net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Tanh(), torch.nn.Linear(4, 2), torch.nn.Tanh())
     policy = types.SimpleNamespace(mlp_extractor=torch.nn.Module(), optimizer=torch.optim.Adam(net.parameters()))
     policy.mlp_extractor.net = net
@@ -636,14 +633,7 @@ def test_the_learners_levers_are_on_in_the_update_and_off_after_it():
 
 
 def _soak_batched():
-    import importlib.util
-    import pathlib
-
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "soak_batched.py"
-    spec = importlib.util.spec_from_file_location("soak_batched", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return _benchmark("soak_batched.py")
 
 
 def test_a_short_soak_of_the_batched_envs_threads_finds_every_step_equal_to_one_threads():
@@ -694,13 +684,7 @@ def test_the_batched_soaks_watchdog_ends_a_hung_process_and_names_where():
 def test_the_ceilings_waiting_threads_raise_a_loads_error_and_do_not_hang():
     """bench_cores.WaitingThreads (bench_env.py's ceiling): loads run together on threads that wait
     for them; a load that raises is raised in the caller, and the threads still end."""
-    import importlib.util
-    import pathlib
-
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_cores.py"
-    spec = importlib.util.spec_from_file_location("bench_cores", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("bench_cores.py")
     ran = []
 
     def bad(n):
@@ -722,15 +706,9 @@ def test_why_a_pipelined_collector_would_be_another_learner():
     other half cannot keep PPO's bits: VecNormalize normalises env 0 with statistics that env 1's
     observation moved (checked here by hand from its formula), and torch's draw of the policy's
     noise for 4 x 6 actions at once is not two draws of 2 x 6 (both of 2 x 6 one row at a time are)."""
-    import importlib.util
-    import pathlib
-
     import torch
 
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_train.py"
-    spec = importlib.util.spec_from_file_location("bench_train", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _benchmark("bench_train.py")
     assert bench.pipelining_changes_the_bits(4, 6) == (True, True)
     assert bench.pipelining_changes_the_bits(2, 6) == (True, False)  # 12 draws: torch's one-at-a-time path
     # VecNormalize's statistics by hand (Chan's parallel update of mean 0, var 1, count 1e-4 by the
@@ -759,18 +737,13 @@ def test_the_branches_lever_gives_ppos_update_bit_for_bit(ent_coef):
     once, on two threads) ends with the weights and Adam's state that SB3's PPO.train gives from
     the same start and minibatch order, bit for bit; and it refuses a PPO it does not compute."""
     import copy
-    import importlib.util
-    import pathlib
     from concurrent.futures import ThreadPoolExecutor
 
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import Logger
 
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_learner.py"
-    spec = importlib.util.spec_from_file_location("bench_learner", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("bench_learner.py")
     model = PPO("MlpPolicy", "Pendulum-v1", n_steps=256, batch_size=64, n_epochs=2, ent_coef=ent_coef, seed=0,
                 device="cpu", policy_kwargs={"net_arch": {"pi": [32, 32], "vf": [32, 32]}})
     model.set_logger(Logger(None, []))
