@@ -2,6 +2,7 @@
 `rl_zoo3.train --gym-packages cspr_gym`, one of each kind also replays with `rl_zoo3.enjoy
 --no-render`; our top-level `cspr:` block does not reach RL Zoo's hyperparameters."""
 
+import os
 import pathlib
 import subprocess
 import sys
@@ -37,10 +38,13 @@ def test_rl_zoo_trains_and_replays_each_committed_config(config, tmp_path):
     # one short rollout (RL Zoo's own override of the config's rollout length and epochs): what is
     # checked is that the config's block reaches RL Zoo as it is, trains and replays, not learning
     short = {"n_steps": 64, "n_epochs": 1} if algo.startswith("ppo") else {"learning_starts": 64}
+    # SB3's logger, with no tensorboard folder given, makes a folder in the system's temporary one
+    # (/tmp/SB3-<date>) unless SB3_LOGDIR names one: here, the test's own
+    env = dict(os.environ, SB3_LOGDIR=str(tmp_path / "sb3"))
     train = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
                             "--gym-packages", "cspr_gym", "-conf", str(config), "-n", "256", "-f", str(logs),
                             "--seed", "0", "--eval-freq", "-1", "-params", *(f"{k}:{v}" for k, v in short.items())],
-                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
+                           cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert train.returncode == 0, train.stdout[-3000:] + train.stderr[-3000:]
     run = logs / algo / f"{env_id.replace('/', '-')}_1"
     assert (run / f"{env_id.replace('/', '-')}.zip").is_file()
@@ -53,5 +57,5 @@ def test_rl_zoo_trains_and_replays_each_committed_config(config, tmp_path):
         return
     enjoy = subprocess.run([sys.executable, "-m", "rl_zoo3.enjoy", "--algo", algo, "--env", env_id,
                             "--gym-packages", "cspr_gym", "-f", str(logs), "--no-render", "-n", "200", "--exp-id",
-                            "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+                            "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert enjoy.returncode == 0, enjoy.stdout[-3000:] + enjoy.stderr[-3000:]
