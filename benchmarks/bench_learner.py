@@ -25,7 +25,11 @@ and three that change the update's last bits, not its arithmetic's meaning:
   - fast_tanh:     the policy's tanh by numpy's SIMD tanh in the forward pass, and torch's own
                    tanh_backward of the result in the backward pass (torch's CPU tanh here takes
                    several times as long as numpy's on a minibatch's 256 x 128: the script prints both);
-  - all:           update_threads, fused and fast_tanh together.
+  - all:           update_threads, fused and fast_tanh together;
+and one that changes the last bits by fusing the arithmetic:
+  - compile:       torch.compile (inductor, C++ on the CPU) of the policy's two MLPs, in place; its
+                   first update and first inference compile (some seconds), which the medians of the
+                   rounds leave out.
 For each lever: its inference and update times, and whether the weights after its update are the
 unlevered update's bit for bit. Then the bound of bench_train.py on these cores from this split,
 with the learner as it is and with the levers that keep the bits and save time, and the learner's time per
@@ -48,7 +52,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-LEVERS = ("none", "no_validation", "foreach", "threads", "update_threads", "fused", "fast_tanh", "all")
+LEVERS = ("none", "no_validation", "foreach", "threads", "update_threads", "fused", "fast_tanh", "all", "compile")
 # timed after the others, in rounds of its own with none, so that its second thread, which runs torch,
 # cannot touch the other levers' rounds. (The thread levers' gain on this 2-core VM varies from run to
 # run: update_threads took 59-61 us per env step in some runs and 71-74 in others, 2026-12-24.)
@@ -152,6 +156,8 @@ class _Lever:
             torch.distributions.Distribution.set_default_validate_args(False)
         if "threads" in self.parts:
             torch.set_num_threads(self.cores)
+        if "compile" in self.parts:  # in place: the state dict's keys stay the policy's
+            self.model.policy.mlp_extractor.compile()
         if "fast_tanh" in self.parts:
             fast = _numpy_tanh()
             for seq in self.model.policy.mlp_extractor.modules():
@@ -169,6 +175,8 @@ class _Lever:
         torch.distributions.Distribution.set_default_validate_args(self._validate)
         for seq, i, m in self._tanh:
             seq[i] = m
+        if "compile" in self.parts:
+            self.model.policy.mlp_extractor._compiled_call_impl = None  # eager again
 
     def set_groups(self):
         """Adam's path for this lever, set after the optimiser's state is loaded (load_state_dict

@@ -630,6 +630,10 @@ def test_the_learners_levers_are_on_in_the_update_and_off_after_it():
     with module._Lever(model, "none", 2) as on:
         on.set_groups()
         assert all(g["foreach"] is None and g["fused"] is None for g in policy.optimizer.param_groups)
+    keys = set(policy.mlp_extractor.state_dict())
+    with module._Lever(model, "compile", 2):
+        assert policy.mlp_extractor._compiled_call_impl is not None and set(policy.mlp_extractor.state_dict()) == keys
+    assert policy.mlp_extractor._compiled_call_impl is None
 
 
 def _soak_batched():
