@@ -590,6 +590,8 @@ def test_benchmarks_refuse_bad_arguments_by_name_before_any_work(monkeypatch, sc
         module.main()
 
 
+# torch's own deprecation, raised as the compile lever imports its compiler
+@pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
 def test_the_learners_levers_are_on_in_the_update_and_off_after_it():
     """bench_learner._Lever: Adam's path is set after the optimiser's state is loaded (a load
     brings the saved groups' foreach and fused back), numpy's tanh stands in for each tanh of the
