@@ -141,10 +141,11 @@ def test_a_trial_folder_in_use_by_another_process_is_waited_for_then_refused(tmp
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds the driver's processes in /proc (Linux)")
 def test_sweep_on_a_local_ray_with_the_driver_killed_and_restarted(tmp_path):
     """2 seeds x 2 grid values of a tiny config on a local Ray. The driver and all it started are
-    SIGKILLed once a trial has a checkpoint and before it finishes; the same command then resumes every unfinished
-    trial (each one's evaluations from step 0 kept), and a third run trains nothing."""
+    SIGKILLed once a trial has a checkpoint and before it finishes; the same command then resumes
+    every unfinished trial (each one's evaluations from step 0 kept), and a third run trains nothing."""
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY.replace("checkpoint_freq: 512", "checkpoint_freq: 512\n  vec_env: batched")
                    .replace("n_envs: 1", "n_envs: 2"))  # 2 envs, which on 2 cores would get 2 threads
