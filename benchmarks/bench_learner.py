@@ -223,8 +223,8 @@ def main():
         threads = torch.get_num_threads()
         if lever.update_threads:
             torch.set_num_threads(lever.update_threads)
-        # the critic's thread of the branches lever lives for its update only: while a second thread
-        # that ran torch lives, torch's threads in the main one lose their speed-up (or worse)
+        # the critic's thread of the branches lever lives for its update only, so no second thread
+        # that ran torch is alive in another lever's update (see LATE_LEVERS)
         pool = ThreadPoolExecutor(1) if "branches" in lever.parts else None
         t0 = time.perf_counter()
         if pool is not None:

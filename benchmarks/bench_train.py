@@ -87,6 +87,7 @@ def pipelining_changes_the_bits(n_envs: int, act_dim: int) -> tuple[bool, bool]:
         vn = VecNormalize(venv, norm_reward=False)
         vn.obs_rms.update(b)  # as VecNormalize.step_wait does with the batch, before normalize_obs
         firsts.append(vn.normalize_obs(b)[0])
+    venv.close()
     coupled = not np.array_equal(firsts[0], firsts[1])
     dist = torch.distributions.Normal(torch.zeros(n_envs, act_dim), torch.ones(n_envs, act_dim))
     half = torch.distributions.Normal(torch.zeros(n_envs // 2, act_dim), torch.ones(n_envs // 2, act_dim))
