@@ -771,3 +771,7 @@ def test_the_branches_lever_gives_ppos_update_bit_for_bit(ent_coef):
         model.clip_range_vf = lambda _: 0.2
         with pytest.raises(ValueError, match="only PPO without clip_range_vf and target_kl"):
             module.branch_train(model, pool)
+        apart = PPO("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=64, device="cpu",
+                    policy_kwargs={"share_features_extractor": False})
+        with pytest.raises(ValueError, match="features extractor has parameters, or pi and vf have one each"):
+            module.branch_train(apart, pool)
