@@ -16,7 +16,13 @@
                   and with an env that took no time; the learner's time per env step that a
                   1.6x run on these cores would need; and the most a run could make were the
                   rollout's own Python to run beside the env's steps (an asynchronous collector,
-                  EnvPool's way), only PPO's update serial.
+                  EnvPool's way), only PPO's update serial, and that bound again with the rollout's
+                  Python as it costs per env step at half the envs (such a collector serves half of
+                  them per call);
+   - lagged:      the batched env with the next rollout collected while PPO's update of the last
+                  one runs on a second thread (a policy lag of one rollout, as in IMPALA or APPO:
+                  another algorithm, its rollout k+1 collected by the weights before update k), in
+                  the same alternation.
 3. The learner's share on the batched env at n_envs 4, 8, 16, 32 (n_steps scaled so a rollout
    keeps the config's n_envs x n_steps samples): env, update and the rest per env step.
 
@@ -26,6 +32,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import multiprocessing as mp
 import os
 import time
@@ -96,6 +103,68 @@ def pipelining_changes_the_bits(n_envs: int, act_dim: int) -> tuple[bool, bool]:
     torch.manual_seed(0)
     halves = torch.cat([half.rsample(), half.rsample()])
     return coupled, not torch.equal(whole, halves)
+
+
+def lagged_rollouts(model, rollouts: int, record: list | None = None) -> float:
+    """`rollouts` rollouts of PPO, each collected while the update of the one before runs on a
+    second thread, after one unpipelined rollout; seconds taken by them. The collector acts with
+    a copy of the weights from before that update, which it takes up once both are done; the
+    update trains the learner's own policy on the rollout the collector filled last. Timing
+    only: the learning rate stays at its schedule's start, and the updates log to the model's
+    logger. record: a list that gets, for each rollout, (its observations, actions and
+    log-probabilities as the collector stored them, the learner's weights before the update that
+    ran beside it, after it)."""
+    import threading
+
+    learner = model.policy
+    behaviour = model.policy_class(model.observation_space, model.action_space, model.lr_schedule,
+                                   **model.policy_kwargs)
+    behaviour.load_state_dict(learner.state_dict())
+    behaviour.set_training_mode(False)
+    per_rollout = model.n_steps * model.n_envs
+    _, callback = model._setup_learn(per_rollout * (rollouts + 1), None, reset_num_timesteps=False)
+    callback.on_training_start(locals(), globals())
+    model.policy, filling, spare = behaviour, model.rollout_buffer, copy.deepcopy(model.rollout_buffer)
+    model.collect_rollouts(model.env, callback, filling, n_rollout_steps=model.n_steps)
+    update = copy.copy(model)  # the learner's view: its own policy and the full buffer
+    update.policy = learner
+    failed = []
+
+    def train():
+        try:
+            update.train()
+        except BaseException as e:  # noqa: BLE001 (raised again in the main thread)
+            failed.append(e)
+
+    t0 = time.perf_counter()
+    for _ in range(rollouts):
+        update.rollout_buffer, filling = filling, spare
+        spare = update.rollout_buffer
+        before = copy.deepcopy(learner.state_dict()) if record is not None else None
+        worker = threading.Thread(target=train)
+        worker.start()
+        model.collect_rollouts(model.env, callback, filling, n_rollout_steps=model.n_steps)
+        worker.join()
+        if failed:
+            raise failed[0]
+        if record is not None:
+            record.append(({k: getattr(filling, k).copy() for k in ("observations", "actions", "log_probs")},
+                           before, copy.deepcopy(learner.state_dict())))
+        behaviour.load_state_dict(learner.state_dict())
+    seconds = time.perf_counter() - t0
+    model.policy = learner
+    return seconds
+
+
+def lagged_rate(config: str, vec_env: str | None, steps: int, seed: int) -> float:
+    """Env steps/s of lagged_rollouts, as _rate times a run (after one untimed warm-up rollout)."""
+    model, venv = _build(config, vec_env, seed)
+    per_rollout = model.n_steps * model.n_envs
+    model.learn(per_rollout)  # warm-up, as _rate's
+    rollouts = max(1, steps // per_rollout)
+    seconds = lagged_rollouts(model, rollouts)
+    venv.close()
+    return rollouts * per_rollout / seconds
 
 
 def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None = None) -> dict:
@@ -193,8 +262,10 @@ def main():
     from cspr_gym.envs.vector import _spin_seconds
 
     before = _spin_seconds()  # the rule before 2026-12-21: a worker slept after a gap longer than SPINS reads
-    triples = [(_rate(args.config, "dummy", steps, 0), _rate(args.config, "batched", steps, 0),
-                _rate(args.config, "batched", steps, 0, spin_limit_s=before)) for _ in range(2)]
+    rounds = [(_rate(args.config, "dummy", steps, 0), _rate(args.config, "batched", steps, 0),
+               _rate(args.config, "batched", steps, 0, spin_limit_s=before),
+               lagged_rate(args.config, "batched", steps, 0)) for _ in range(2)]
+    triples = [r[:3] for r in rounds]
     pairs = [(d, b) for d, b, _ in triples]
     ratio = sorted(b / d for d, b in pairs)
     env_us, learner_us = 1e6 * s["env_s"] / n, 1e6 * (s["update_s"] + s["rest_s"]) / n
@@ -217,12 +288,23 @@ def main():
     print(f"   were the rollout's own Python (inference, buffer, normalisation: {rest_us:.0f} us) to run beside the "
           f"env's steps on the {cores} cores, perfectly (only the update serial: {update_us:.0f} us), a run could "
           f"make at most {overlapped:.2f}x the dummy run")
+    if n_envs_cfg >= 2:  # that collector serves half of the envs per call: the rollout's Python as it costs there
+        h = split(args.config, args.rollouts, "dummy", n_envs_cfg // 2)
+        half_us = 1e6 * h["rest_s"] / h["steps"]
+        halves = (env_us + learner_us) / (update_us + max(half_us, (env_us + half_us) / cores))
+        print(f"   but such a collector serves half of the envs per call, and the rollout's own Python at "
+              f"{n_envs_cfg // 2} envs takes {half_us:.0f} us per env step (its cost is mostly per call): at most "
+              f"{halves:.2f}x with that")
     if n_envs_cfg >= 2:
         coupled, draws = pipelining_changes_the_bits(n_envs_cfg, int(model.action_space.shape[0]))
         print(f"   and that collector would be another learner, not this one bit for bit: env 0's normalised "
               f"observation changes with env 1's (VecNormalize's statistics take the whole batch first): "
               f"{'yes' if coupled else 'no'}; the policy's noise for {n_envs_cfg} x {model.action_space.shape[0]} "
               f"actions drawn at once differs from two draws of half the rows: {'yes' if draws else 'no'}")
+    print(f"   a collector that overlaps the next rollout with the update (a policy lag of one rollout: another "
+          f"algorithm; every part of a step spread over the {cores} cores would make {cores}x): lagged batched "
+          f"{', '.join(f'{r[3]:.0f}' for r in rounds)} env steps/s; ratio to dummy "
+          f"{' and '.join(f'{r[3] / r[0]:.2f}' for r in rounds)}")
     print("3. the learner's share on the batched env, per env step (us):")
     print(f"   {'n_envs':>6} {'n_steps':>7} {'steps/s':>8} {'env':>6} {'update':>7} {'rest':>6}")
     for n_envs in table_envs:

@@ -737,6 +737,42 @@ def test_why_a_pipelined_collector_would_be_another_learner():
     assert torch.equal(a, b)
 
 
+def test_the_lagged_collector_acts_with_the_weights_from_before_the_update_beside_it():
+    """bench_train.lagged_rollouts, the collector that overlaps the next rollout with the update: the
+    log-probabilities each rollout stored are those of its actions under the learner's weights from
+    before the update that ran beside it (a policy lag of one rollout), recomputed here by a policy of
+    its own, and not those after that update; the model ends with the learner's policy."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
+
+    bench = _benchmark("bench_train.py")
+    from stable_baselines3.common.env_util import make_vec_env
+
+    model = PPO("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2, seed=0), n_steps=128, batch_size=64, n_epochs=2,
+                learning_rate=1e-3, seed=0, device="cpu", policy_kwargs={"net_arch": {"pi": [32, 32], "vf": [32, 32]}})
+    model.set_logger(Logger(None, []))
+    learner = model.policy
+    record = []
+    assert bench.lagged_rollouts(model, 3, record) > 0
+    assert len(record) == 3 and model.policy is learner
+    probe = model.policy_class(model.observation_space, model.action_space, model.lr_schedule, **model.policy_kwargs)
+    probe.set_training_mode(False)
+    for data, before, after in record:
+        obs = torch.as_tensor(data["observations"].reshape(-1, 3))
+        actions = torch.as_tensor(data["actions"].reshape(-1, 1))
+        stored = data["log_probs"].reshape(-1)
+        logp = {}
+        for name, weights in (("before", before), ("after", after)):
+            probe.load_state_dict(weights)
+            with torch.no_grad():
+                logp[name] = probe.evaluate_actions(obs, actions)[1].numpy()
+        assert np.allclose(logp["before"], stored, rtol=0, atol=1e-5), np.abs(logp["before"] - stored).max()
+        assert np.abs(logp["after"] - stored).max() > 1e-3
+    for k, v in learner.state_dict().items():
+        assert torch.equal(v, record[-1][2][k])
+
+
 @pytest.mark.parametrize("ent_coef", [0.0, 0.01])
 def test_the_branches_lever_gives_ppos_update_bit_for_bit(ent_coef):
     """bench_learner.branch_train (the actor's and the critic's forward and backward passes at
