@@ -821,11 +821,12 @@ class CsprTrackingEnv(gym.Env, EzPickle):
 
     def step_info(self, row: np.ndarray, reason: str | None) -> dict:
         """The info of a step from its row (advance)."""
-        info = {key: float(row[c]) for key, c in INFO_COLUMNS.items()}
+        values = row.tolist()  # the row's numbers as Python floats, at once
+        info = {key: values[c] for key, c in INFO_COLUMNS.items()}
         info["tension_N"] = row[R_TENSION:R_TENSION + 6].copy()
         info["cable_slack_time_s"] = row[R_CABLE_SLACK:R_CABLE_SLACK + 6].copy()
-        info["mujoco_warnings"] = int(row[R_WARNINGS])
-        info.update(plant_seed=self.plant_seed, termination_reason=reason, t=float(row[R_T]))
+        info["mujoco_warnings"] = int(values[R_WARNINGS])
+        info.update(plant_seed=self.plant_seed, termination_reason=reason, t=values[R_T])
         return info
 
     def _check_action(self, action) -> np.ndarray:

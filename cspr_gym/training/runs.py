@@ -409,6 +409,11 @@ class ThreadedVecEnv(DummyVecEnv):
         # every info is the step's own dict (none is reused by the next step): a list of them
         return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
 
+    def _obs_from_buf(self):
+        """The batch's observations, a copy (as DummyVecEnv's deepcopy of its buffer gives them,
+        for an observation space that is one array, at a fraction of its cost)."""
+        return self.buf_obs[None].copy() if self.keys == [None] else super()._obs_from_buf()
+
     def _step_through_wrappers(self, i: int) -> None:
         """Env i's step through its wrappers, as DummyVecEnv steps it."""
         obs, reward, terminated, truncated, info = self.envs[i].step(self.actions[i])
