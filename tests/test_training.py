@@ -14,6 +14,7 @@ from cspr_gym.training import train as train_mod
 from cspr_gym.training.agent_files import save_agent
 from cspr_gym.training.agents import deterministic_policy, load_agent
 from cspr_gym.training.config import ConfigError, load_config
+from cspr_gym.training.runs import read_evaluations
 from cspr_gym.training.train import train
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -218,6 +219,49 @@ def test_sigterm_saves_a_resumable_checkpoint(tmp_path):
     meta = json.loads((out / "agent.json").read_text())
     assert meta["interrupted"] == "SIGTERM" and meta["num_timesteps"] >= 512
     assert "--resume" in text
+
+
+class _LikeTorchsZipWriter:
+    """A writer whose clean-up, after an exception inside it, raises its own error in its place,
+    as torch's zip writer does when stopped halfway ("unexpected pos")."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, tb):
+        if kind is not None:
+            raise RuntimeError("unexpected pos: a writer stopped halfway")
+
+
+@pytest.mark.parametrize("module, name", [("cspr_gym.training.runs", "save_model"),  # the checkpoint
+                                          ("cspr_gym.training.callbacks", "save_agent"),  # a validation's best/
+                                          ("cspr_gym.training.callbacks", "atomic_write")])  # its row of the record
+def test_a_sigterm_during_a_write_of_the_run_stops_it_once_the_write_is_whole(tmp_path, monkeypatch, module, name):
+    import importlib
+    import os
+    import signal
+
+    target = importlib.import_module(module)
+    real, calls = getattr(target, name), []
+
+    def write_when_a_sigterm_comes(*args, **kwargs):
+        if calls:  # the run's own save after learn, with the signal handler gone: as it is
+            return real(*args, **kwargs)
+        calls.append(name)
+        with _LikeTorchsZipWriter():
+            os.kill(os.getpid(), signal.SIGTERM)  # the handler runs at the next bytecode, inside the write
+            return real(*args, **kwargs)
+
+    monkeypatch.setattr(target, name, write_when_a_sigterm_comes)
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = train(str(cfg), out=str(tmp_path / "run"), progress_bar=False)
+    assert calls == [name]
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["interrupted"] == "SIGTERM" and meta["num_timesteps"] == 512  # the step of the first write
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert state["num_timesteps"] == 512 and state["validation_due"] is False  # the validation's row is on disk
+    assert read_evaluations(out)["timesteps"].tolist() == [512]
 
 
 def test_a_save_cut_short_leaves_the_previous_agent_whole(tiny_run, monkeypatch):

@@ -3,6 +3,7 @@ model), resumable checkpoints, and the progress clock. train() makes them (train
 
 from __future__ import annotations
 
+import contextlib
 import math
 import pathlib
 import shutil
@@ -85,6 +86,31 @@ def best_reward(best: pathlib.Path) -> float:
     return float(reward) if isinstance(reward, (int, float)) and math.isfinite(reward) else -math.inf
 
 
+class SaveHold:
+    """Whether the run is writing its files (a checkpoint; a validation's best/ and its row of the
+    record; progress.json). train._learn's signal handler lets a Ctrl-C or a `kill` that comes
+    during a write wait for the write's end (pending), and the write's end raises it. Raised
+    inside a write, the interrupt could be lost: torch's zip writer, stopped halfway, raises its
+    own error from its __exit__ (a RuntimeError, "unexpected pos"), which replaced the
+    KeyboardInterrupt and ended the run with exit 1 and no checkpoint of its step. A write takes
+    milliseconds; the rest of a validation (its episodes) stays interruptible at once."""
+
+    def __init__(self):
+        self.depth = 0
+        self.pending: str | None = None  # the signal that came during a write
+
+    @contextlib.contextmanager
+    def __call__(self):
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+        if self.depth == 0 and self.pending is not None:
+            name, self.pending = self.pending, None
+            raise KeyboardInterrupt(name)
+
+
 class Validation(BaseCallback):
     """Every eval_freq env steps: the deterministic policy on the validation plants; the whole
     run's record in eval/evaluations.npz; a new best goes to best/.
@@ -93,9 +119,11 @@ class Validation(BaseCallback):
     checkpoint at that step then says so (validation_due), and the resumed run (due=True)
     evaluates that model first, so no step of the evaluation grid is missing from the record."""
 
-    def __init__(self, cfg: dict, out: pathlib.Path, eval_env, clock, due: bool = False, segment: int = 0):
+    def __init__(self, cfg: dict, out: pathlib.Path, eval_env, clock, due: bool = False, segment: int = 0,
+                 hold: SaveHold | None = None):
         super().__init__()
         self.cfg, self.out, self.eval_env, self.clock, self.due = cfg, out, eval_env, clock, bool(due)
+        self.hold = hold if hold is not None else SaveHold()  # its writes: whole (SaveHold)
         self.segment = int(segment)  # which segment of the run this is (runs.run_segment)
         self.cs = cfg["cspr"]
         self.noise_seed = int(self.cs["seed"]) + VALIDATION_NOISE_SEED
@@ -148,25 +176,27 @@ class Validation(BaseCallback):
         mean = float(np.mean(returns))
         self.logger.record("eval/mean_reward", mean)
         self.logger.record("eval/ratio_rms_position", row["ratio_rms_position"])
-        if mean > self.best:  # best/ first, whole: a kill before the record's row re-scores it on resume
-            self.best = mean
-            best, staged = self.out / "best", staging_folder(self.out / "best")
-            try:
-                save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), staged,
-                           self.cfg["text"], {"num_timesteps": int(self.num_timesteps), "validation_mean_reward": mean,
-                                              "validation_ratio_rms_position": row["ratio_rms_position"],
-                                              "wall_time_to_this_model_s": row["wall_time_s"]})
-            except BaseException:
-                shutil.rmtree(staged, ignore_errors=True)
-                raise
-            replace_folder(staged, best)
-        for k, v in row.items():
-            self.record.setdefault(k, []).append(v)
-        arrays = {k: np.asarray(v) for k, v in self.record.items()}
-        atomic_write(str(self.out.joinpath(*EVALUATIONS)), lambda f: np.savez(f, **arrays), binary=True)
-        self.cut_short = None
-        print(f"validation at step {self.num_timesteps}: reward {mean:.4g}, RMS ratio to the baseline "
-              f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
+        with self.hold():  # a signal from here waits for the row to be on disk
+            if mean > self.best:  # best/ first, whole: a kill before the record's row re-scores it on resume
+                self.best = mean
+                best, staged = self.out / "best", staging_folder(self.out / "best")
+                try:
+                    save_agent(self.model, NormStats.of(self.model.get_vec_normalize_env()), staged,
+                               self.cfg["text"], {"num_timesteps": int(self.num_timesteps),
+                                                  "validation_mean_reward": mean,
+                                                  "validation_ratio_rms_position": row["ratio_rms_position"],
+                                                  "wall_time_to_this_model_s": row["wall_time_s"]})
+                except BaseException:
+                    shutil.rmtree(staged, ignore_errors=True)
+                    raise
+                replace_folder(staged, best)
+            for k, v in row.items():
+                self.record.setdefault(k, []).append(v)
+            arrays = {k: np.asarray(v) for k, v in self.record.items()}
+            atomic_write(str(self.out.joinpath(*EVALUATIONS)), lambda f: np.savez(f, **arrays), binary=True)
+            self.cut_short = None
+            print(f"validation at step {self.num_timesteps}: reward {mean:.4g}, RMS ratio to the baseline "
+                  f"{row['ratio_rms_position']:.3f}{' (best so far)' if mean >= self.best else ''}", flush=True)
 
 
 class UnstoredStep(BaseCallback):
@@ -209,15 +239,18 @@ class Checkpoint(BaseCallback):
     in the replay buffer (SB3's collect_rollouts), so its checkpoint waits for the end of that
     rollout: the buffer it saves then holds exactly the transitions of its step count."""
 
-    def __init__(self, every: int, folder: pathlib.Path, total_timesteps: int, clock, segment: int = 0):
+    def __init__(self, every: int, folder: pathlib.Path, total_timesteps: int, clock, segment: int = 0,
+                 hold: SaveHold | None = None):
         super().__init__()
         self.every, self.folder, self.total_timesteps, self.clock = max(1, every), folder, total_timesteps, clock
         self.segment = int(segment)
         self.due = False
+        self.hold = hold if hold is not None else SaveHold()  # its writes: whole (SaveHold)
 
     def _save(self) -> None:
-        save_checkpoint(self.model, self.model.get_vec_normalize_env(), self.folder, self.total_timesteps,
-                        self.clock(), segment=self.segment)
+        with self.hold():
+            save_checkpoint(self.model, self.model.get_vec_normalize_env(), self.folder, self.total_timesteps,
+                            self.clock(), segment=self.segment)
 
     def _on_step(self) -> bool:
         if self.n_calls % self.every == 0:
@@ -237,9 +270,10 @@ class Progress(BaseCallback):
     """progress.json after every rollout, at most every `every_s` seconds (an off-policy learner
     ends a rollout every few env steps): a kill loses at most one rollout or `every_s` of wall time."""
 
-    def __init__(self, out: pathlib.Path, clock, every_s: float = 5.0):
+    def __init__(self, out: pathlib.Path, clock, every_s: float = 5.0, hold: SaveHold | None = None):
         super().__init__()
         self.path, self.clock, self.every_s, self.last = out / PROGRESS, clock, float(every_s), -math.inf
+        self.hold = hold if hold is not None else SaveHold()  # its writes: whole (SaveHold)
 
     def _on_step(self) -> bool:
         return True
@@ -247,7 +281,8 @@ class Progress(BaseCallback):
     def _on_rollout_end(self) -> None:
         now = self.clock()
         if now - self.last >= self.every_s:
-            atomic_json({"num_timesteps": int(self.num_timesteps), "wall_time_s": now}, self.path)
+            with self.hold():
+                atomic_json({"num_timesteps": int(self.num_timesteps), "wall_time_s": now}, self.path)
             self.last = now
 
 
@@ -277,10 +312,11 @@ class UpdateGuard(BaseCallback):
     the callbacks, so that the others' work at a rollout's end (validation, checkpoints) can still
     be stopped by a signal at once."""
 
-    def __init__(self):
+    def __init__(self, hold: SaveHold | None = None):
         super().__init__()
         self.updating = False
         self.pending: str | None = None  # the signal that came during an update
+        self.hold = hold if hold is not None else SaveHold()  # the other callbacks' writes (SaveHold)
 
     def _on_step(self) -> bool:
         return True

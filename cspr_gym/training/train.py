@@ -26,7 +26,15 @@ from cspr_gym.core.files import read_json
 from cspr_gym.core.outputs import holder_of, owner_of
 from cspr_gym.training.agent_files import MANIFEST, NormStats, load_model, recover_folder, save_agent
 from cspr_gym.training.agents import load_agent, observation_space_for, resolve_agent_dir
-from cspr_gym.training.callbacks import Checkpoint, Progress, UnstoredStep, UpdateGuard, Validation, WallTimeLimit
+from cspr_gym.training.callbacks import (
+    Checkpoint,
+    Progress,
+    SaveHold,
+    UnstoredStep,
+    UpdateGuard,
+    Validation,
+    WallTimeLimit,
+)
 from cspr_gym.training.config import learner_kwargs, load_config, normalize_kwargs
 from cspr_gym.training.runs import (
     PROGRESS,
@@ -54,16 +62,19 @@ def _callbacks(cfg, out: pathlib.Path, eval_env, total_timesteps: int, clock: Cl
     """Validation on held-out plants (best model to out/best; first the evaluation an interrupt cut
     short, where validation_due), checkpoints, the progress clock; before them, for an off-policy
     learner, the mark of each counted step whose transition is not yet stored (UnstoredStep);
-    after them, the guard that lets a signal wait for the learner's update to end (UpdateGuard)."""
+    after them, the guard that lets a signal wait for the learner's update to end (UpdateGuard),
+    and for the end of a write of the run's files (its SaveHold, shared with the callbacks that write)."""
     from cspr_gym.training.algorithms import algorithm_of
 
     every = cfg["cspr"]["checkpoint_freq"] // int(cfg["zoo"].get("n_envs", 1))
+    hold = SaveHold()
     made = [UnstoredStep()] if algorithm_of(cfg).off_policy else []  # first: it marks the step before the rest
-    made += [Validation(cfg, out, eval_env, clock, due=validation_due, segment=segment),
-             Checkpoint(every, out / "checkpoint", total_timesteps, clock, segment=segment), Progress(out, clock)]
+    made += [Validation(cfg, out, eval_env, clock, due=validation_due, segment=segment, hold=hold),
+             Checkpoint(every, out / "checkpoint", total_timesteps, clock, segment=segment, hold=hold),
+             Progress(out, clock, hold=hold)]
     if cfg["cspr"]["max_wall_time_s"] is not None:
         made.append(WallTimeLimit(clock, cfg["cspr"]["max_wall_time_s"]))
-    return made + [UpdateGuard()]  # last: a signal waits only for the update itself
+    return made + [UpdateGuard(hold)]  # last: a signal waits only for the update itself
 
 
 def _one(callbacks: list, kind: type):
@@ -231,13 +242,18 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
     """model.learn up to `total` steps; (the signal that stopped it or False, seconds spent).
     Ctrl-C and `kill` both end in a resumable save, also where SIGINT came in ignored (a
     background job of a non-interactive shell); one that comes during the learner's update stops
-    the run when the update ends (UpdateGuard), so the save never holds weights updated halfway."""
+    the run when the update ends (UpdateGuard), so the save never holds weights updated halfway;
+    one that comes while a callback writes the run's files stops it when the write ends (SaveHold),
+    so the interrupt is never lost inside a writer's own clean-up."""
     guard = _one(callbacks, UpdateGuard)
 
     def _stop(signum, frame):
         name = signal.Signals(signum).name
         if guard is not None and guard.updating:
             guard.pending = guard.pending or name
+            return
+        if guard is not None and guard.hold.depth:
+            guard.hold.pending = guard.hold.pending or name
             return
         raise KeyboardInterrupt(name)
 
