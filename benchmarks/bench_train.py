@@ -22,7 +22,8 @@
    - lagged:      the batched env with the next rollout collected while PPO's update of the last
                   one runs on a second thread (a policy lag of one rollout, as in IMPALA or APPO:
                   another algorithm, its rollout k+1 collected by the weights before update k), in
-                  the same alternation.
+                  the same alternation; and lagged again with the update in a process of its own
+                  (no GIL shared with the collector), the collector on the dummy and on the batched env.
 3. The learner's share on the batched env at n_envs 4, 8, 16, 32 (n_steps scaled so a rollout
    keeps the config's n_envs x n_steps samples): env, update and the rest per env step.
 
@@ -167,6 +168,100 @@ def lagged_rate(config: str, vec_env: str | None, steps: int, seed: int) -> floa
     return rollouts * per_rollout / seconds
 
 
+ROLLOUT_FIELDS = ("observations", "actions", "rewards", "returns", "episode_starts", "values", "log_probs",
+                  "advantages")  # a RolloutBuffer's arrays that PPO's update reads
+LEARNER_WAIT_S = 600.0  # the longest process_lagged_rollouts waits for its learner's answer
+
+
+def _update_process(config: str, seed: int, n_envs: int | None, conn) -> None:
+    """process_lagged_rollouts' learner: the config's PPO (as _build makes it) in a process of its
+    own, with the weights and Adam's state it is sent first. For each rollout it is sent: PPO's
+    update of it, then the weights after it and the update's seconds back. None ends it."""
+    model, venv = _build(config, "dummy", seed, n_envs)
+    venv.close()  # the update reads the rollout it is sent, never the env
+    policy_state, optimizer_state = conn.recv()
+    model.policy.load_state_dict(policy_state)
+    model.policy.optimizer.load_state_dict(optimizer_state)
+    conn.send("ready")
+    buffer = model.rollout_buffer
+    while (rollout := conn.recv()) is not None:
+        buffer.reset()  # PPO's update flattened its arrays
+        for name, value in rollout.items():
+            getattr(buffer, name)[...] = value
+        buffer.full, buffer.pos = True, buffer.buffer_size
+        t0 = time.perf_counter()
+        model.train()
+        conn.send(({k: v.clone() for k, v in model.policy.state_dict().items()}, time.perf_counter() - t0))
+    conn.close()
+
+
+def _answer(conn, learner):
+    """The learner process's next message; an error naming it if it ended or took too long."""
+    if not conn.poll(LEARNER_WAIT_S):
+        raise RuntimeError(f"the learner process did not answer within {LEARNER_WAIT_S:g} s")
+    try:
+        return conn.recv()
+    except EOFError:
+        learner.join(timeout=5)
+        raise RuntimeError(f"the learner process ended (exit code {learner.exitcode})") from None
+
+
+def process_lagged_rollouts(model, rollouts: int, config: str, seed: int, n_envs: int | None = None,
+                            record: list | None = None) -> float:
+    """As lagged_rollouts, with PPO's update in a process of its own (no GIL shared with the
+    collector): the model's weights and Adam's state go to a learner process (_update_process,
+    built from `config`, `seed` and `n_envs` as the model was), which updates on each rollout
+    while the next is collected with the weights from before that update; seconds taken by the
+    `rollouts` rollouts. record: a list that gets, for each rollout, (its arrays as the learner
+    was sent them, the collector's weights while it filled them, the learner's weights after
+    their update)."""
+    ctx = mp.get_context("spawn")
+    ours, theirs = ctx.Pipe()
+    learner = ctx.Process(target=_update_process, args=(config, seed, n_envs, theirs), daemon=True)
+    learner.start()
+    theirs.close()  # the learner's end is its own: a learner that ends closes the pipe (EOFError, not a hang)
+    try:
+        ours.send((model.policy.state_dict(), model.policy.optimizer.state_dict()))
+        if _answer(ours, learner) != "ready":
+            raise RuntimeError("the learner process did not start")
+        per_rollout = model.n_steps * model.n_envs
+        _, callback = model._setup_learn(per_rollout * (rollouts + 1), None, reset_num_timesteps=False)
+        callback.on_training_start(locals(), globals())
+        buffer = model.rollout_buffer
+        model.collect_rollouts(model.env, callback, buffer, n_rollout_steps=model.n_steps)
+        t0 = time.perf_counter()
+        for _ in range(rollouts):
+            sent = {name: getattr(buffer, name) for name in ROLLOUT_FIELDS}
+            ours.send(sent)  # pickled here: the buffer is free to fill again
+            sent = {name: a.copy() for name, a in sent.items()} if record is not None else None
+            acting = copy.deepcopy(model.policy.state_dict()) if record is not None else None
+            model.collect_rollouts(model.env, callback, buffer, n_rollout_steps=model.n_steps)
+            weights, _ = _answer(ours, learner)
+            if record is not None:
+                record.append((sent, acting, weights))
+            model.policy.load_state_dict(weights)
+        seconds = time.perf_counter() - t0
+        ours.send(None)
+        learner.join(timeout=60)
+    finally:
+        ours.close()
+        if learner.is_alive():
+            learner.terminate()
+            learner.join()
+    return seconds
+
+
+def process_lagged_rate(config: str, vec_env: str | None, steps: int, seed: int) -> float:
+    """Env steps/s of process_lagged_rollouts, as _rate times a run (after one untimed warm-up rollout)."""
+    model, venv = _build(config, vec_env, seed)
+    per_rollout = model.n_steps * model.n_envs
+    model.learn(per_rollout)  # warm-up, as _rate's
+    rollouts = max(1, steps // per_rollout)
+    seconds = process_lagged_rollouts(model, rollouts, config, seed)
+    venv.close()
+    return rollouts * per_rollout / seconds
+
+
 def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None = None) -> dict:
     """Seconds in env stepping, in PPO updates and in the rest, over `rollouts` rollouts after one
     untimed warm-up rollout."""
@@ -264,7 +359,8 @@ def main():
     before = _spin_seconds()  # the rule before 2026-12-21: a worker slept after a gap longer than SPINS reads
     rounds = [(_rate(args.config, "dummy", steps, 0), _rate(args.config, "batched", steps, 0),
                _rate(args.config, "batched", steps, 0, spin_limit_s=before),
-               lagged_rate(args.config, "batched", steps, 0)) for _ in range(2)]
+               lagged_rate(args.config, "batched", steps, 0), process_lagged_rate(args.config, "dummy", steps, 0),
+               process_lagged_rate(args.config, "batched", steps, 0)) for _ in range(2)]
     triples = [r[:3] for r in rounds]
     pairs = [(d, b) for d, b, _ in triples]
     ratio = sorted(b / d for d, b in pairs)
@@ -305,6 +401,10 @@ def main():
           f"algorithm; every part of a step spread over the {cores} cores would make {cores}x): lagged batched "
           f"{', '.join(f'{r[3]:.0f}' for r in rounds)} env steps/s; ratio to dummy "
           f"{' and '.join(f'{r[3] / r[0]:.2f}' for r in rounds)}")
+    print(f"   the same with the update in a process of its own (no GIL shared with the collector): on dummy "
+          f"{', '.join(f'{r[4]:.0f}' for r in rounds)}, on batched {', '.join(f'{r[5]:.0f}' for r in rounds)} "
+          f"env steps/s; ratio to dummy {' and '.join(f'{r[4] / r[0]:.2f}' for r in rounds)} on dummy, "
+          f"{' and '.join(f'{r[5] / r[0]:.2f}' for r in rounds)} on batched")
     print("3. the learner's share on the batched env, per env step (us):")
     print(f"   {'n_envs':>6} {'n_steps':>7} {'steps/s':>8} {'env':>6} {'update':>7} {'rest':>6}")
     for n_envs in table_envs:

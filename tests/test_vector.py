@@ -811,3 +811,46 @@ def test_the_branches_lever_gives_ppos_update_bit_for_bit(ent_coef):
                     policy_kwargs={"share_features_extractor": False})
         with pytest.raises(ValueError, match="features extractor has parameters, or pi and vf have one each"):
             module.branch_train(apart, pool)
+
+
+def test_the_process_lagged_learner_makes_ppos_update_of_the_rollout_it_is_sent(tmp_path, monkeypatch):
+    """bench_train.process_lagged_rollouts, its update in a process of its own: the weights it
+    sends back after the first rollout are, bit for bit, PPO.train's in this process from the
+    same weights, Adam state and numpy seed on the rollout it was sent; each rollout was filled
+    with the weights from before the update beside it, and the model ends with the last update's."""
+    import copy
+    import pathlib
+
+    import torch
+    from conftest import TINY
+
+    monkeypatch.syspath_prepend(str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))
+    import bench_train as bench  # by name: the learner process imports it
+
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    model, venv = bench._build(str(cfg), "dummy", seed=3)
+    model.learn(256)  # Adam has moments to send
+    start = (copy.deepcopy(model.policy.state_dict()), copy.deepcopy(model.policy.optimizer.state_dict()))
+    record = []
+    assert bench.process_lagged_rollouts(model, 2, str(cfg), 3, record=record) > 0
+    venv.close()
+    assert len(record) == 2
+    for k, v in start[0].items():  # the first rollout: filled with the starting weights
+        assert torch.equal(record[0][1][k], v)
+    for k, v in record[0][2].items():  # the second: with the first update's, not the second's
+        assert torch.equal(record[1][1][k], v)
+    assert any(not torch.equal(record[1][2][k], v) for k, v in record[0][2].items())
+    for k, v in model.policy.state_dict().items():
+        assert torch.equal(v, record[1][2][k])
+    here, here_env = bench._build(str(cfg), "dummy", seed=3)  # as the learner process built its own
+    here_env.close()
+    here.policy.load_state_dict(start[0])
+    here.policy.optimizer.load_state_dict(start[1])
+    buffer = here.rollout_buffer
+    for name, value in record[0][0].items():
+        getattr(buffer, name)[...] = value
+    buffer.full, buffer.pos = True, buffer.buffer_size
+    here.train()
+    for k, v in here.policy.state_dict().items():
+        assert torch.equal(v, record[0][2][k]), k
