@@ -18,7 +18,8 @@
                   rollout's own Python to run beside the env's steps (an asynchronous collector,
                   EnvPool's way), only PPO's update serial, and that bound again with the rollout's
                   Python as it costs per env step at half the envs (such a collector serves half of
-                  them per call);
+                  them per call; its ratio to the cost at all of them, from 3 rounds of the two in
+                  alternation, times 1.'s);
    - lagged:      the batched env with the next rollout collected while PPO's update of the last
                   one runs on a second thread (a policy lag of one rollout, as in IMPALA or APPO:
                   another algorithm, its rollout k+1 collected by the weights before update k), in
@@ -36,6 +37,7 @@ import argparse
 import copy
 import multiprocessing as mp
 import os
+import statistics
 import time
 
 
@@ -385,12 +387,21 @@ def main():
           f"env's steps on the {cores} cores, perfectly (only the update serial: {update_us:.0f} us), a run could "
           f"make at most {overlapped:.2f}x the dummy run")
     if n_envs_cfg >= 2:  # that collector serves half of the envs per call: the rollout's Python as it costs there
-        h = split(args.config, args.rollouts, "dummy", n_envs_cfg // 2)
-        half_us = 1e6 * h["rest_s"] / h["steps"]
+        half_n = n_envs_cfg // 2
+
+        def rest_per_step(t):
+            return 1e6 * t["rest_s"] / t["steps"]
+
+        # both sizes in alternation, round by round: the host's load moves within a minute
+        pairs = [(rest_per_step(split(args.config, args.rollouts, "dummy")),
+                  rest_per_step(split(args.config, args.rollouts, "dummy", half_n))) for _ in range(3)]
+        factor = statistics.median(b / a for a, b in pairs)
+        half_us = rest_us * factor
         halves = (env_us + learner_us) / (update_us + max(half_us, (env_us + half_us) / cores))
-        print(f"   but such a collector serves half of the envs per call, and the rollout's own Python at "
-              f"{n_envs_cfg // 2} envs takes {half_us:.0f} us per env step (its cost is mostly per call): at most "
-              f"{halves:.2f}x with that")
+        print(f"   but such a collector serves half of the envs per call, and the rollout's own Python per env step, "
+              f"in 3 rounds of alternation, was {', '.join(f'{a:.0f}' for a, _ in pairs)} us at {n_envs_cfg} envs "
+              f"and {', '.join(f'{b:.0f}' for _, b in pairs)} at {half_n} (median ratio {factor:.2f}: its cost is "
+              f"mostly per call); with the rest of 1. times that ({half_us:.0f} us): at most {halves:.2f}x")
     if n_envs_cfg >= 2:
         coupled, draws = pipelining_changes_the_bits(n_envs_cfg, int(model.action_space.shape[0]))
         print(f"   and that collector would be another learner, not this one bit for bit: env 0's normalised "
