@@ -566,6 +566,8 @@ def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_ap
     ("bench_train.py", ["--rollouts", "0"], "--rollouts must be a whole number >= 1; got 0"),
     ("bench_train.py", ["--n-envs", "4,0"], "--n-envs must be whole numbers >= 1, comma-separated; got '4,0'"),
     ("bench_train.py", ["--n-envs", "4,x"], "--n-envs must be whole numbers >= 1, comma-separated; got '4,x'"),
+    ("bench_lag.py", ["--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
+    ("bench_lag.py", ["--rollouts", "-2"], "--rollouts must be a whole number >= 1; got -2"),
     ("bench_mujoco_rollout.py", ["--num-envs", "0"], "--num-envs must be a whole number >= 1; got 0"),
     ("bench_mujoco_rollout.py", ["--round-steps", "-1"], "--round-steps must be a whole number >= 1; got -1"),
     ("bench_learner.py", ["--rounds", "0"], "--rounds must be a whole number >= 1; got 0"),
