@@ -42,7 +42,7 @@ def main():
         "dummy": lambda: bt._rate(args.config, "dummy", steps, 0),
         "batched": lambda: bt._rate(args.config, "batched", steps, 0),
         "lagged": lambda: bt.lagged_rate(args.config, "batched", steps, 0),
-        "process lagged": lambda: bt.process_lagged_rate(args.config, "batched", steps, 0),
+        "process lagged": lambda: bt.lagged_rate(args.config, "batched", steps, 0, in_process=True),
     }
     names = list(runs)
     print(f"{args.config}; {len(os.sched_getaffinity(0))} cores; {args.rounds} rounds of {steps} env steps a run")

@@ -159,13 +159,15 @@ def lagged_rollouts(model, rollouts: int, record: list | None = None) -> float:
     return seconds
 
 
-def lagged_rate(config: str, vec_env: str | None, steps: int, seed: int) -> float:
-    """Env steps/s of lagged_rollouts, as _rate times a run (after one untimed warm-up rollout)."""
+def lagged_rate(config: str, vec_env: str | None, steps: int, seed: int, in_process: bool = False) -> float:
+    """Env steps/s of lagged_rollouts (in_process: of process_lagged_rollouts), as _rate times a
+    run (after one untimed warm-up rollout)."""
     model, venv = _build(config, vec_env, seed)
     per_rollout = model.n_steps * model.n_envs
     model.learn(per_rollout)  # warm-up, as _rate's
     rollouts = max(1, steps // per_rollout)
-    seconds = lagged_rollouts(model, rollouts)
+    seconds = (process_lagged_rollouts(model, rollouts, config, seed) if in_process
+               else lagged_rollouts(model, rollouts))
     venv.close()
     return rollouts * per_rollout / seconds
 
@@ -203,7 +205,7 @@ def _answer(conn, learner):
         raise RuntimeError(f"the learner process did not answer within {LEARNER_WAIT_S:g} s")
     try:
         return conn.recv()
-    except EOFError:
+    except (EOFError, ConnectionError):  # it ended: its end of the pipe closed
         learner.join(timeout=5)
         raise RuntimeError(f"the learner process ended (exit code {learner.exitcode})") from None
 
@@ -251,17 +253,6 @@ def process_lagged_rollouts(model, rollouts: int, config: str, seed: int, n_envs
             learner.terminate()
             learner.join()
     return seconds
-
-
-def process_lagged_rate(config: str, vec_env: str | None, steps: int, seed: int) -> float:
-    """Env steps/s of process_lagged_rollouts, as _rate times a run (after one untimed warm-up rollout)."""
-    model, venv = _build(config, vec_env, seed)
-    per_rollout = model.n_steps * model.n_envs
-    model.learn(per_rollout)  # warm-up, as _rate's
-    rollouts = max(1, steps // per_rollout)
-    seconds = process_lagged_rollouts(model, rollouts, config, seed)
-    venv.close()
-    return rollouts * per_rollout / seconds
 
 
 def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None = None) -> dict:
@@ -361,8 +352,9 @@ def main():
     before = _spin_seconds()  # the rule before 2026-12-21: a worker slept after a gap longer than SPINS reads
     rounds = [(_rate(args.config, "dummy", steps, 0), _rate(args.config, "batched", steps, 0),
                _rate(args.config, "batched", steps, 0, spin_limit_s=before),
-               lagged_rate(args.config, "batched", steps, 0), process_lagged_rate(args.config, "dummy", steps, 0),
-               process_lagged_rate(args.config, "batched", steps, 0)) for _ in range(2)]
+               lagged_rate(args.config, "batched", steps, 0),
+               lagged_rate(args.config, "dummy", steps, 0, in_process=True),
+               lagged_rate(args.config, "batched", steps, 0, in_process=True)) for _ in range(2)]
     triples = [r[:3] for r in rounds]
     pairs = [(d, b) for d, b, _ in triples]
     ratio = sorted(b / d for d, b in pairs)
