@@ -318,6 +318,17 @@ class UpdateGuard(BaseCallback):
         self.pending: str | None = None  # the signal that came during an update
         self.hold = hold if hold is not None else SaveHold()  # the other callbacks' writes (SaveHold)
 
+    def defer(self, name: str) -> bool:
+        """Whether a signal that comes now waits (train._learn's handler asks): during the update
+        until it ends, during a write of the run's files until that write ends (SaveHold)."""
+        if self.updating:
+            self.pending = self.pending or name
+        elif self.hold.depth:
+            self.hold.pending = self.hold.pending or name
+        else:
+            return False
+        return True
+
     def _on_step(self) -> bool:
         return True
 

@@ -249,11 +249,7 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
 
     def _stop(signum, frame):
         name = signal.Signals(signum).name
-        if guard is not None and guard.updating:
-            guard.pending = guard.pending or name
-            return
-        if guard is not None and guard.hold.depth:
-            guard.hold.pending = guard.hold.pending or name
+        if guard is not None and guard.defer(name):
             return
         raise KeyboardInterrupt(name)
 
