@@ -283,10 +283,10 @@ def load_model(path: pathlib.Path, observation_space, action_space, cfg: dict, e
     from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
     from stable_baselines3.common.utils import FloatSchedule
 
-    from cspr_gym.training.algorithms import algorithm_of
+    from cspr_gym.training.algorithms import learner_classes
 
     zoo = cfg["zoo"]
-    algo, policy_class = algorithm_of(cfg).load()
+    algo, policy_class = learner_classes(cfg)
     data = archive_settings(path)
     freq = zoo.get("train_freq", 1)
     freq = freq if isinstance(freq, (list, tuple)) else (freq, "step")

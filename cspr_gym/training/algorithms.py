@@ -80,6 +80,18 @@ def algorithm_of(cfg: dict) -> Algorithm:
     return ALGORITHMS[cfg["cspr"]["algo"]]
 
 
+def learner_classes(cfg: dict):
+    """(algorithm class, policy class) that a loaded config trains and loads with: its algo's, or
+    with `cspr: policy_lag: 1` (PPO only, load_config checks) LaggedPPO, PPO with each update
+    beside the next rollout (lagged.py)."""
+    algo, policy = algorithm_of(cfg).load()
+    if cfg["cspr"].get("policy_lag", 0):
+        from cspr_gym.training.lagged import LaggedPPO
+
+        algo = LaggedPPO
+    return algo, policy
+
+
 class ActingPolicy:
     """obs -> action of a model as it acts when evaluated: the Gaussian's mean of the
     (normalised) observation, clipped to the action space. A recurrent model's state goes from

@@ -166,13 +166,14 @@ def load_replay_buffer(model, path: pathlib.Path, num_timesteps: int) -> None:
 
 # what a checkpoint's state.json names, by step count: the one list of its files
 CHECKPOINT_FILES = {"model": "model_{steps}.zip", "vecnormalize": "vecnormalize_{steps}.npz",
-                    "replay_buffer": "replay_buffer_{steps}.npz"}
+                    "replay_buffer": "replay_buffer_{steps}.npz", "pending_rollout": "pending_rollout_{steps}.npz"}
 
 
-def read_checkpoint_state(folder: pathlib.Path, off_policy: bool) -> dict | None:
+def read_checkpoint_state(folder: pathlib.Path, off_policy: bool, lagged: bool = False) -> dict | None:
     """checkpoint/state.json, checked: a JSON object of whole step counts and a wall time, naming
     the files of its step count (CHECKPOINT_FILES: bare names of regular files in the checkpoint
-    folder, never a path or a link), a replay buffer exactly for an off-policy learner. None
+    folder, never a path or a link), a replay buffer exactly for an off-policy learner, a pending
+    rollout only for a lagged one (policy_lag 1: the rollout its learner had, lagged.py). None
     where there is no state.json (a run killed before its first checkpoint)."""
     from cspr_gym.core.errors import short_repr
 
@@ -204,6 +205,11 @@ def read_checkpoint_state(folder: pathlib.Path, off_policy: bool) -> dict | None
                          "new run)")
     if not off_policy and state.get("replay_buffer") is not None:
         raise ValueError(f"{where} names a replay buffer, and this run's learner (on-policy) keeps none")
+    if state.get("pending_rollout") is not None:
+        if not lagged:
+            raise ValueError(f"{where} names a pending rollout (a run with cspr.policy_lag 1), and this run's "
+                             "config has policy_lag 0: resume it with its own config.yaml")
+        keys.append("pending_rollout")
     for key in keys:
         expected = CHECKPOINT_FILES[key].format(steps=state["num_timesteps"])
         if state.get(key) != expected:
@@ -230,10 +236,17 @@ def save_checkpoint(model, vecnorm, folder: pathlib.Path, total_timesteps: int, 
     if getattr(model, "replay_buffer", None) is not None:
         save_replay_buffer(model.replay_buffer, folder / f"replay_buffer_{steps}.npz")
         state["replay_buffer"] = f"replay_buffer_{steps}.npz"
+    if getattr(model, "pending_rollout", None) is not None:  # a lagged learner's rollout not yet in its weights
+        from cspr_gym.training.lagged import save_pending_rollout
+
+        save_pending_rollout(model, folder / CHECKPOINT_FILES["pending_rollout"].format(steps=steps))
+        state["pending_rollout"] = CHECKPOINT_FILES["pending_rollout"].format(steps=steps)
     atomic_json(state, folder / "state.json")
-    for old in [*folder.glob("model_*.zip"), *folder.glob("vecnormalize_*.npz"), *folder.glob("replay_buffer_*.npz")]:
-        if not old.name.endswith(f"_{steps}{old.suffix}"):
-            old.unlink(missing_ok=True)
+    named = {state[key] for key in CHECKPOINT_FILES if state.get(key)}
+    for pattern in CHECKPOINT_FILES.values():  # the files of earlier checkpoints (of this step too, unnamed now)
+        for old in folder.glob(pattern.format(steps="*")):
+            if old.name not in named:
+                old.unlink(missing_ok=True)
 
 
 def run_segment(run: pathlib.Path, state: dict | None) -> int:

@@ -128,7 +128,8 @@ def _resume_state(run: pathlib.Path, config_path: str | None, timesteps: int | N
                              "differs from it: pass the run's config (or the same settings), or start a new run")
     from cspr_gym.training.algorithms import algorithm_of
 
-    state = read_checkpoint_state(state_path.parent, algorithm_of(cfg).off_policy)
+    state = read_checkpoint_state(state_path.parent, algorithm_of(cfg).off_policy,
+                                  lagged=bool(cfg["cspr"]["policy_lag"]))
     if state is not None and timesteps is not None and timesteps < state["num_timesteps"]:
         raise ValueError(f"--timesteps {timesteps} is below the {state['num_timesteps']} steps the run "
                          f"{str(run)!r} has done; give a total of at least that")
@@ -207,7 +208,7 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
     agent, or new."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from cspr_gym.training.algorithms import algorithm_of
+    from cspr_gym.training.algorithms import learner_classes
 
     zoo, cs = cfg["zoo"], cfg["cspr"]
     env_kwargs = dict(zoo.get("env_kwargs") or {})
@@ -221,6 +222,10 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
         model = load_model(ckpt / state["model"], obs_space, act_space, cfg, env=venv)
         if state.get("replay_buffer"):
             load_replay_buffer(model, ckpt / state["replay_buffer"], int(state["num_timesteps"]))
+        if state.get("pending_rollout"):  # a lagged learner's rollout that its update had not yet given back
+            from cspr_gym.training.lagged import load_pending_rollout
+
+            load_pending_rollout(model, ckpt / state["pending_rollout"])
         model.tensorboard_log = str(out_dir / "tb")
     else:
         init = init_from if init_from is not None else cs["init_from"]
@@ -228,7 +233,7 @@ def _build_model(cfg: dict, out_dir: pathlib.Path, state: dict | None, seed: int
             venv, load_weights, init_record = _initial_agent(init, venv)
         else:
             venv = VecNormalize(venv, **normalize_kwargs(zoo))
-        algo, _ = algorithm_of(cfg).load()
+        algo, _ = learner_classes(cfg)
         model = algo(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(out_dir / "tb"),
                     **learner_kwargs(zoo))
         if init:
@@ -246,6 +251,8 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
     one that comes while a callback writes the run's files stops it when the write ends (SaveHold),
     so the interrupt is never lost inside a writer's own clean-up."""
     guard = _one(callbacks, UpdateGuard)
+    if guard is not None and hasattr(model, "pending_rollout"):  # a lagged learner replaces its weights under it
+        model.hold = guard.hold
 
     def _stop(signum, frame):
         name = signal.Signals(signum).name
@@ -258,7 +265,8 @@ def _learn(model, callbacks: list, total: int, progress_bar: bool, new_run: bool
     t0 = time.time()
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if remaining > 0 or _one(callbacks, Validation).due:  # due: the evaluation cut short, also at the last step
+        # due: the evaluation cut short, also at the last step; a pending rollout: a lagged run's last update
+        if remaining > 0 or _one(callbacks, Validation).due or getattr(model, "pending_rollout", None) is not None:
             model.learn(total_timesteps=max(remaining, 0), callback=callbacks, progress_bar=progress_bar,
                         reset_num_timesteps=new_run, tb_log_name=type(model).__name__.lower())
         if guard is not None and guard.pending is not None:  # came during the run's last update
@@ -320,6 +328,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         "machine": machine(), "versions": versions(), "n_envs": int(cfg["zoo"].get("n_envs", 1)),
         "vec_env": cfg["cspr"]["vec_env"],
         "vec_env_threads": vec_env_threads(venv),
+        "policy_lag": int(cfg["cspr"]["policy_lag"]),
         "stopped_by_wall_time_limit": stopped_by_wall_time,
     }
     if (out_dir / "init_from.json").is_file():

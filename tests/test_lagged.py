@@ -1,0 +1,218 @@
+"""PPO with a policy lag of one rollout (cspr_gym/training/lagged.py, `cspr: policy_lag: 1`):
+the pipeline against an in-process sequence of SB3's own PPO.train, the checkpoint's pending
+rollout, signals, and the refusals."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from conftest import TINY
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import Logger
+
+from cspr_gym.training.lagged import ROLLOUT_FIELDS, LaggedPPO, load_pending_rollout, save_pending_rollout
+
+KW = dict(n_steps=64, batch_size=32, n_epochs=2, learning_rate=1e-3, seed=0, device="cpu",
+          policy_kwargs={"net_arch": {"pi": [16], "vf": [16]}})
+
+
+def _model(cls):
+    model = cls("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2, seed=0), **KW)
+    model.set_logger(Logger(None, []))
+    return model
+
+
+def _states(model):
+    return copy.deepcopy(model.policy.state_dict()), copy.deepcopy(model.policy.optimizer.state_dict())
+
+
+def _same(a, b) -> bool:
+    """Two (weights, Adam state) pairs equal bit for bit."""
+    if a[0].keys() != b[0].keys() or a[1]["state"].keys() != b[1]["state"].keys():
+        return False
+    weights = all(torch.equal(a[0][k], b[0][k]) for k in a[0])
+    return weights and all(s.keys() == b[1]["state"][i].keys() and all(torch.equal(x, b[1]["state"][i][name])
+                                                                      for name, x in s.items())
+                           for i, s in a[1]["state"].items())
+
+
+def _lagged_by_hand(rollouts: int, lag: bool = True):
+    """The lagged order (lagged.py's docstring) in this process, with plain PPO's own collect_rollouts
+    and train() on two buffers: R_{k+1} collected with theta_k, then theta_k's update on R_k; after
+    the last rollout its update. lag=False: the plain order (each update before the next rollout)."""
+    model = _model(PPO)
+    total, callback = model._setup_learn(model.n_steps * model.n_envs * rollouts, None)
+    callback.on_training_start(locals(), globals())
+    buffers = [model.rollout_buffer, copy.deepcopy(model.rollout_buffer)]
+    np.random.seed(0)  # as the learner process seeds numpy's generator, which orders the minibatches
+
+    def update(buffer):
+        model.rollout_buffer = buffer
+        model.train()
+
+    pending = None
+    for k in range(rollouts):
+        buffer = buffers[k % 2]
+        model.collect_rollouts(model.env, callback, buffer, n_rollout_steps=model.n_steps)
+        model._update_current_progress_remaining(model.num_timesteps, total)
+        if not lag:
+            update(buffer)
+            continue
+        if pending is not None:
+            update(pending)
+        pending = buffer
+    if pending is not None:
+        update(pending)
+    return model
+
+
+def test_a_lagged_run_is_ppos_own_updates_in_the_lagged_order_bit_for_bit():
+    """LaggedPPO.learn (its updates in a learner process) ends with the weights and Adam's state of
+    the lagged order made by hand here from SB3's own PPO.train, bit for bit, and not with those of
+    the plain order; its update count and its log are PPO's."""
+    lagged = _model(LaggedPPO)
+    lagged.learn(64 * 2 * 4)
+    assert lagged.pending_rollout is None and len(lagged.update_seconds) == 4
+    by_hand, plain = _lagged_by_hand(4), _lagged_by_hand(4, lag=False)
+    assert _same(_states(lagged), _states(by_hand)) and lagged.policy.optimizer.state_dict()["state"]
+    assert not _same(_states(lagged), _states(plain))
+    assert lagged._n_updates == by_hand._n_updates == 4 * KW["n_epochs"]
+
+
+def test_a_pending_rollout_is_learnt_first_and_goes_through_a_checkpoint_file(tmp_path):
+    """A checkpoint's pending rollout (the rollout the learner had): saved and read back equal, and
+    learnt first by the next learn(), which with no steps left only makes that update: the weights
+    of PPO.train on it from the same start, bit for bit."""
+    model = _model(LaggedPPO)
+    model.learn(64 * 2 * 2)  # Adam has moments
+    plain = _model(PPO)
+    total, callback = plain._setup_learn(64 * 2, None)
+    plain.collect_rollouts(plain.env, callback, plain.rollout_buffer, n_rollout_steps=plain.n_steps)
+    arrays = {name: getattr(plain.rollout_buffer, name).copy() for name in ROLLOUT_FIELDS}
+    model.pending_rollout = (arrays, 0.5)
+    save_pending_rollout(model, tmp_path / "pending.npz")
+    model.pending_rollout = None
+    load_pending_rollout(model, tmp_path / "pending.npz")
+    read, progress = model.pending_rollout
+    assert progress == 0.5 and all(np.array_equal(read[n], arrays[n]) for n in ROLLOUT_FIELDS)
+    start = _states(model)
+    model.learn(0, reset_num_timesteps=False)
+    assert model.pending_rollout is None
+    plain.policy.load_state_dict(start[0])
+    plain.policy.optimizer.load_state_dict(start[1])
+    plain._current_progress_remaining = 0.5
+    np.random.seed(0)
+    plain.train()
+    assert _same(_states(model), _states(plain))
+    assert not _same(_states(model), start)
+
+
+def test_a_pending_rollout_of_another_shape_is_refused_by_name(tmp_path):
+    model = _model(LaggedPPO)
+    arrays = {name: np.zeros((64, 3) + getattr(model.rollout_buffer, name).shape[2:], np.float32)
+              for name in ROLLOUT_FIELDS}
+    model.pending_rollout = (arrays, 0.5)
+    save_pending_rollout(model, tmp_path / "pending.npz")
+    with pytest.raises(ValueError, match=r"pending rollout .*pending\.npz.*observations"):
+        load_pending_rollout(model, tmp_path / "pending.npz")
+
+
+def test_a_learner_that_fails_is_an_error_naming_it_not_a_hang():
+    """A rollout the learner cannot take (here one of another shape): learn() raises the learner's
+    own error, and the learner process is gone."""
+    model = _model(LaggedPPO)
+    arrays = {name: np.zeros((5,) + getattr(model.rollout_buffer, name).shape[1:], np.float32)
+              for name in ROLLOUT_FIELDS}
+    model.pending_rollout = (arrays, 1.0)
+    with pytest.raises(RuntimeError, match="(?s)the learner process failed:.*ValueError: could not broadcast"):
+        model.learn(0, reset_num_timesteps=False)
+    assert model._learner is None and model.pending_rollout is not None  # the model keeps its last update's state
+
+
+LAGGED = TINY.replace("n_timesteps: 1024", "n_timesteps: 1000000").replace("n_envs: 1", "n_envs: 2") \
+    + "  policy_lag: 1\n  vec_env: batched\n"
+
+
+def test_a_sigterm_to_the_process_group_leaves_a_checkpoint_with_the_pending_rollout_and_the_run_resumes(tmp_path):
+    """`cspr train` with policy_lag 1, its whole process group (the learner process too) sent
+    SIGTERM after the second validation (the first rollout is with the learner): exit 143 and a
+    checkpoint naming its pending rollout; the resumed run learns it and ends at its total with
+    an agent that says policy_lag 1."""
+    cfg = tmp_path / "lagged.yaml"
+    cfg.write_text(LAGGED)
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "cspr_gym.cli", "train", str(cfg), "--out", str(out),
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    lines = []
+    for line in proc.stdout:  # the second validation, at step 1024 (the end of the second rollout)
+        lines.append(line)
+        if line.startswith("validation at step 1024:"):
+            break
+    os.killpg(proc.pid, signal.SIGTERM)
+    text, _ = proc.communicate(timeout=120)
+    text = "".join(lines) + text
+    assert proc.returncode == 128 + signal.SIGTERM, text
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    steps = state["num_timesteps"]
+    assert steps >= 1024 and state["pending_rollout"] == f"pending_rollout_{steps}.npz", state
+    assert sorted(p.name for p in (out / "checkpoint").iterdir()) == sorted(
+        ["state.json", f"model_{steps}.zip", f"vecnormalize_{steps}.npz", f"pending_rollout_{steps}.npz"])
+    done = subprocess.run([sys.executable, "-m", "cspr_gym.cli", "train", str(out / "config.yaml"), "--resume",
+                           str(out), "--timesteps", str(steps + 1024), "--no-progress"], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["policy_lag"] == 1 and meta["num_timesteps"] >= steps + 1024 and not meta["interrupted"]
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert "pending_rollout" not in state  # the last rollout's update is in the weights
+    assert not list((out / "checkpoint").glob("pending_rollout_*"))
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("  policy_lag: 2\n", r"policy_lag must be a whole number in \[0, 1\]; got 2"),
+    ("  policy_lag: '1'\n", r"policy_lag must be a whole number in \[0, 1\]; got '1'"),
+    ("  policy_lag: true\n", r"policy_lag must be a whole number in \[0, 1\]; got True"),
+])
+def test_a_bad_policy_lag_is_refused_by_name(tmp_path, extra, message):
+    from cspr_gym.training.config import ConfigError, load_config
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(TINY + extra)
+    with pytest.raises(ConfigError, match=message):
+        load_config(cfg)
+
+
+def test_a_policy_lag_for_another_learner_than_ppo_is_refused(tmp_path):
+    from cspr_gym.training.config import ConfigError, load_config
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(TINY.replace("policy: MlpPolicy", "policy: MlpLstmPolicy") + "  policy_lag: 1\n")
+    with pytest.raises(ConfigError, match=r"policy_lag 1 .* cspr.algo 'ppo'; got algo 'ppo_lstm'"):
+        load_config(cfg)
+
+
+def test_a_checkpoint_with_a_pending_rollout_is_refused_for_a_run_without_the_lag(tmp_path):
+    from cspr_gym.training.runs import read_checkpoint_state
+
+    model = _model(LaggedPPO)
+    arrays = {name: getattr(model.rollout_buffer, name).copy() for name in ROLLOUT_FIELDS}
+    model.pending_rollout = (arrays, 1.0)
+    from cspr_gym.training.runs import save_checkpoint
+
+    venv = model.get_env()
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    save_checkpoint(model, VecNormalize(venv), tmp_path, 1000, 1.0)
+    assert read_checkpoint_state(tmp_path, off_policy=False, lagged=True)["pending_rollout"] == "pending_rollout_0.npz"
+    with pytest.raises(ValueError, match="names a pending rollout .* policy_lag 0"):
+        read_checkpoint_state(tmp_path, off_policy=False)
