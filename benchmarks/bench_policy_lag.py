@@ -1,0 +1,100 @@
+"""`cspr train`'s `policy_lag: 1` (cspr_gym/training/lagged.py: each PPO update in a learner
+process beside the next rollout) against plain PPO, as the rate of a training run's steady
+state, in short rounds taken in turn: on a host whose load moves within a minute, each ratio is
+taken within its round, and the medians of the rounds are compared.
+
+Each round runs, one after the other (the order turned by one each round):
+  - dummy:   --config as committed (configs/combined.yaml: SB3's DummyVecEnv, plain PPO);
+  - batched: the same config on vec_env batched (plain PPO, the dummy run's bits);
+  - lagged:  --lagged-config (configs/combined_lagged.yaml: the batched env and policy_lag 1);
+each `--rollouts` rollouts of a new model from seed 0. A run's rate is the env steps of its
+rollouts after the first over the seconds from the end of its first rollout to the end of its
+last: each of those cycles is one rollout and one update (side by side for the lagged run), so
+the learner process's start and the lagged run's last update alone, paid once a run, are left
+out. They are printed as a learn() call's seconds beyond its cycles. Validation is left out
+too: it costs both sides the same serial seconds (one env, every eval_freq steps).
+
+    python benchmarks/bench_policy_lag.py [--config configs/combined.yaml]
+        [--lagged-config configs/combined_lagged.yaml] [--rounds 6] [--rollouts 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_train as bt  # noqa: E402
+
+
+def cycle_rate(config: str, vec_env: str | None, rollouts: int, seed: int = 0) -> tuple[float, float]:
+    """(env steps/s over the cycles after the first rollout, a learn() call's seconds beyond them)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RolloutEnds(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.ends = []
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            self.ends.append(time.perf_counter())
+
+    model, venv = bt._build(config, vec_env, seed)
+    per_rollout = model.n_steps * model.n_envs
+    clock = RolloutEnds()
+    t0 = time.perf_counter()
+    model.learn(per_rollout * rollouts, callback=clock)
+    wall = time.perf_counter() - t0
+    venv.close()
+    cycles = clock.ends[-1] - clock.ends[0]
+    return (rollouts - 1) * per_rollout / cycles, wall - cycles
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--config", default="configs/combined.yaml")
+    ap.add_argument("--lagged-config", default="configs/combined_lagged.yaml")
+    ap.add_argument("--rounds", type=int, default=6)
+    ap.add_argument("--rollouts", type=int, default=4)
+    args = ap.parse_args()
+    if args.rounds < 1:
+        raise SystemExit(f"--rounds must be a whole number >= 1; got {args.rounds}")
+    if args.rollouts < 2:
+        raise SystemExit(f"--rollouts must be a whole number >= 2 (a cycle after the first rollout); got "
+                         f"{args.rollouts}")
+    from cspr_gym.training.config import load_config
+
+    lagged = load_config(args.lagged_config)
+    if lagged["cspr"]["policy_lag"] != 1:
+        raise SystemExit(f"--lagged-config {args.lagged_config!r} has cspr.policy_lag "
+                         f"{lagged['cspr']['policy_lag']}; give a config with policy_lag: 1")
+    runs = {"dummy": (args.config, "dummy"), "batched": (args.config, "batched"),
+            "lagged": (args.lagged_config, None)}
+    names = list(runs)
+    print(f"{args.config} and {args.lagged_config}; {len(os.sched_getaffinity(0))} cores; {args.rounds} rounds; "
+          f"each run {args.rollouts} rollouts, timed over the last {args.rollouts - 1}")
+    print(f"  {'round':>5} " + " ".join(f"{n:>9}" for n in names) + "   (env steps/s; a learn()'s other seconds)")
+    rates, other = {n: [] for n in names}, {n: [] for n in names}
+    for r in range(args.rounds):
+        order = names[r % len(names):] + names[:r % len(names)]
+        got = {n: cycle_rate(*runs[n], args.rollouts) for n in order}
+        for n in names:
+            rates[n].append(got[n][0])
+            other[n].append(got[n][1])
+        print(f"  {r + 1:>5} " + " ".join(f"{got[n][0]:>9.0f}" for n in names) + "   "
+              + ", ".join(f"{n} {got[n][1]:.1f} s" for n in names), flush=True)
+    print("ratio to dummy within each round; median; rounds at 1.6x or more")
+    for n in names[1:]:
+        ratios = [a / d for a, d in zip(rates[n], rates["dummy"])]
+        print(f"  {n:>8}: {', '.join(f'{x:.2f}' for x in ratios)}; median {statistics.median(ratios):.2f}; "
+              f"{sum(x >= 1.6 for x in ratios)} of {args.rounds} at 1.6x or more")
+
+
+if __name__ == "__main__":
+    main()
