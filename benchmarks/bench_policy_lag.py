@@ -7,6 +7,9 @@ Each round runs, one after the other (the order turned by one each round):
   - dummy:   --config as committed (configs/combined.yaml: SB3's DummyVecEnv, plain PPO);
   - batched: the same config on vec_env batched (plain PPO, the dummy run's bits);
   - lagged:  --lagged-config (configs/combined_lagged.yaml: the batched env and policy_lag 1);
+  - lagged, short spin: the lagged run with the batched env's threads spinning at most as long
+             as the rule before 2026-12-21 (SPINS reads, about 0.2 ms, against SPIN_LIMIT_S,
+             3 ms): a thread that spins through the collector's gaps takes a core from the learner;
 each `--rollouts` rollouts of a new model from seed 0. A run's rate is the env steps of its
 rollouts after the first over the seconds from the end of its first rollout to the end of its
 last: each of those cycles is one rollout and one update (side by side for the lagged run), so
@@ -30,8 +33,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_train as bt  # noqa: E402
 
 
-def cycle_rate(config: str, vec_env: str | None, rollouts: int, seed: int = 0) -> tuple[float, float]:
-    """(env steps/s over the cycles after the first rollout, a learn() call's seconds beyond them)."""
+def cycle_rate(config: str, vec_env: str | None, rollouts: int, seed: int = 0,
+               spin_limit_s: float | None = None) -> tuple[float, float]:
+    """(env steps/s over the cycles after the first rollout, a learn() call's seconds beyond them);
+    spin_limit_s: the batched env's threads spinning at most that long."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class RolloutEnds(BaseCallback):
@@ -46,6 +51,10 @@ def cycle_rate(config: str, vec_env: str | None, rollouts: int, seed: int = 0) -
             self.ends.append(time.perf_counter())
 
     model, venv = bt._build(config, vec_env, seed)
+    if spin_limit_s is not None:
+        from cspr_gym.training.runs import threaded_of
+
+        threaded_of(venv)._stepper.set_spin_limit(spin_limit_s)
     per_rollout = model.n_steps * model.n_envs
     clock = RolloutEnds()
     t0 = time.perf_counter()
@@ -74,25 +83,27 @@ def main():
     if lagged["cspr"]["policy_lag"] != 1:
         raise SystemExit(f"--lagged-config {args.lagged_config!r} has cspr.policy_lag "
                          f"{lagged['cspr']['policy_lag']}; give a config with policy_lag: 1")
+    from cspr_gym.envs.vector import _spin_seconds
+
     runs = {"dummy": (args.config, "dummy"), "batched": (args.config, "batched"),
-            "lagged": (args.lagged_config, None)}
+            "lagged": (args.lagged_config, None), "short spin": (args.lagged_config, None, 0, _spin_seconds())}
     names = list(runs)
     print(f"{args.config} and {args.lagged_config}; {len(os.sched_getaffinity(0))} cores; {args.rounds} rounds; "
           f"each run {args.rollouts} rollouts, timed over the last {args.rollouts - 1}")
-    print(f"  {'round':>5} " + " ".join(f"{n:>9}" for n in names) + "   (env steps/s; a learn()'s other seconds)")
+    print(f"  {'round':>5} " + " ".join(f"{n:>10}" for n in names) + "   (env steps/s; a learn()'s other seconds)")
     rates, other = {n: [] for n in names}, {n: [] for n in names}
     for r in range(args.rounds):
         order = names[r % len(names):] + names[:r % len(names)]
-        got = {n: cycle_rate(*runs[n], args.rollouts) for n in order}
+        got = {n: cycle_rate(*runs[n][:2], args.rollouts, *runs[n][2:]) for n in order}
         for n in names:
             rates[n].append(got[n][0])
             other[n].append(got[n][1])
-        print(f"  {r + 1:>5} " + " ".join(f"{got[n][0]:>9.0f}" for n in names) + "   "
+        print(f"  {r + 1:>5} " + " ".join(f"{got[n][0]:>10.0f}" for n in names) + "   "
               + ", ".join(f"{n} {got[n][1]:.1f} s" for n in names), flush=True)
     print("ratio to dummy within each round; median; rounds at 1.6x or more")
     for n in names[1:]:
         ratios = [a / d for a, d in zip(rates[n], rates["dummy"])]
-        print(f"  {n:>8}: {', '.join(f'{x:.2f}' for x in ratios)}; median {statistics.median(ratios):.2f}; "
+        print(f"  {n:>10}: {', '.join(f'{x:.2f}' for x in ratios)}; median {statistics.median(ratios):.2f}; "
               f"{sum(x >= 1.6 for x in ratios)} of {args.rounds} at 1.6x or more")
 
 
