@@ -24,6 +24,24 @@ cspr:
 """
 
 
+def train_until(cfg, out, prefix: str, new_session: bool = False):
+    """(process, lines so far) of `cspr train CFG --out OUT`, read until a line of its output starts
+    with `prefix` (waiting on its output, not a clock). new_session: in a process group of its own,
+    so that a signal can be sent to the whole group."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "cspr_gym.cli", "train", str(cfg), "--out", str(out),
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=new_session)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.startswith(prefix):
+            break
+    return proc, lines
+
+
 def train_config(tmp_path_factory, text: str, name: str = "runs"):
     """(config path, run folder) of a config's text trained in a temporary folder of its own."""
     from cspr_gym.training.train import train

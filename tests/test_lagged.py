@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import TINY
+from conftest import TINY, train_until
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import Logger
@@ -150,14 +150,8 @@ def test_a_sigterm_to_the_process_group_leaves_a_checkpoint_with_the_pending_rol
     cfg = tmp_path / "lagged.yaml"
     cfg.write_text(LAGGED)
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "cspr_gym.cli", "train", str(cfg), "--out", str(out),
-                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
-    lines = []
-    for line in proc.stdout:  # the second validation, at step 1024 (the end of the second rollout)
-        lines.append(line)
-        if line.startswith("validation at step 1024:"):
-            break
+    # the second validation, at step 1024 (the end of the second rollout)
+    proc, lines = train_until(cfg, out, "validation at step 1024:", new_session=True)
     os.killpg(proc.pid, signal.SIGTERM)
     text, _ = proc.communicate(timeout=120)
     text = "".join(lines) + text

@@ -7,7 +7,7 @@ import pathlib
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TINY, train_config
+from conftest import TINY, train_config, train_until
 
 from cspr_gym.evaluation.evaluate import evaluate
 from cspr_gym.training import train as train_mod
@@ -199,19 +199,11 @@ def test_a_batched_run_steps_on_the_threads_it_is_given(tmp_path):
 def test_sigterm_saves_a_resumable_checkpoint(tmp_path):
     import os
     import signal
-    import subprocess
-    import sys
 
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY.replace("n_timesteps: 1024", "n_timesteps: 1000000"))
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "cspr_gym.cli", "train", str(cfg), "--out", str(out),
-                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-    for line in proc.stdout:  # wait (on its output, not a clock) for the first validation, at step 512
-        lines.append(line)
-        if line.startswith("validation at step 512:"):
-            break
+    proc, lines = train_until(cfg, out, "validation at step 512:")  # the first validation, at step 512
     os.kill(proc.pid, signal.SIGTERM)
     text, _ = proc.communicate(timeout=120)
     text = "".join(lines) + text
