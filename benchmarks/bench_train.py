@@ -60,7 +60,9 @@ def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None =
     venv = VecNormalize(venv, **normalize_kwargs(zoo))
     algo = PPO
     if cs["policy_lag"]:  # the config's own learner: PPO with each update beside the next rollout
-        from cspr_gym.training.lagged import LaggedPPO as algo
+        from cspr_gym.training.algorithms import learner_classes
+
+        algo, _ = learner_classes(cfg)
     model = algo(zoo["policy"], venv, seed=seed, device="cpu", verbose=0, **learner_kwargs(zoo))
     model.set_logger(Logger(None, []))  # a logger of its own: SB3's default makes a /tmp/SB3-<date> folder per learn()
     return model, venv

@@ -19,7 +19,15 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import Logger
 
-from cspr_gym.training.lagged import ROLLOUT_FIELDS, LaggedPPO, load_pending_rollout, save_pending_rollout
+from cspr_gym.training.lagged import (
+    ROLLOUT_FIELDS,
+    WEIGHT_CAP,
+    DecoupledLaggedPPO,
+    LaggedPPO,
+    decouple,
+    load_pending_rollout,
+    save_pending_rollout,
+)
 
 KW = dict(n_steps=64, batch_size=32, n_epochs=2, learning_rate=1e-3, seed=0, device="cpu",
           policy_kwargs={"net_arch": {"pi": [16], "vf": [16]}})
@@ -45,10 +53,11 @@ def _same(a, b) -> bool:
                            for i, s in a[1]["state"].items())
 
 
-def _lagged_by_hand(rollouts: int, lag: bool = True):
+def _lagged_by_hand(rollouts: int, lag: bool = True, decoupled: bool = False):
     """The lagged order (lagged.py's docstring) in this process, with plain PPO's own collect_rollouts
     and train() on two buffers: R_{k+1} collected with theta_k, then theta_k's update on R_k; after
-    the last rollout its update. lag=False: the plain order (each update before the next rollout)."""
+    the last rollout its update. lag=False: the plain order (each update before the next rollout).
+    decoupled: each update on the rollout as lagged.decouple makes it under the weights it starts from."""
     model = _model(PPO)
     total, callback = model._setup_learn(model.n_steps * model.n_envs * rollouts, None)
     callback.on_training_start(locals(), globals())
@@ -57,6 +66,8 @@ def _lagged_by_hand(rollouts: int, lag: bool = True):
 
     def update(buffer):
         model.rollout_buffer = buffer
+        if decoupled:
+            decouple(model, buffer)
         model.train()
 
     pending = None
@@ -86,6 +97,106 @@ def test_a_lagged_run_is_ppos_own_updates_in_the_lagged_order_bit_for_bit():
     assert _same(_states(lagged), _states(by_hand)) and lagged.policy.optimizer.state_dict()["state"]
     assert not _same(_states(lagged), _states(plain))
     assert lagged._n_updates == by_hand._n_updates == 4 * KW["n_epochs"]
+
+
+def test_a_decoupled_run_is_the_lagged_order_with_each_rollout_decoupled_bit_for_bit():
+    """DecoupledLaggedPPO.learn ends with the weights and Adam's state of the lagged order made by
+    hand, each update on its rollout decoupled under the weights that update starts from, bit for
+    bit; not with plain lagged PPO's."""
+    model = _model(DecoupledLaggedPPO)
+    model.learn(64 * 2 * 4)
+    by_hand = _lagged_by_hand(4, decoupled=True)
+    assert _same(_states(model), _states(by_hand))
+    assert not _same(_states(model), _states(_lagged_by_hand(4)))
+    assert model.normalize_advantage  # the collector's model keeps its setting (the learner's moves it to the buffer)
+
+
+def _gaussian_log_prob(policy, obs, actions):
+    """log pi(a | s) of SB3's diagonal Gaussian policy, written out here: the mean from the actor's
+    layers, sigma = exp(log_std), and the density's formula (not SB3's distribution classes)."""
+    mean = policy.action_net(policy.mlp_extractor.forward_actor(policy.extract_features(obs)))
+    log_std = policy.log_std.expand_as(mean)
+    z = (actions - mean) / torch.exp(log_std)
+    return (-0.5 * z ** 2 - log_std - 0.5 * np.log(2 * np.pi)).sum(dim=1)
+
+
+def test_a_decoupled_update_is_the_decoupled_ppo_objective_written_out():
+    """One minibatch, one epoch: PPO.train on a decoupled rollout moves the weights as one Adam step
+    on decoupled PPO's loss written out here (behaviour weights pi_prox / pi_behav, the ratio to
+    pi_prox, the value and entropy terms, the gradient's norm clipped) does; the same loss with the
+    weights left out (plain PPO about pi_prox) moves them elsewhere (here 1.5e-8 off against 1.4e-3,
+    of a 1e-3 step). The weights here lie in 0.30-4.42 (the proximal policy's mean is moved)."""
+    import torch.nn.functional as F
+
+    model = _model(PPO)
+    model.n_epochs, model.batch_size = 1, 64 * 2  # the rollout is one minibatch: one Adam step
+    total, callback = model._setup_learn(64 * 2 * 2, None)
+    for _ in range(2):  # the first rollout's update gives Adam moments (its first step is lr * sign(grad))
+        model.rollout_buffer.reset()
+        model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+        if not model._n_updates:
+            model.train()
+    buf = model.rollout_buffer
+    obs = torch.as_tensor(buf.observations.reshape(128, -1))
+    actions = torch.as_tensor(buf.actions.reshape(128, -1))
+    behav = torch.as_tensor(buf.log_probs.reshape(128).copy())
+    adv = torch.as_tensor(buf.advantages.reshape(128).copy())
+    returns = torch.as_tensor(buf.returns.reshape(128).copy())
+    with torch.no_grad():  # another policy than the behaviour policy: the proximal one
+        for p in model.policy.action_net.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+        prox = _gaussian_log_prob(model.policy, obs, actions)
+    start = _states(model)
+    stats = decouple(model, buf)
+    assert np.allclose(buf.log_probs.reshape(128), prox.numpy(), atol=1e-5)
+    weight = torch.exp(prox - behav)
+    assert 0 < stats["train/behaviour_weight_max"] == pytest.approx(float(weight.max()), rel=1e-5)
+    assert stats["train/behaviour_kl"] == pytest.approx(float((weight - 1 - (prox - behav)).mean()), abs=1e-6)
+    assert float(weight.min()) < 0.5 and 2.0 < float(weight.max()) < WEIGHT_CAP  # weights that matter, none left out
+    assert stats["train/behaviour_left_out"] == 0.0
+    np.random.seed(0)
+    model.train()
+
+    def by_hand(weighted: bool):
+        ref = _model(PPO)
+        ref.policy.load_state_dict(start[0])
+        ref.policy.optimizer.load_state_dict(copy.deepcopy(start[1]))  # Adam steps its state in place
+        pol = ref.policy
+        logp = _gaussian_log_prob(pol, obs, actions)
+        a = (adv - adv.mean()) / (adv.std() + 1e-8)
+        r = torch.exp(logp - prox)
+        w = weight if weighted else torch.ones_like(weight)
+        pg = -(w * torch.min(r * a, torch.clamp(r, 0.8, 1.2) * a)).mean()
+        values = pol.value_net(pol.mlp_extractor.forward_critic(pol.extract_features(obs))).flatten()
+        entropy = (0.5 + 0.5 * np.log(2 * np.pi) + pol.log_std).sum().expand(128)
+        loss = pg + ref.ent_coef * -entropy.mean() + ref.vf_coef * F.mse_loss(returns, values)
+        pol.optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(pol.parameters(), ref.max_grad_norm)
+        pol.optimizer.step()
+        return pol.state_dict()
+
+    got = model.policy.state_dict()
+    step = max(float((got[k] - start[0][k]).abs().max()) for k in got)  # Adam's step: about lr
+    off = {weighted: max(float((got[k] - w[k]).abs().max()) for k in got)
+           for weighted, w in ((True, by_hand(True)), (False, by_hand(False)))}
+    # float rounding (Adam divides by sqrt of small second moments) against the weights' own effect
+    assert off[True] < 0.01 * step and off[False] > 0.1 * step, (step, off)
+
+    assert not _same(_states(model), start)
+
+
+def test_a_behaviour_weight_above_the_cap_leaves_its_sample_out():
+    """pi_prox / pi_behav above WEIGHT_CAP: that sample's weight is 0, and the log says which fraction."""
+    model = _model(PPO)
+    total, callback = model._setup_learn(64 * 2, None)
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+    buf = model.rollout_buffer
+    buf.log_probs[3, 1] -= np.log(WEIGHT_CAP) + 1.0  # the behaviour policy thought it e*cap times less likely
+    stats = decouple(model, buf)
+    flat = buf.swap_and_flatten(np.arange(128).reshape(64, 2))  # where sample (3, 1) lies once flattened
+    assert buf.weight[flat == 3 * 2 + 1].tolist() == [0.0]
+    assert np.all(buf.weight[flat != 3 * 2 + 1] > 0) and stats["train/behaviour_left_out"] == 1 / 128
 
 
 def test_a_pending_rollout_is_learnt_first_and_goes_through_a_checkpoint_file(tmp_path):
@@ -167,6 +278,7 @@ def test_a_sigterm_to_the_process_group_leaves_a_checkpoint_with_the_pending_rol
     assert done.returncode == 0, done.stdout + done.stderr
     meta = json.loads((out / "agent.json").read_text())
     assert meta["policy_lag"] == 1 and meta["num_timesteps"] >= steps + 1024 and not meta["interrupted"]
+    assert meta["lag_correction"] == "none"
     state = json.loads((out / "checkpoint" / "state.json").read_text())
     assert "pending_rollout" not in state  # the last rollout's update is in the weights
     assert not list((out / "checkpoint").glob("pending_rollout_*"))
@@ -178,6 +290,40 @@ def test_a_sigterm_to_the_process_group_leaves_a_checkpoint_with_the_pending_rol
     ("  policy_lag: true\n", r"policy_lag must be a whole number in \[0, 1\]; got True"),
 ])
 def test_a_bad_policy_lag_is_refused_by_name(tmp_path, extra, message):
+    from cspr_gym.training.config import ConfigError, load_config
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(TINY + extra)
+    with pytest.raises(ConfigError, match=message):
+        load_config(cfg)
+
+
+def test_cspr_train_with_decoupled_lag_correction_trains_and_records_it(tmp_path):
+    """`cspr train` with policy_lag 1 and lag_correction decoupled: an agent that says so, and the
+    behaviour policy's KL from the proximal one in its log (0 at the first update: no lag yet; SB3
+    writes a log at the next rollout's end, so the last update's is not in it)."""
+    cfg = tmp_path / "decoupled.yaml"
+    cfg.write_text(LAGGED.replace("n_timesteps: 1000000", "n_timesteps: 1536") + "  lag_correction: decoupled\n")
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "cspr_gym.cli", "train", str(cfg), "--out", str(out),
+                           "--no-progress"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    meta = json.loads((out / "agent.json").read_text())
+    assert meta["policy_lag"] == 1 and meta["lag_correction"] == "decoupled" and meta["num_timesteps"] == 1536
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    (events,) = out.glob("tb/**/events*")
+    log = EventAccumulator(str(events))
+    log.Reload()
+    kl = [e.value for e in log.Scalars("train/behaviour_kl")]
+    assert len(kl) == 2 and abs(kl[0]) < 1e-9 and kl[1] > 1e-6, kl  # the third update's log is not dumped
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("  policy_lag: 1\n  lag_correction: vtrace\n", r"lag_correction must be one of .*none.*decoupled.*got 'vtrace'"),
+    ("  lag_correction: decoupled\n", r"lag_correction 'decoupled' corrects for a policy lag, and policy_lag is 0"),
+])
+def test_a_bad_lag_correction_is_refused_by_name(tmp_path, extra, message):
     from cspr_gym.training.config import ConfigError, load_config
 
     cfg = tmp_path / "c.yaml"

@@ -83,12 +83,12 @@ def algorithm_of(cfg: dict) -> Algorithm:
 def learner_classes(cfg: dict):
     """(algorithm class, policy class) that a loaded config trains and loads with: its algo's, or
     with `cspr: policy_lag: 1` (PPO only, load_config checks) LaggedPPO, PPO with each update
-    beside the next rollout (lagged.py)."""
+    beside the next rollout (lagged.py), DecoupledLaggedPPO with `lag_correction: decoupled`."""
     algo, policy = algorithm_of(cfg).load()
     if cfg["cspr"].get("policy_lag", 0):
-        from cspr_gym.training.lagged import LaggedPPO
+        from cspr_gym.training.lagged import DecoupledLaggedPPO, LaggedPPO
 
-        algo = LaggedPPO
+        algo = DecoupledLaggedPPO if cfg["cspr"].get("lag_correction") == "decoupled" else LaggedPPO
     return algo, policy
 
 

@@ -18,6 +18,8 @@
       init_from: agents/ellipse       # optional: start from this agent's weights and statistics
       policy_lag: 0                 # 1: PPO's update in a process of its own, beside the next rollout
                                     # (collected with the weights one update old; lagged.py)
+      lag_correction: none          # with policy_lag 1, decoupled: PPO's clip about the weights the
+                                    # update starts from, each sample weighted pi_prox / pi_behav
 
 `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf FILE` reads
 the env block as it is (with the config's algo as --algo).
@@ -38,10 +40,10 @@ from cspr_gym.values import read_yaml
 
 ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "env_kwargs"}
 CSPR_KEYS = {"algo", "vec_env", "seed", "eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads", "init_from",
-             "max_wall_time_s", "policy_lag"}
+             "max_wall_time_s", "policy_lag", "lag_correction"}
 CSPR_DEFAULTS = {"algo": None, "vec_env": "dummy", "seed": 0, "eval_freq": 20000, "eval_episodes": 4,
                  "checkpoint_freq": 50000, "torch_threads": 1, "init_from": None, "max_wall_time_s": None,
-                 "policy_lag": 0}
+                 "policy_lag": 0, "lag_correction": "none"}
 NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
 
 
@@ -126,6 +128,7 @@ RULES = {
     "torch_threads": lambda k, v: check_int(k, v, low=1),
     "max_wall_time_s": _optional(_positive()),
     "policy_lag": lambda k, v: check_int(k, v, low=0, high=1),
+    "lag_correction": lambda k, v: check_choice(k, v, ("none", "decoupled")),
 }
 
 
@@ -386,6 +389,10 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     if cspr.get("policy_lag") == 1 and cspr["algo"] != "ppo":
         raise ConfigError(f"config file {str(path)!r}: cspr.policy_lag 1 (the update beside the next rollout, "
                           f"lagged.py) is built for cspr.algo 'ppo'; got algo {cspr['algo']!r}: set policy_lag: 0")
+    if cspr.get("lag_correction", "none") != "none" and cspr.get("policy_lag") != 1:
+        raise ConfigError(f"config file {str(path)!r}: cspr.lag_correction {cspr['lag_correction']!r} corrects "
+                          f"for a policy lag, and policy_lag is {cspr.get('policy_lag', 0)!r}: set policy_lag: 1, "
+                          "or lag_correction: none")
     if "policy_kwargs" in zoo and not isinstance(zoo["policy_kwargs"], dict):
         raise ConfigError(f"config file {str(path)!r}: policy_kwargs must be a dict; got "
                           f"{short_repr(zoo['policy_kwargs'])}")

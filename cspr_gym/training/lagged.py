@@ -17,6 +17,20 @@ sequence of PPO.train calls). It is another algorithm than plain PPO: not bit fo
 run, and it is off by default (policy_lag: 0); docs/benchmarks.md holds the seeds it was
 compared on.
 
+`cspr: lag_correction: decoupled` (DecoupledLaggedPPO) corrects for the lag as decoupled PPO does
+(Hilton, Cobbe and Schulman 2021, "Batch size-invariance for policy optimization"; AReaL 2025):
+the ratio is clipped about the proximal policy, the weights the update starts from (theta_{k+1} for
+R_{k+1}), not about the behaviour policy that collected the rollout (theta_k), and each sample's
+term is weighted by pi_prox / pi_behav. The objective, with r = pi_theta / pi_prox and A the
+advantage normalised per minibatch as PPO normalises it,
+
+    E_behav[ w * min(r A, clip(r, 1 - eps, 1 + eps) A) ],  w = pi_prox / pi_behav (0 above WEIGHT_CAP),
+
+is SB3's own PPO.train on the rollout with its log-probabilities replaced by pi_prox's and each
+minibatch's normalised advantages multiplied by w (w > 0 comes out of the min). Plain lagged PPO
+(`none`, the default) clips about pi_behav, so a sample that the last update already moved to
+the clip's edge gives no gradient from the first epoch on.
+
 The collector's state at any moment is theta_k and R_k (sent, and not yet in theta_k). A
 checkpoint saves both (R_k as pending_rollout_STEPS.npz beside the model), and a resumed run
 sends R_k to its learner first, so it goes on with the same pipeline; the rollout that was being
@@ -43,14 +57,64 @@ from cspr_gym.core.files import load_npz
 
 ROLLOUT_FIELDS = ("observations", "actions", "rewards", "returns", "episode_starts", "values", "log_probs",
                   "advantages")  # a RolloutBuffer's arrays that PPO's update reads
+LAG_CORRECTIONS = ("none", "decoupled")  # cspr.lag_correction's values (this module's docstring)
+WEIGHT_CAP = 5.0  # a sample whose pi_prox / pi_behav is above this is left out of the update (AReaL's cap)
 POLL_S = 1.0  # how often the collector, waiting for an answer, checks that the learner is alive
 STOP_WAIT_S = 10.0  # how long a learner told to end may take before it is killed
 
 
-def _learner_main(blob: bytes, seed, torch_threads: int, conn) -> None:
+def _weighted_advantages(cls):
+    """A subclass of the rollout buffer class `cls` whose minibatches carry decoupled PPO's
+    advantages: normalised per minibatch as PPO.train normalises them (when the buffer's
+    `normalize`; the model's own normalize_advantage is then off), times each sample's behaviour
+    weight `weight` (flattened as the buffer flattens its arrays)."""
+
+    def _get_samples(self, batch_inds, env=None):
+        samples = cls._get_samples(self, batch_inds, env)
+        a = samples.advantages
+        if self.normalize and len(a) > 1:  # PPO.train's own normalisation, bit for bit
+            a = (a - a.mean()) / (a.std() + 1e-8)
+        return samples._replace(advantages=a * self.to_torch(self.weight[batch_inds].flatten()))
+
+    return type(f"Decoupled{cls.__name__}", (cls,), {"_get_samples": _get_samples, "decoupled": True})
+
+
+def decouple(model, buffer) -> dict:
+    """Decoupled PPO's rollout (this module's docstring), in place: `buffer`'s log-probabilities
+    (the behaviour policy's) replaced by those of `model`'s policy as it is (the proximal policy),
+    and the buffer made to weight each minibatch's normalised advantages by pi_prox / pi_behav (0
+    above WEIGHT_CAP). Returns what it logs: the behaviour policy's KL from the proximal one
+    (E_behav[w - 1 - log w], SB3's estimator of approx_kl, never negative), the largest weight
+    and the fraction left out."""
+    import torch
+
+    obs, actions = buffer.observations, buffer.actions
+    n = obs.shape[0] * obs.shape[1]
+    with torch.no_grad():
+        _, log_prob, _ = model.policy.evaluate_actions(
+            torch.as_tensor(obs.reshape(n, *obs.shape[2:]), device=model.device),
+            torch.as_tensor(actions.reshape(n, *actions.shape[2:]).astype(np.float32, copy=False), device=model.device))
+    prox = log_prob.cpu().numpy().reshape(buffer.log_probs.shape).astype(buffer.log_probs.dtype)
+    log_w = prox.astype(np.float64) - buffer.log_probs
+    weight = np.exp(log_w)
+    left_out = weight > WEIGHT_CAP
+    weight[left_out] = 0.0
+    if not hasattr(model, "decoupled_normalize"):  # the first rollout: PPO.train's normalisation moves to the buffer
+        model.decoupled_normalize, model.normalize_advantage = bool(model.normalize_advantage), False
+    if not getattr(buffer, "decoupled", False):
+        buffer.__class__ = _weighted_advantages(type(buffer))
+    buffer.normalize = model.decoupled_normalize
+    buffer.log_probs[...] = prox
+    buffer.weight = buffer.swap_and_flatten(weight.astype(np.float32))  # (n_steps * n_envs, 1), as log_probs
+    return {"train/behaviour_kl": float(np.mean(np.expm1(log_w) - log_w)),  # PPO.train's approx_kl estimator
+            "train/behaviour_weight_max": float(weight.max()), "train/behaviour_left_out": float(np.mean(left_out))}
+
+
+def _learner_main(blob: bytes, seed, torch_threads: int, conn, correction: str = "none") -> None:
     """The learner process: the model from its SB3 archive (`blob`, made in memory by the collector,
     never a file), seeded as a new model of that seed is; for each rollout it is sent, PPO.train
-    on it and back the weights, Adam's state, the update count and what train() logged. None ends it."""
+    on it (decoupled first when `correction` is 'decoupled') and back the weights, Adam's state,
+    the update count and what train() logged. None ends it."""
     for sig in (signal.SIGINT, signal.SIGTERM):  # a Ctrl-C reaches the whole process group: the parent decides
         signal.signal(sig, signal.SIG_IGN)
     try:
@@ -73,6 +137,9 @@ def _learner_main(blob: bytes, seed, torch_threads: int, conn) -> None:
             buffer.full, buffer.pos = True, buffer.buffer_size
             model._current_progress_remaining = progress_remaining
             t0 = time.perf_counter()
+            if correction == "decoupled":
+                for key, value in decouple(model, buffer).items():
+                    model.logger.record(key, value)
             model.train()
             logged = [(k, v, model.logger.name_to_excluded.get(k)) for k, v in model.logger.name_to_value.items()]
             model.logger.name_to_value.clear()
@@ -97,6 +164,7 @@ class LaggedPPO(PPO):
     never stops the replacement halfway."""
 
     policy_lag = 1
+    lag_correction = "none"  # DecoupledLaggedPPO: "decoupled"
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
@@ -116,7 +184,8 @@ class LaggedPPO(PPO):
 
         ctx = mp.get_context("spawn")  # never fork a process with torch's and the envs' threads
         ours, theirs = ctx.Pipe()
-        learner = ctx.Process(target=_learner_main, args=(buf.getvalue(), self.seed, torch.get_num_threads(), theirs),
+        learner = ctx.Process(target=_learner_main, args=(buf.getvalue(), self.seed, torch.get_num_threads(), theirs,
+                                                           self.lag_correction),
                               daemon=True, name="cspr-lagged-learner")
         learner.start()
         theirs.close()  # the learner's end is its own: a learner that ends closes the pipe (EOFError)
@@ -200,6 +269,13 @@ class LaggedPPO(PPO):
             self._stop_learner()
         callback.on_training_end()
         return self
+
+
+class DecoupledLaggedPPO(LaggedPPO):
+    """LaggedPPO with decoupled PPO's correction for the lag (`cspr: lag_correction: decoupled`;
+    this module's docstring)."""
+
+    lag_correction = "decoupled"
 
 
 # ---------------------------------------------------------------------- a checkpoint's pending rollout

@@ -1,0 +1,31 @@
+# configs/combined_lagged.yaml with decoupled PPO's correction for the lag (cspr.lag_correction: decoupled): the same
+# residual PPO, each update beside the next rollout. RL Zoo ignores the cspr block (it trains plain PPO).
+cspr_gym/Combined-v0:
+  n_timesteps: 2000000
+  policy: MlpPolicy
+  n_envs: 4
+  normalize: "dict(norm_obs=True, norm_reward=False)"
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[128, 128], vf=[128, 128]))"
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  env_kwargs:
+    periods: 3
+    w_slack: 5.0                  # slack costs more than a step of perfect tracking earns
+    base_controller: task_pi      # the residual corrects what the task-space PI leaves
+    position_scale_mm: 15.0       # the baseline's error here is 10-15 mm RMS: keep the reward's slope there
+    orientation_scale_deg: 3.0
+cspr:
+  vec_env: batched
+  seed: 0
+  eval_freq: 40000
+  eval_episodes: 4
+  checkpoint_freq: 50000
+  torch_threads: 1
+  policy_lag: 1                 # each update in a process of its own, beside the next rollout (lagged.py)
+  lag_correction: decoupled     # clip about the weights the update starts from, weight pi_prox / pi_behav (lagged.py)
