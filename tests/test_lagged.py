@@ -299,7 +299,7 @@ def test_a_bad_policy_lag_is_refused_by_name(tmp_path, extra, message):
 
 
 def test_cspr_train_with_decoupled_lag_correction_trains_and_records_it(tmp_path):
-    """`cspr train` with policy_lag 1 and lag_correction decoupled: an agent that says so, and the
+    """`cspr train` with policy_lag 1 and lag_correction decoupled: an agent that says so (shipped too), and the
     behaviour policy's KL from the proximal one in its log (0 at the first update: no lag yet; SB3
     writes a log at the next rollout's end, so the last update's is not in it)."""
     cfg = tmp_path / "decoupled.yaml"
@@ -317,6 +317,10 @@ def test_cspr_train_with_decoupled_lag_correction_trains_and_records_it(tmp_path
     log.Reload()
     kl = [e.value for e in log.Scalars("train/behaviour_kl")]
     assert len(kl) == 2 and abs(kl[0]) < 1e-9 and kl[1] > 1e-6, kl  # the third update's log is not dumped
+    from cspr_gym.training.agents import ship_agent
+
+    shipped = json.loads((ship_agent(out, tmp_path / "agent") / "agent.json").read_text())
+    assert shipped["policy_lag"] == 1 and shipped["lag_correction"] == "decoupled"
 
 
 @pytest.mark.parametrize("extra, message", [

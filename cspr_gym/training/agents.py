@@ -173,6 +173,7 @@ def ship_agent(run_dir: str | pathlib.Path, agent_dir: str | pathlib.Path, force
             "env_steps_per_s": steps_all / final["wall_time_s"] if final.get("wall_time_s") else None,
             "record": "active wall time over every segment of the run (progress clock)",
             "stopped_by_wall_time_limit": final.get("stopped_by_wall_time_limit"),
+            "policy_lag": final.get("policy_lag"), "lag_correction": final.get("lag_correction"),  # how it learnt
         }
         if final.get("init_from"):
             # a fine-tuned agent: its steps and wall time count from its initial agent's, whose
