@@ -288,8 +288,10 @@ def test_a_sigterm_to_the_process_group_leaves_a_checkpoint_with_the_pending_rol
     ("  policy_lag: 2\n", r"policy_lag must be a whole number in \[0, 1\]; got 2"),
     ("  policy_lag: '1'\n", r"policy_lag must be a whole number in \[0, 1\]; got '1'"),
     ("  policy_lag: true\n", r"policy_lag must be a whole number in \[0, 1\]; got True"),
+    ("  policy_lag: 1\n  lag_correction: vtrace\n", r"lag_correction must be one of .*none.*decoupled.*got 'vtrace'"),
+    ("  lag_correction: decoupled\n", r"lag_correction 'decoupled' corrects for a policy lag, and policy_lag is 0"),
 ])
-def test_a_bad_policy_lag_is_refused_by_name(tmp_path, extra, message):
+def test_a_bad_policy_lag_or_lag_correction_is_refused_by_name(tmp_path, extra, message):
     from cspr_gym.training.config import ConfigError, load_config
 
     cfg = tmp_path / "c.yaml"
@@ -321,19 +323,6 @@ def test_cspr_train_with_decoupled_lag_correction_trains_and_records_it(tmp_path
 
     shipped = json.loads((ship_agent(out, tmp_path / "agent") / "agent.json").read_text())
     assert shipped["policy_lag"] == 1 and shipped["lag_correction"] == "decoupled"
-
-
-@pytest.mark.parametrize("extra, message", [
-    ("  policy_lag: 1\n  lag_correction: vtrace\n", r"lag_correction must be one of .*none.*decoupled.*got 'vtrace'"),
-    ("  lag_correction: decoupled\n", r"lag_correction 'decoupled' corrects for a policy lag, and policy_lag is 0"),
-])
-def test_a_bad_lag_correction_is_refused_by_name(tmp_path, extra, message):
-    from cspr_gym.training.config import ConfigError, load_config
-
-    cfg = tmp_path / "c.yaml"
-    cfg.write_text(TINY + extra)
-    with pytest.raises(ConfigError, match=message):
-        load_config(cfg)
 
 
 def test_a_policy_lag_for_another_learner_than_ppo_is_refused(tmp_path):

@@ -19,12 +19,20 @@ def test_error_anatomy_refuses_too_few_plants(tmp_path):
 
 
 def _lever_table(*args):
-    """docs/levers/lever_table.py's main, in this process: (exit code, stdout, stderr)."""
+    return _script_main("lever_table", *args)
+
+
+def _train_log(*args):
+    return _script_main("train_log", *args)
+
+
+def _script_main(name, *args):
+    """docs/levers/NAME.py's main, in this process: (exit code, stdout, stderr)."""
     import contextlib
     import importlib.util
     import io
 
-    spec = importlib.util.spec_from_file_location("lever_table", ROOT / "docs" / "levers" / "lever_table.py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / "docs" / "levers" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     out, err = io.StringIO(), io.StringIO()
@@ -110,3 +118,39 @@ def test_lever_table_against_another_controller_and_where_a_curve_leaves_its_bas
     assert "RMS ratio to the task-space PI" in out and "leaves its base" in out
     code, _, err = _lever_table("--against", "nobody", f"pi={run}")
     assert code == 2 and "--against must be one of" in err
+
+
+def test_train_log_prints_each_tags_median_p90_and_max_and_refuses_bad_inputs_by_name(tmp_path):
+    """A TensorBoard log written here with SB3's own logger (known values, out of step order in two
+    files): the table's count, median, 90th percentile and max are numpy's of those values; a tag
+    one run lacks is '-'; a folder with no log and a tag no run logged are refused by name."""
+    from stable_baselines3.common.logger import configure
+
+    rng = np.random.default_rng(0)
+    values = rng.normal(size=40)
+    for part, steps in (("PPO_1", range(20, 40)), ("PPO_2", range(0, 20))):
+        logger = configure(str(tmp_path / "run" / "tb" / part), ["tensorboard"])
+        for step in steps:
+            logger.record("train/approx_kl", float(values[step]))
+            logger.dump(step)
+        logger.close()
+    other = configure(str(tmp_path / "run2" / "tb" / "PPO_1"), ["tensorboard"])  # a decoupled run's tag
+    other.record("train/behaviour_kl", 0.5)
+    other.dump(0)
+    other.close()
+    (tmp_path / "empty").mkdir()
+    code, out, err = _train_log(str(tmp_path / "run"), str(tmp_path / "run2"), "--tags",
+                                "train/approx_kl,train/behaviour_kl")
+    assert code == 0, err
+    v = values.astype(np.float32)
+    row = (f"| {tmp_path / 'run'} | train/approx_kl | 40 | {np.median(v):.4f} | {np.percentile(v, 90):.4f} "
+           f"| {v.max():.4f} |")
+    assert row in out.splitlines(), out
+    assert f"| {tmp_path / 'run'} | train/behaviour_kl | 0 | - | - | - |" in out.splitlines()
+    code, _, err = _train_log(str(tmp_path / "empty"))
+    assert code == 2 and f"run {str(tmp_path / 'empty')!r} has no TensorBoard log under" in err
+    code, _, err = _train_log(str(tmp_path / "run"), "--tags", "train/nothing")
+    assert code == 2 and "--tags: no run logged ['train/nothing']; they logged ['train/approx_kl']" in err
+    assert f"| {tmp_path / 'run2'} | train/behaviour_kl | 1 | 0.5000 | 0.5000 | 0.5000 |" in out.splitlines()
+    code, _, err = _train_log(str(tmp_path / "run"), "--tags", ",")
+    assert code == 2 and "--tags must name at least one tag; got ','" in err
