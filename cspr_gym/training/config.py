@@ -44,6 +44,7 @@ CSPR_KEYS = {"algo", "vec_env", "seed", "eval_freq", "eval_episodes", "checkpoin
 CSPR_DEFAULTS = {"algo": None, "vec_env": "dummy", "seed": 0, "eval_freq": 20000, "eval_episodes": 4,
                  "checkpoint_freq": 50000, "torch_threads": 1, "init_from": None, "max_wall_time_s": None,
                  "policy_lag": 0, "lag_correction": "none"}
+LAG_CORRECTIONS = ("none", "decoupled")  # cspr.lag_correction's values (training/lagged.py's docstring)
 NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
 
 
@@ -128,7 +129,7 @@ RULES = {
     "torch_threads": lambda k, v: check_int(k, v, low=1),
     "max_wall_time_s": _optional(_positive()),
     "policy_lag": lambda k, v: check_int(k, v, low=0, high=1),
-    "lag_correction": lambda k, v: check_choice(k, v, ("none", "decoupled")),
+    "lag_correction": lambda k, v: check_choice(k, v, LAG_CORRECTIONS),
 }
 
 

@@ -57,7 +57,6 @@ from cspr_gym.core.files import load_npz
 
 ROLLOUT_FIELDS = ("observations", "actions", "rewards", "returns", "episode_starts", "values", "log_probs",
                   "advantages")  # a RolloutBuffer's arrays that PPO's update reads
-LAG_CORRECTIONS = ("none", "decoupled")  # cspr.lag_correction's values (this module's docstring)
 WEIGHT_CAP = 5.0  # a sample whose pi_prox / pi_behav is above this is left out of the update (AReaL's cap)
 POLL_S = 1.0  # how often the collector, waiting for an answer, checks that the learner is alive
 STOP_WAIT_S = 10.0  # how long a learner told to end may take before it is killed
