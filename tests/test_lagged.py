@@ -25,6 +25,7 @@ from cspr_gym.training.lagged import (
     DecoupledLaggedPPO,
     LaggedPPO,
     decouple,
+    decoupled_buffer,
     load_pending_rollout,
     save_pending_rollout,
 )
@@ -61,6 +62,8 @@ def _lagged_by_hand(rollouts: int, lag: bool = True, decoupled: bool = False):
     model = _model(PPO)
     total, callback = model._setup_learn(model.n_steps * model.n_envs * rollouts, None)
     callback.on_training_start(locals(), globals())
+    if decoupled:
+        decoupled_buffer(model)  # as the learner process makes its buffer, once
     buffers = [model.rollout_buffer, copy.deepcopy(model.rollout_buffer)]
     np.random.seed(0)  # as the learner process seeds numpy's generator, which orders the minibatches
 
@@ -120,6 +123,17 @@ def _gaussian_log_prob(policy, obs, actions):
     return (-0.5 * z ** 2 - log_std - 0.5 * np.log(2 * np.pi)).sum(dim=1)
 
 
+def _into_decoupled_buffer(model):
+    """The model's collected rollout moved into the buffer that decoupled_buffer makes, as the
+    learner process fills its buffer from the arrays it is sent."""
+    plain = model.rollout_buffer
+    buf = decoupled_buffer(model)
+    for name in ROLLOUT_FIELDS:
+        getattr(buf, name)[...] = getattr(plain, name)
+    buf.full, buf.pos = True, buf.buffer_size
+    return buf
+
+
 def test_a_decoupled_update_is_the_decoupled_ppo_objective_written_out():
     """One minibatch, one epoch: PPO.train on a decoupled rollout moves the weights as one Adam step
     on decoupled PPO's loss written out here (behaviour weights pi_prox / pi_behav, the ratio to
@@ -136,7 +150,7 @@ def test_a_decoupled_update_is_the_decoupled_ppo_objective_written_out():
         model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
         if not model._n_updates:
             model.train()
-    buf = model.rollout_buffer
+    buf = _into_decoupled_buffer(model)
     obs = torch.as_tensor(buf.observations.reshape(128, -1))
     actions = torch.as_tensor(buf.actions.reshape(128, -1))
     behav = torch.as_tensor(buf.log_probs.reshape(128).copy())
@@ -191,12 +205,20 @@ def test_a_behaviour_weight_above_the_cap_leaves_its_sample_out():
     model = _model(PPO)
     total, callback = model._setup_learn(64 * 2, None)
     model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
-    buf = model.rollout_buffer
+    buf = _into_decoupled_buffer(model)
     buf.log_probs[3, 1] -= np.log(WEIGHT_CAP) + 1.0  # the behaviour policy thought it e*cap times less likely
     stats = decouple(model, buf)
     flat = buf.swap_and_flatten(np.arange(128).reshape(64, 2))  # where sample (3, 1) lies once flattened
     assert buf.weight[flat == 3 * 2 + 1].tolist() == [0.0]
     assert np.all(buf.weight[flat != 3 * 2 + 1] > 0) and stats["train/behaviour_left_out"] == 1 / 128
+
+
+def test_decouple_refuses_a_buffer_that_cannot_carry_the_weights():
+    """A plain rollout buffer would train unweighted and normalised twice over: refused by name."""
+    model = _model(PPO)
+    with pytest.raises(TypeError, match="decouple needs a buffer that decoupled_buffer made; got a RolloutBuffer"):
+        decouple(model, model.rollout_buffer)
+    assert model.normalize_advantage
 
 
 def test_a_pending_rollout_is_learnt_first_and_goes_through_a_checkpoint_file(tmp_path):

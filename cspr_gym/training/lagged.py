@@ -65,8 +65,8 @@ STOP_WAIT_S = 10.0  # how long a learner told to end may take before it is kille
 def _weighted_advantages(cls):
     """A subclass of the rollout buffer class `cls` whose minibatches carry decoupled PPO's
     advantages: normalised per minibatch as PPO.train normalises them (when the buffer's
-    `normalize`; the model's own normalize_advantage is then off), times each sample's behaviour
-    weight `weight` (flattened as the buffer flattens its arrays)."""
+    `normalize`), times each sample's behaviour weight `weight` (flattened as the buffer flattens
+    its arrays; decouple sets it for each rollout)."""
 
     def _get_samples(self, batch_inds, env=None):
         samples = cls._get_samples(self, batch_inds, env)
@@ -75,18 +75,34 @@ def _weighted_advantages(cls):
             a = (a - a.mean()) / (a.std() + 1e-8)
         return samples._replace(advantages=a * self.to_torch(self.weight[batch_inds].flatten()))
 
-    return type(f"Decoupled{cls.__name__}", (cls,), {"_get_samples": _get_samples, "decoupled": True})
+    return type(f"Decoupled{cls.__name__}", (cls,), {"_get_samples": _get_samples})
+
+
+def decoupled_buffer(model):
+    """`model`'s rollout buffer made anew, once, as decoupled PPO's: of the weighting subclass of
+    its class (_weighted_advantages), with the arguments OnPolicyAlgorithm gives it, and with
+    PPO.train's advantage normalisation moved into it (`normalize`, the model's
+    normalize_advantage, which is then off: the weights multiply the normalised advantages).
+    Returns the buffer, which is now model.rollout_buffer."""
+    buffer = _weighted_advantages(model.rollout_buffer_class)(
+        model.n_steps, model.observation_space, model.action_space, device=model.device, gamma=model.gamma,
+        gae_lambda=model.gae_lambda, n_envs=model.n_envs, **model.rollout_buffer_kwargs)
+    buffer.normalize, model.normalize_advantage = bool(model.normalize_advantage), False
+    model.rollout_buffer = buffer
+    return buffer
 
 
 def decouple(model, buffer) -> dict:
-    """Decoupled PPO's rollout (this module's docstring), in place: `buffer`'s log-probabilities
-    (the behaviour policy's) replaced by those of `model`'s policy as it is (the proximal policy),
-    and the buffer made to weight each minibatch's normalised advantages by pi_prox / pi_behav (0
+    """Decoupled PPO's rollout (this module's docstring), in place: `buffer` (one that
+    decoupled_buffer made) has its log-probabilities (the behaviour policy's) replaced by those of
+    `model`'s policy as it is (the proximal policy), and its weights set to pi_prox / pi_behav (0
     above WEIGHT_CAP). Returns what it logs: the behaviour policy's KL from the proximal one
     (E_behav[w - 1 - log w], SB3's estimator of approx_kl, never negative), the largest weight
     and the fraction left out."""
     import torch
 
+    if not hasattr(buffer, "normalize"):
+        raise TypeError(f"decouple needs a buffer that decoupled_buffer made; got a {type(buffer).__name__}")
     obs, actions = buffer.observations, buffer.actions
     n = obs.shape[0] * obs.shape[1]
     with torch.no_grad():
@@ -98,11 +114,6 @@ def decouple(model, buffer) -> dict:
     weight = np.exp(log_w)
     left_out = weight > WEIGHT_CAP
     weight[left_out] = 0.0
-    if not hasattr(model, "decoupled_normalize"):  # the first rollout: PPO.train's normalisation moves to the buffer
-        model.decoupled_normalize, model.normalize_advantage = bool(model.normalize_advantage), False
-    if not getattr(buffer, "decoupled", False):
-        buffer.__class__ = _weighted_advantages(type(buffer))
-    buffer.normalize = model.decoupled_normalize
     buffer.log_probs[...] = prox
     buffer.weight = buffer.swap_and_flatten(weight.astype(np.float32))  # (n_steps * n_envs, 1), as log_probs
     return {"train/behaviour_kl": float(np.mean(np.expm1(log_w) - log_w)),  # PPO.train's approx_kl estimator
@@ -126,7 +137,7 @@ def _learner_main(blob: bytes, seed, torch_threads: int, conn, correction: str =
         if seed is not None:
             set_random_seed(seed)  # numpy's generator orders the minibatches
         model.set_logger(Logger(None, []))
-        buffer = model.rollout_buffer
+        buffer = decoupled_buffer(model) if correction == "decoupled" else model.rollout_buffer
         conn.send(("ready", None))
         while (message := conn.recv()) is not None:
             arrays, progress_remaining = message
