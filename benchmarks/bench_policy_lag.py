@@ -10,6 +10,10 @@ Each round runs, one after the other (the order turned by one each round):
   - lagged, short spin: the lagged run with the batched env's threads spinning at most as long
              as the rule before 2026-12-21 (SPINS reads, about 0.2 ms, against SPIN_LIMIT_S,
              3 ms): a thread that spins through the collector's gaps takes a core from the learner;
+  - nice:    the lagged run with its learner process at niceness +19 (LaggedPPO.learner_nice),
+             so that the collector's threads come first where both want a core; the same
+             updates, bit for bit (only their timing moves);
+  - nice, short spin: both;
 each `--rollouts` rollouts of a new model from seed 0. A run's rate is the env steps of its
 rollouts after the first over the seconds from the end of its first rollout to the end of its
 last: each of those cycles is one rollout and one update (side by side for the lagged run), so
@@ -32,11 +36,14 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_train as bt  # noqa: E402
 
+NICE = 19  # the niced learner's niceness (Linux's lowest priority)
+
 
 def cycle_rate(config: str, vec_env: str | None, rollouts: int, seed: int = 0,
-               spin_limit_s: float | None = None) -> tuple[float, float]:
+               spin_limit_s: float | None = None, learner_nice: int = 0) -> tuple[float, float]:
     """(env steps/s over the cycles after the first rollout, a learn() call's seconds beyond them);
-    spin_limit_s: the batched env's threads spinning at most that long."""
+    spin_limit_s: the batched env's threads spinning at most that long; learner_nice: a lagged
+    model's learner process at that niceness."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class RolloutEnds(BaseCallback):
@@ -51,6 +58,8 @@ def cycle_rate(config: str, vec_env: str | None, rollouts: int, seed: int = 0,
             self.ends.append(time.perf_counter())
 
     model, venv = bt._build(config, vec_env, seed)
+    if learner_nice:
+        model.learner_nice = learner_nice
     if spin_limit_s is not None:
         from cspr_gym.training.runs import threaded_of
 
@@ -85,8 +94,10 @@ def main():
                          f"{lagged['cspr']['policy_lag']}; give a config with policy_lag: 1")
     from cspr_gym.envs.vector import _spin_seconds
 
+    short = _spin_seconds()
     runs = {"dummy": (args.config, "dummy"), "batched": (args.config, "batched"),
-            "lagged": (args.lagged_config, None), "short spin": (args.lagged_config, None, 0, _spin_seconds())}
+            "lagged": (args.lagged_config, None), "short spin": (args.lagged_config, None, 0, short),
+            "nice": (args.lagged_config, None, 0, None, NICE), "nice short": (args.lagged_config, None, 0, short, NICE)}
     names = list(runs)
     print(f"{args.config} and {args.lagged_config}; {len(os.sched_getaffinity(0))} cores; {args.rounds} rounds; "
           f"each run {args.rollouts} rollouts, timed over the last {args.rollouts - 1}")

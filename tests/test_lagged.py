@@ -102,6 +102,22 @@ def test_a_lagged_run_is_ppos_own_updates_in_the_lagged_order_bit_for_bit():
     assert lagged._n_updates == by_hand._n_updates == 4 * KW["n_epochs"]
 
 
+def test_a_niced_learner_runs_at_its_niceness_and_makes_the_same_updates_bit_for_bit():
+    """learner_nice: the learner process runs at the collector's niceness plus that (the kernel's
+    bound 19 at most), and the run ends with the weights and Adam's state of the lagged order made
+    by hand, bit for bit: only when the updates run moves."""
+    model = _model(LaggedPPO)
+    model.learner_nice = 3
+    model._start_learner()
+    try:
+        got = os.getpriority(os.PRIO_PROCESS, model._learner.pid)
+    finally:
+        model._stop_learner()
+    assert got == min(os.getpriority(os.PRIO_PROCESS, 0) + 3, 19)
+    model.learn(64 * 2 * 4)
+    assert _same(_states(model), _states(_lagged_by_hand(4)))
+
+
 def test_a_decoupled_run_is_the_lagged_order_with_each_rollout_decoupled_bit_for_bit():
     """DecoupledLaggedPPO.learn ends with the weights and Adam's state of the lagged order made by
     hand, each update on its rollout decoupled under the weights that update starts from, bit for

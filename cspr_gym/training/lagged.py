@@ -44,6 +44,7 @@ from __future__ import annotations
 import contextlib
 import io
 import multiprocessing as mp
+import os
 import pathlib
 import signal
 import time
@@ -120,11 +121,14 @@ def decouple(model, buffer) -> dict:
             "train/behaviour_weight_max": float(weight.max()), "train/behaviour_left_out": float(np.mean(left_out))}
 
 
-def _learner_main(blob: bytes, seed, torch_threads: int, conn, correction: str = "none") -> None:
+def _learner_main(blob: bytes, seed, torch_threads: int, conn, correction: str = "none", nice: int = 0) -> None:
     """The learner process: the model from its SB3 archive (`blob`, made in memory by the collector,
     never a file), seeded as a new model of that seed is; for each rollout it is sent, PPO.train
     on it (decoupled first when `correction` is 'decoupled') and back the weights, Adam's state,
-    the update count and what train() logged. None ends it."""
+    the update count and what train() logged. None ends it. nice: added to the process's niceness
+    first (0: none), so that the collector's threads come first where both want a core."""
+    if nice:
+        os.nice(nice)
     for sig in (signal.SIGINT, signal.SIGTERM):  # a Ctrl-C reaches the whole process group: the parent decides
         signal.signal(sig, signal.SIG_IGN)
     try:
@@ -175,6 +179,7 @@ class LaggedPPO(PPO):
 
     policy_lag = 1
     lag_correction = "none"  # DecoupledLaggedPPO: "decoupled"
+    learner_nice = 0  # added to the learner process's niceness (its timing only: the same updates, bit for bit)
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
@@ -195,7 +200,7 @@ class LaggedPPO(PPO):
         ctx = mp.get_context("spawn")  # never fork a process with torch's and the envs' threads
         ours, theirs = ctx.Pipe()
         learner = ctx.Process(target=_learner_main, args=(buf.getvalue(), self.seed, torch.get_num_threads(), theirs,
-                                                           self.lag_correction),
+                                                           self.lag_correction, self.learner_nice),
                               daemon=True, name="cspr-lagged-learner")
         learner.start()
         theirs.close()  # the learner's end is its own: a learner that ends closes the pipe (EOFError)
