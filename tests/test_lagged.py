@@ -118,6 +118,15 @@ def test_a_niced_learner_runs_at_its_niceness_and_makes_the_same_updates_bit_for
     assert _same(_states(model), _states(_lagged_by_hand(4)))
 
 
+@pytest.mark.parametrize("nice, got", [(-1, "got -1"), (20, "got 20"), (1.5, "got 1.5")])
+def test_a_learner_niceness_out_of_range_is_refused_before_any_process_starts(nice, got):
+    model = _model(LaggedPPO)
+    model.learner_nice = nice
+    with pytest.raises(ValueError, match=rf"LaggedPPO.learner_nice must be a whole number in \[0, 19\]; {got}"):
+        model.learn(64 * 2)
+    assert getattr(model, "_learner", None) is None
+
+
 def test_a_decoupled_run_is_the_lagged_order_with_each_rollout_decoupled_bit_for_bit():
     """DecoupledLaggedPPO.learn ends with the weights and Adam's state of the lagged order made by
     hand, each update on its rollout decoupled under the weights that update starts from, bit for

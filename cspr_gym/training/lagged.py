@@ -54,6 +54,7 @@ import numpy as np
 from stable_baselines3 import PPO
 
 from cspr_gym.core.atomic import atomic_write
+from cspr_gym.core.errors import check_int
 from cspr_gym.core.files import load_npz
 
 ROLLOUT_FIELDS = ("observations", "actions", "rewards", "returns", "episode_starts", "values", "log_probs",
@@ -193,6 +194,7 @@ class LaggedPPO(PPO):
     # ------------------------------------------------------------------ the learner process
 
     def _start_learner(self):
+        check_int("LaggedPPO.learner_nice", self.learner_nice, low=0, high=19)  # niceness only goes up
         buf = io.BytesIO()
         self.save(buf)  # weights, Adam's state and every setting, as SB3 keeps them
         import torch
