@@ -26,6 +26,7 @@ from cspr_gym.training.lagged import (
     LaggedPPO,
     decouple,
     decoupled_buffer,
+    fill_buffer,
     load_pending_rollout,
     save_pending_rollout,
 )
@@ -151,11 +152,9 @@ def _gaussian_log_prob(policy, obs, actions):
 def _into_decoupled_buffer(model):
     """The model's collected rollout moved into the buffer that decoupled_buffer makes, as the
     learner process fills its buffer from the arrays it is sent."""
-    plain = model.rollout_buffer
+    arrays = {name: getattr(model.rollout_buffer, name).copy() for name in ROLLOUT_FIELDS}
     buf = decoupled_buffer(model)
-    for name in ROLLOUT_FIELDS:
-        getattr(buf, name)[...] = getattr(plain, name)
-    buf.full, buf.pos = True, buf.buffer_size
+    fill_buffer(buf, arrays)
     return buf
 
 

@@ -80,6 +80,15 @@ def _weighted_advantages(cls):
     return type(f"Decoupled{cls.__name__}", (cls,), {"_get_samples": _get_samples})
 
 
+def fill_buffer(buffer, arrays: dict) -> None:
+    """A rollout's arrays (ROLLOUT_FIELDS) into `buffer`, which is then full, as collect_rollouts
+    leaves it (reset first: the last update flattened its arrays)."""
+    buffer.reset()
+    for name in ROLLOUT_FIELDS:
+        getattr(buffer, name)[...] = arrays[name]
+    buffer.full, buffer.pos = True, buffer.buffer_size
+
+
 def decoupled_buffer(model):
     """`model`'s rollout buffer made anew, once, as decoupled PPO's: of the weighting subclass of
     its class (_weighted_advantages), with the arguments OnPolicyAlgorithm gives it, and with
@@ -146,10 +155,7 @@ def _learner_main(blob: bytes, seed, torch_threads: int, conn, correction: str =
         conn.send(("ready", None))
         while (message := conn.recv()) is not None:
             arrays, progress_remaining = message
-            buffer.reset()  # the last update flattened its arrays
-            for name in ROLLOUT_FIELDS:
-                getattr(buffer, name)[...] = arrays[name]
-            buffer.full, buffer.pos = True, buffer.buffer_size
+            fill_buffer(buffer, arrays)
             model._current_progress_remaining = progress_remaining
             t0 = time.perf_counter()
             if correction == "decoupled":
