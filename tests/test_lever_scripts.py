@@ -154,3 +154,65 @@ def test_train_log_prints_each_tags_median_p90_and_max_and_refuses_bad_inputs_by
     assert f"| {tmp_path / 'run2'} | train/behaviour_kl | 1 | 0.5000 | 0.5000 | 0.5000 |" in out.splitlines()
     code, _, err = _train_log(str(tmp_path / "run"), "--tags", ",")
     assert code == 2 and "--tags must name at least one tag; got ','" in err
+
+
+def _wall_curve(*args):
+    return _script_main("wall_curve", *args)
+
+
+def _write_curve(run, steps, ratios):
+    """A run folder whose learning_curve.csv holds these validation ratios (the columns `cspr train` writes)."""
+    run.mkdir()
+    rows = ["timesteps,segment,wall_time_s,validation_mean_reward,validation_std_reward,"
+            "validation_rms_position_mm,validation_ratio_rms_position"]
+    rows += [f"{t},0,{t / 1000:.1f},1000,10,5,{r:.6f}" for t, r in zip(steps, ratios)]
+    (run / "learning_curve.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_wall_curve_compares_at_equal_wall_time_and_finds_the_break_even_rate(tmp_path):
+    """Curves written by hand: the reference falls as 0.5 - 0.1 t/M, the other group as
+    0.5 - 0.05 t/M (each group's two seeds 0.01 either side). By hand: the other group ends at
+    2 M steps at 0.400, which the reference reaches at 1 M steps, so the group must run 2.00x
+    faster to pay; at rate 1.5, the wall time of the reference's 1 M steps gives the group
+    1.5 M steps, 0.425."""
+    steps = np.arange(1, 51) * 40_000
+    for name, slope in (("ref", 0.1), ("lag", 0.05)):
+        for k, offset in enumerate((-0.01, 0.01)):
+            _write_curve(tmp_path / f"{name}{k}", steps, 0.5 - slope * steps / 1e6 + offset)
+    ref = f"ref={tmp_path / 'ref0'},{tmp_path / 'ref1'}"
+    lag = f"lag={tmp_path / 'lag0'},{tmp_path / 'lag1'}"
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    code, out, err = _wall_curve(ref, lag, "--rate", "lag=1.5", "--window", "1", "--every", "5")
+    assert code == 0, err
+    lines = out.splitlines()
+    against_steps = lines[lines.index("against steps"):lines.index(next(x for x in lines if x.startswith("at equal")))]
+    assert any(x.startswith("| 1,000,000 | 0.400 [0.390, 0.410] | 0.450 [0.440, 0.460] |") for x in against_steps), out
+    wall = lines[lines.index(next(x for x in lines if x.startswith("at equal"))):]
+    assert any(x.startswith("| 1,000,000 | 0.400 [0.390, 0.410] | 0.425 [0.415, 0.435] |") for x in wall), out
+    row = next(x for x in lines if x.startswith("| lag | 2,000,000 |"))
+    assert row.startswith("| lag | 2,000,000 | 0.400 [0.390, 0.410] | 1,000,000 | 2.00 ["), row
+    assert row.endswith("| 1.50 |"), row
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # the runs are read, never written
+
+
+def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
+    steps = np.arange(1, 6) * 40_000
+    _write_curve(tmp_path / "a", steps, np.full(5, 0.5))
+    _write_curve(tmp_path / "b", steps, np.full(5, 0.4))
+    (tmp_path / "empty").mkdir()
+    a, b = f"a={tmp_path / 'a'}", f"b={tmp_path / 'b'}"
+    for args, message in (([a], "at least two groups are needed (the first is the reference); got 1"),
+                          ([a, b, "--window", "0"], "--window must be an integer in 1-20; got 0"),
+                          ([a, b, "--window", "6"], "share 5 evaluation steps; --window 6 needs at least that many"),
+                          ([a, b, "--every", "101"], "--every must be an integer in 1-100; got 101"),
+                          ([a, b, "--boot", "10"], "--boot must be an integer in 100-100000; got 10"),
+                          ([a, "b"], "group 'b': expected LABEL=RUN[,RUN...]"),
+                          ([a, a], "group labels must differ; got ['a', 'a']"),
+                          ([a, b, "--rate", "c=2"], "--rate 'c=2': 'c' is not a group; groups are ['a', 'b']"),
+                          ([a, b, "--rate", "b=-1"], "--rate 'b=-1': expected LABEL=X with X a positive number"),
+                          ([a, b, "--rate", "b=fast"], "--rate 'b=fast': expected LABEL=X with X a positive number"),
+                          ([a, f"e={tmp_path / 'empty'}"],
+                           f"run {str(tmp_path / 'empty')!r} has no learning_curve.csv (a cspr train run folder)")):
+        code, _, err = _wall_curve(*args)
+        assert code == 2, (args, err)
+        assert message in err, (args, err)
