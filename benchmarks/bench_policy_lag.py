@@ -14,6 +14,9 @@ Each round runs, one after the other (the order turned by one each round):
              so that the collector's threads come first where both want a core; the same
              updates, bit for bit (only their timing moves);
   - nice, short spin: both;
+  - `--also NAME=CONFIG` (repeatable): another config's run on vec_env batched, named NAME (a
+             recipe's lever, e.g. docs/levers/combined_epochs5.yaml, timed beside the recipe);
+`--variants` picks which of the six above run (default all; dummy always runs, the ratios' base);
 each `--rollouts` rollouts of a new model from seed 0. A run's rate is the env steps of its
 rollouts after the first over the seconds from the end of its first rollout to the end of its
 last: each of those cycles is one rollout and one update (side by side for the lagged run), so
@@ -23,6 +26,7 @@ too: it costs both sides the same serial seconds (one env, every eval_freq steps
 
     python benchmarks/bench_policy_lag.py [--config configs/combined.yaml]
         [--lagged-config configs/combined_lagged.yaml] [--rounds 6] [--rollouts 4]
+        [--variants dummy,batched,lagged,short spin,nice,nice short] [--also NAME=CONFIG ...]
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_train as bt  # noqa: E402
 
 NICE = 19  # the niced learner's niceness (Linux's lowest priority)
+VARIANTS = ("dummy", "batched", "lagged", "short spin", "nice", "nice short")
 
 
 def cycle_rate(config: str, vec_env: str | None, rollouts: int, seed: int = 0,
@@ -80,7 +85,22 @@ def main():
     ap.add_argument("--lagged-config", default="configs/combined_lagged.yaml")
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--rollouts", type=int, default=4)
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated, of " + ", ".join(VARIANTS))
+    ap.add_argument("--also", action="append", default=[], metavar="NAME=CONFIG",
+                    help="another config timed on vec_env batched in the same rounds")
     args = ap.parse_args()
+    chosen = [v.strip() for v in args.variants.split(",") if v.strip()]
+    unknown = [v for v in chosen if v not in VARIANTS]
+    if unknown or not chosen:
+        raise SystemExit(f"--variants must name some of {list(VARIANTS)!r}; got {args.variants!r}")
+    also = {}
+    for text in args.also:
+        name, sep, config = text.partition("=")
+        if not sep or not name or not config or len(name) > 10 or name in VARIANTS or name in also:
+            raise SystemExit(f"--also {text!r}: expected NAME=CONFIG with NAME new and at most 10 characters")
+        if not os.path.isfile(config):
+            raise SystemExit(f"--also {text!r}: no config file at {config!r}")
+        also[name] = config
     if args.rounds < 1:
         raise SystemExit(f"--rounds must be a whole number >= 1; got {args.rounds}")
     if args.rollouts < 2:
@@ -98,8 +118,11 @@ def main():
     runs = {"dummy": (args.config, "dummy"), "batched": (args.config, "batched"),
             "lagged": (args.lagged_config, None), "short spin": (args.lagged_config, None, 0, short),
             "nice": (args.lagged_config, None, 0, None, NICE), "nice short": (args.lagged_config, None, 0, short, NICE)}
+    runs = {n: r for n, r in runs.items() if n == "dummy" or n in chosen}
+    runs.update({n: (config, "batched") for n, config in also.items()})
     names = list(runs)
-    print(f"{args.config} and {args.lagged_config}; {len(os.sched_getaffinity(0))} cores; {args.rounds} rounds; "
+    print(f"{' and '.join(dict.fromkeys(r[0] for r in runs.values()))}; {len(os.sched_getaffinity(0))} cores; "
+          f"{args.rounds} rounds; "
           f"each run {args.rollouts} rollouts, timed over the last {args.rollouts - 1}")
     print(f"  {'round':>5} " + " ".join(f"{n:>10}" for n in names) + "   (env steps/s; a learn()'s other seconds)")
     rates, other = {n: [] for n in names}, {n: [] for n in names}

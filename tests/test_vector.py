@@ -573,6 +573,15 @@ def test_a_worker_spins_while_batches_come_close_together_and_sleeps_when_far_ap
      r"--rollouts must be a whole number >= 2 \(a cycle after the first rollout\); got 1"),
     ("bench_policy_lag.py", ["--lagged-config", "configs/combined.yaml"],
      "--lagged-config 'configs/combined.yaml' has cspr.policy_lag 0; give a config with policy_lag: 1"),
+    ("bench_policy_lag.py", ["--variants", "batched,fast"],
+     r"--variants must name some of \['dummy', 'batched', 'lagged', 'short spin', 'nice', 'nice short'\]; "
+     r"got 'batched,fast'"),
+    ("bench_policy_lag.py", ["--also", "epochs5"], "--also 'epochs5': expected NAME=CONFIG with NAME new and at most "
+     "10 characters"),
+    ("bench_policy_lag.py", ["--also", "lagged=configs/combined.yaml"], "--also 'lagged=configs/combined.yaml': "
+     "expected NAME=CONFIG with NAME new"),
+    ("bench_policy_lag.py", ["--also", "e5=/nonexistent.yaml"],
+     "--also 'e5=/nonexistent.yaml': no config file at '/nonexistent.yaml'"),
     ("pilot_lag.py", ["--out", "/nonexistent/pilot", "--steps", "0"], "--steps must be a whole number >= 1; got 0"),
     ("pilot_lag.py", ["--out", "/nonexistent/pilot", "--episodes", "1"],
      r"--episodes must be a whole number >= 2 \(a paired CI\); got 1"),
