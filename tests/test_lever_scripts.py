@@ -174,7 +174,7 @@ def test_wall_curve_compares_at_equal_wall_time_and_finds_the_break_even_rate(tm
     0.5 - 0.05 t/M (each group's two seeds 0.01 either side). By hand: the other group ends at
     2 M steps at 0.400, which the reference reaches at 1 M steps, so the group must run 2.00x
     faster to pay; at rate 1.5, the wall time of the reference's 1 M steps gives the group
-    1.5 M steps, 0.425."""
+    1.5 M steps, 0.425, and the reference's own runs at rate 0.5 0.5 M steps, 0.450."""
     steps = np.arange(1, 51) * 40_000
     for name, slope in (("ref", 0.1), ("lag", 0.05)):
         for k, offset in enumerate((-0.01, 0.01)):
@@ -182,13 +182,17 @@ def test_wall_curve_compares_at_equal_wall_time_and_finds_the_break_even_rate(tm
     ref = f"ref={tmp_path / 'ref0'},{tmp_path / 'ref1'}"
     lag = f"lag={tmp_path / 'lag0'},{tmp_path / 'lag1'}"
     before = sorted(p.name for p in tmp_path.rglob("*"))
-    code, out, err = _wall_curve(ref, lag, "--rate", "lag=1.5", "--window", "1", "--every", "5")
+    same = ref.replace("ref=", "ref on another env=", 1)  # the reference's runs at another rate
+    code, out, err = _wall_curve(ref, lag, same, "--rate", "lag=1.5", "--rate", "ref on another env=0.5",
+                                 "--window", "1", "--every", "5")
     assert code == 0, err
     lines = out.splitlines()
     against_steps = lines[lines.index("against steps"):lines.index(next(x for x in lines if x.startswith("at equal")))]
     assert any(x.startswith("| 1,000,000 | 0.400 [0.390, 0.410] | 0.450 [0.440, 0.460] |") for x in against_steps), out
     wall = lines[lines.index(next(x for x in lines if x.startswith("at equal"))):]
-    assert any(x.startswith("| 1,000,000 | 0.400 [0.390, 0.410] | 0.425 [0.415, 0.435] |") for x in wall), out
+    assert any(x.startswith("| 1,000,000 | 0.400 [0.390, 0.410] | 0.425 [0.415, 0.435] | 0.450 [0.440, 0.460] |")
+               for x in wall), out
+    assert "| ref on another env | the runs of ref | - | - | - | 0.50 |" in lines, out
     row = next(x for x in lines if x.startswith("| lag | 2,000,000 |"))
     assert row.startswith("| lag | 2,000,000 | 0.400 [0.390, 0.410] | 1,000,000 | 2.00 ["), row
     assert row.endswith("| 1.50 |"), row

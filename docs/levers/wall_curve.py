@@ -162,6 +162,9 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|")
     ref_steps, ref_c = curves[ref]
     for label in labels[1:]:
+        if groups[label] == groups[ref]:  # the same runs at another rate: at equal steps they are the reference
+            print(f"| {label} | the runs of {ref} | - | - | - | {rates[label] / rates[ref]:.2f} |")
+            continue
         steps, c = curves[label]
         end = c[:, -1]
         reach = first_reach(ref_steps, ref_c.mean(axis=0), float(end.mean()))
