@@ -16,7 +16,8 @@ Each round runs, one after the other (the order turned by one each round):
   - nice, short spin: both;
   - `--also NAME=CONFIG` (repeatable): another config's run on vec_env batched, named NAME (a
              recipe's lever, e.g. docs/levers/combined_epochs5.yaml, timed beside the recipe);
-`--variants` picks which of the six above run (default all; dummy always runs, the ratios' base);
+`--variants` picks which of the six above run (default all; dummy always runs, the ratios' base;
+with batched among them, each later variant's ratio to it is printed too);
 each `--rollouts` rollouts of a new model from seed 0. A run's rate is the env steps of its
 rollouts after the first over the seconds from the end of its first rollout to the end of its
 last: each of those cycles is one rollout and one update (side by side for the lagged run), so
@@ -139,6 +140,11 @@ def main():
         ratios = [a / d for a, d in zip(rates[n], rates["dummy"])]
         print(f"  {n:>10}: {', '.join(f'{x:.2f}' for x in ratios)}; median {statistics.median(ratios):.2f}; "
               f"{sum(x >= 1.6 for x in ratios)} of {args.rounds} at 1.6x or more")
+    if "batched" in names and len(names) > 2:  # a trainer against plain PPO on the same env
+        print("ratio to batched (plain PPO on the same env) within each round; median")
+        for n in names[2:]:
+            ratios = [a / b for a, b in zip(rates[n], rates["batched"])]
+            print(f"  {n:>10}: {', '.join(f'{x:.2f}' for x in ratios)}; median {statistics.median(ratios):.2f}")
 
 
 if __name__ == "__main__":
