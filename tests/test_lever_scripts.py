@@ -220,3 +220,20 @@ def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
         code, _, err = _wall_curve(*args)
         assert code == 2, (args, err)
         assert message in err, (args, err)
+
+
+def test_every_lever_config_loads_and_half_the_epochs_moves_only_the_epochs():
+    """Each docs/levers/*.yaml loads as `cspr train` reads it (a lever's record must stay
+    retrainable), and combined_epochs5.yaml is the committed recipe with n_epochs 5, nothing else."""
+    from cspr_gym.training.config import load_config
+
+    levers = sorted((ROOT / "docs" / "levers").glob("*.yaml"))
+    assert levers
+    for path in levers:
+        load_config(str(path))
+    recipe = load_config(str(ROOT / "configs" / "combined.yaml"))
+    lever = load_config(str(ROOT / "docs" / "levers" / "combined_epochs5.yaml"))
+    assert lever["zoo"]["n_epochs"] == 5 and recipe["zoo"]["n_epochs"] == 10
+    lever["zoo"]["n_epochs"] = 10
+    assert lever.pop("text") != recipe.pop("text")  # the file's own text (its comments differ)
+    assert lever == recipe
