@@ -204,6 +204,13 @@ def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
     _write_curve(tmp_path / "a", steps, np.full(5, 0.5))
     _write_curve(tmp_path / "b", steps, np.full(5, 0.4))
     (tmp_path / "empty").mkdir()
+    _write_curve(tmp_path / "bad", steps, np.full(5, 0.4))
+    text = (tmp_path / "bad" / "learning_curve.csv").read_text().splitlines()
+    text[2] = text[2].rsplit(",", 1)[0] + ",nan?"
+    (tmp_path / "bad" / "learning_curve.csv").write_text("\n".join(text) + "\n")
+    (tmp_path / "huge").mkdir()
+    with open(tmp_path / "huge" / "learning_curve.csv", "wb") as f:  # sparse: refused before it is read
+        f.truncate(17 * 2**20)
     a, b = f"a={tmp_path / 'a'}", f"b={tmp_path / 'b'}"
     for args, message in (([a], "at least two groups are needed (the first is the reference); got 1"),
                           ([a, b, "--window", "0"], "--window must be an integer in 1-20; got 0"),
@@ -216,7 +223,12 @@ def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
                           ([a, b, "--rate", "b=-1"], "--rate 'b=-1': expected LABEL=X with X a positive number"),
                           ([a, b, "--rate", "b=fast"], "--rate 'b=fast': expected LABEL=X with X a positive number"),
                           ([a, f"e={tmp_path / 'empty'}"],
-                           f"run {str(tmp_path / 'empty')!r} has no learning_curve.csv (a cspr train run folder)")):
+                           f"run {str(tmp_path / 'empty')!r} has no learning_curve.csv (a cspr train run folder)"),
+                          ([a, f"x={tmp_path / 'bad'}"], f"{str(tmp_path / 'bad' / 'learning_curve.csv')!r} line 3: "
+                           "timesteps '80000' and validation_ratio_rms_position 'nan?' must be a whole number and a "
+                           "number"),
+                          ([a, f"h={tmp_path / 'huge'}"], f"{str(tmp_path / 'huge' / 'learning_curve.csv')!r} is "
+                           f"{17 * 2**20} bytes; a learning curve is at most {16 * 2**20}")):
         code, _, err = _wall_curve(*args)
         assert code == 2, (args, err)
         assert message in err, (args, err)
@@ -237,3 +249,19 @@ def test_every_lever_config_loads_and_half_the_epochs_moves_only_the_epochs():
     lever["zoo"]["n_epochs"] = 10
     assert lever.pop("text") != recipe.pop("text")  # the file's own text (its comments differ)
     assert lever == recipe
+
+
+def test_wall_curve_keeps_the_later_row_of_a_step_a_resumed_run_evaluated_twice(tmp_path):
+    """A run resumed from a checkpoint before its evaluation at 120,000 steps has two rows for that
+    step: the curve keeps the second (segment 1), the one on the run's final history."""
+    steps = np.arange(1, 6) * 40_000
+    _write_curve(tmp_path / "ref", steps, np.full(5, 0.5))
+    _write_curve(tmp_path / "resumed", steps, np.array([0.5, 0.5, 0.9, 0.5, 0.5]))
+    path = tmp_path / "resumed" / "learning_curve.csv"
+    lines = path.read_text().splitlines()
+    lines.insert(4, "120000,1,120.0,1000,10,5,0.300000")  # the resumed segment's evaluation of step 120,000
+    path.write_text("\n".join(lines) + "\n")
+    code, out, err = _wall_curve(f"ref={tmp_path / 'ref'}", f"resumed={tmp_path / 'resumed'}", "--window", "1",
+                                 "--every", "1", "--boot", "100")
+    assert code == 0, err
+    assert "| 120,000 | 0.500 [0.500, 0.500] | 0.300 [0.300, 0.300] |" in out.splitlines(), out

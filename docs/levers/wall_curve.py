@@ -29,21 +29,34 @@ import sys
 import numpy as np
 
 COLUMN = "validation_ratio_rms_position"
+MAX_CSV_BYTES = 16 * 2**20  # checked before a file is read: a run's curve is a few kB
 
 
 def read_curve(run: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
-    """(timesteps, ratio) of a run's learning_curve.csv, in step order; refused by name if missing."""
+    """(timesteps, ratio) of a run's learning_curve.csv, in step order. A step evaluated twice (a
+    run resumed from a checkpoint before that evaluation) keeps the later row, the one on the run's
+    final history. Refused by name: no file, a file over MAX_CSV_BYTES, no such column, a value
+    that is not a number."""
     path = run / "learning_curve.csv"
     if not path.is_file():
         raise ValueError(f"run {str(run)!r} has no learning_curve.csv (a cspr train run folder)")
+    size = path.stat().st_size
+    if size > MAX_CSV_BYTES:
+        raise ValueError(f"{str(path)!r} is {size} bytes; a learning curve is at most {MAX_CSV_BYTES}")
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    if not rows or COLUMN not in rows[0]:
-        raise ValueError(f"{str(path)!r} has no {COLUMN!r} column (an older run)")
-    steps = np.array([int(r["timesteps"]) for r in rows])
-    ratio = np.array([float(r[COLUMN]) for r in rows])
-    order = np.argsort(steps, kind="stable")
-    return steps[order], ratio[order]
+    if not rows or COLUMN not in rows[0] or "timesteps" not in rows[0]:
+        raise ValueError(f"{str(path)!r} has no 'timesteps' and {COLUMN!r} columns (an older run)")
+    by_step = {}
+    for line, r in enumerate(rows, start=2):
+        try:
+            step, ratio = int(r["timesteps"]), float(r[COLUMN])
+        except (TypeError, ValueError):
+            raise ValueError(f"{str(path)!r} line {line}: timesteps {r['timesteps']!r} and {COLUMN} "
+                             f"{r[COLUMN]!r} must be a whole number and a number") from None
+        by_step[step] = ratio
+    steps = np.array(sorted(by_step))
+    return steps, np.array([by_step[t] for t in steps])
 
 
 def group_curves(runs: list[pathlib.Path], window: int) -> tuple[np.ndarray, np.ndarray]:
