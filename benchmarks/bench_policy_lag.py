@@ -140,9 +140,10 @@ def main():
         ratios = [a / d for a, d in zip(rates[n], rates["dummy"])]
         print(f"  {n:>10}: {', '.join(f'{x:.2f}' for x in ratios)}; median {statistics.median(ratios):.2f}; "
               f"{sum(x >= 1.6 for x in ratios)} of {args.rounds} at 1.6x or more")
-    if "batched" in names and len(names) > 2:  # a trainer against plain PPO on the same env
+    others = [n for n in names if n not in ("dummy", "batched")]
+    if "batched" in names and others:  # a trainer against plain PPO on the same env
         print("ratio to batched (plain PPO on the same env) within each round; median")
-        for n in names[2:]:
+        for n in others:
             ratios = [a / b for a, b in zip(rates[n], rates["batched"])]
             print(f"  {n:>10}: {', '.join(f'{x:.2f}' for x in ratios)}; median {statistics.median(ratios):.2f}")
 

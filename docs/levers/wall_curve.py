@@ -157,12 +157,12 @@ def main(argv=None) -> int:
         m, lo, hi = boot_mean(at, rng, args.boot)
         return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
 
-    for title, scale in (("against steps", {g: 1.0 for g in labels}), ("at equal wall time", rates)):
-        if title == "at equal wall time" and all(r == 1.0 for r in rates.values()):
-            continue
-        print(f"\n{title}" + ("" if title == "against steps" else
-                               " (wall time in steps of a rate-1 trainer; each group at wall x its rate)"))
-        axis = "steps" if title == "against steps" else "wall"
+    tables = [("against steps", "steps", {g: 1.0 for g in labels})]
+    if any(r != 1.0 for r in rates.values()):
+        tables.append(("at equal wall time (wall time in steps of a rate-1 trainer; each group at wall x its rate)",
+                       "wall", rates))
+    for heading, axis, scale in tables:
+        print(f"\n{heading}")
         print(f"| {axis} | " + " | ".join(labels) + " |")
         print("|---|" + "---|" * len(labels))
         ref_steps = curves[ref][0]
