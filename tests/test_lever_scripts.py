@@ -208,6 +208,8 @@ def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
     text = (tmp_path / "bad" / "learning_curve.csv").read_text().splitlines()
     text[2] = text[2].rsplit(",", 1)[0] + ",nan?"
     (tmp_path / "bad" / "learning_curve.csv").write_text("\n".join(text) + "\n")
+    (tmp_path / "old").mkdir()  # an older run's curve: reward against steps only
+    (tmp_path / "old" / "learning_curve.csv").write_text("timesteps,validation_mean_reward\n40000,1000\n")
     (tmp_path / "huge").mkdir()
     with open(tmp_path / "huge" / "learning_curve.csv", "wb") as f:  # sparse: refused before it is read
         f.truncate(17 * 2**20)
@@ -227,6 +229,9 @@ def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
                           ([a, f"x={tmp_path / 'bad'}"], f"{str(tmp_path / 'bad' / 'learning_curve.csv')!r} line 3: "
                            "timesteps '80000' and validation_ratio_rms_position 'nan?' must be a whole number and a "
                            "number"),
+                          ([a, b, "--rate", "b"], "--rate 'b': expected LABEL=X with X a positive number"),
+                          ([a, f"o={tmp_path / 'old'}"], f"{str(tmp_path / 'old' / 'learning_curve.csv')!r} has no "
+                           "'timesteps' and 'validation_ratio_rms_position' columns (an older run)"),
                           ([a, f"h={tmp_path / 'huge'}"], f"{str(tmp_path / 'huge' / 'learning_curve.csv')!r} is "
                            f"{17 * 2**20} bytes; a learning curve is at most {16 * 2**20}")):
         code, _, err = _wall_curve(*args)
