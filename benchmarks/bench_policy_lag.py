@@ -43,6 +43,7 @@ import bench_train as bt  # noqa: E402
 
 NICE = 19  # the niced learner's niceness (Linux's lowest priority)
 VARIANTS = ("dummy", "batched", "lagged", "short spin", "nice", "nice short")
+LAGGED = VARIANTS[2:]  # the variants that run --lagged-config
 
 
 def cycle_rate(config: str, vec_env: str | None, rollouts: int, seed: int = 0,
@@ -109,10 +110,11 @@ def main():
                          f"{args.rollouts}")
     from cspr_gym.training.config import load_config
 
-    lagged = load_config(args.lagged_config)
-    if lagged["cspr"]["policy_lag"] != 1:
-        raise SystemExit(f"--lagged-config {args.lagged_config!r} has cspr.policy_lag "
-                         f"{lagged['cspr']['policy_lag']}; give a config with policy_lag: 1")
+    if any(v in chosen for v in LAGGED):  # read only where a lagged variant runs
+        lagged = load_config(args.lagged_config)
+        if lagged["cspr"]["policy_lag"] != 1:
+            raise SystemExit(f"--lagged-config {args.lagged_config!r} has cspr.policy_lag "
+                             f"{lagged['cspr']['policy_lag']}; give a config with policy_lag: 1")
     from cspr_gym.envs.vector import _spin_seconds
 
     short = _spin_seconds()

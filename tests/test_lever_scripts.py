@@ -4,8 +4,10 @@ lever table scored as `cspr evaluate` scores the runs."""
 import pathlib
 import subprocess
 import sys
+import zipfile
 
 import numpy as np
+import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -50,7 +52,8 @@ def test_lever_table_refuses_bad_inputs_by_name(tmp_path, monkeypatch):
                           (["--jobs", "0"], "--jobs must be a whole number in [1, 64]; got 0"),
                           (["recipe"], "a lever is LABEL=RUN[,RUN...]; got 'recipe'"),
                           (["recipe=nowhere"], "no finished run at ['nowhere']"),
-                          (["recipe="], "every lever needs at least one run")):
+                          (["recipe="], "a lever is LABEL=RUN[,RUN...]; got 'recipe='"),
+                          (["=nowhere"], "a lever is LABEL=RUN[,RUN...]; got '=nowhere'")):
         code, _, err = _lever_table(*args)
         assert code == 2, (args, err)
         assert message in err, (args, err)
@@ -86,22 +89,30 @@ def test_lever_table_scores_runs_against_the_repetitive_controller(tmp_path):
     assert (tmp_path / "t.md").read_text().strip() == out.strip()
 
 
-def test_lever_table_against_another_controller_and_where_a_curve_leaves_its_base(tmp_path):
+@pytest.fixture(scope="module")
+def pi_run(tmp_path_factory):
+    """A tiny `cspr train` run on the task-space PI base, evaluated at 256 and 512 steps."""
+    from conftest import TINY
+
+    from cspr_gym.training.train import train
+
+    folder = tmp_path_factory.mktemp("pi_run")
+    cfg = folder / "tiny.yaml"
+    cfg.write_text(TINY.replace("n_timesteps: 1024", "n_timesteps: 512").replace("eval_freq: 512", "eval_freq: 256")
+                   .replace("    periods: 1\n", "    periods: 1\n    base_controller: task_pi\n"))
+    return train(str(cfg), out=str(folder / "run"), progress_bar=False)
+
+
+def test_lever_table_against_another_controller_and_where_a_curve_leaves_its_base(tmp_path, pi_run):
     """--against task_pi scores the ratios to the task-space PI, as `cspr evaluate` does;
     --leaves gives the base's own ratio to the baseline on the run's validation episodes (below
     1 for the PI, whose residual is zero at the start) and the first evaluation 5% below it,
     read here from the run's record by hand."""
     import json
 
-    from conftest import TINY
-
     from cspr_gym.evaluation.evaluate import evaluate
-    from cspr_gym.training.train import train
 
-    cfg = tmp_path / "tiny.yaml"
-    cfg.write_text(TINY.replace("n_timesteps: 1024", "n_timesteps: 512").replace("eval_freq: 512", "eval_freq: 256")
-                   .replace("    periods: 1\n", "    periods: 1\n    base_controller: task_pi\n"))
-    run = str(train(str(cfg), out=str(tmp_path / "run"), progress_bar=False))
+    run = str(pi_run)
     code, out, err = _lever_table("--plants", "2", "--jobs", "1", "--against", "task_pi", "--leaves",
                                   "--out", str(tmp_path / "t"), f"pi={run}")
     assert code == 0, err
@@ -110,7 +121,7 @@ def test_lever_table_against_another_controller_and_where_a_curve_leaves_its_bas
     np.testing.assert_allclose(rec["ratio"], np.array(rep["controllers"]["policy"]["per_episode_rms_position_mm"])
                                / rep["controllers"]["task_pi"]["per_episode_rms_position_mm"], rtol=1e-12)
     assert 0.2 < rec["base_ratio_to_baseline"] < 1.0
-    with np.load(tmp_path / "run" / "eval" / "evaluations.npz") as record:
+    with np.load(pathlib.Path(run) / "eval" / "evaluations.npz") as record:
         below = [int(t) for t, r in zip(record["timesteps"], record["ratio_rms_position"])
                  if r < 0.95 * rec["base_ratio_to_baseline"]]
         assert rec["best_ratio_to_baseline"] == float(record["ratio_rms_position"].min())
@@ -160,13 +171,19 @@ def _wall_curve(*args):
     return _script_main("wall_curve", *args)
 
 
-def _write_curve(run, steps, ratios):
-    """A run folder whose learning_curve.csv holds these validation ratios (the columns `cspr train` writes)."""
-    run.mkdir()
-    rows = ["timesteps,segment,wall_time_s,validation_mean_reward,validation_std_reward,"
-            "validation_rms_position_mm,validation_ratio_rms_position"]
-    rows += [f"{t},0,{t / 1000:.1f},1000,10,5,{r:.6f}" for t, r in zip(steps, ratios)]
-    (run / "learning_curve.csv").write_text("\n".join(rows) + "\n")
+def _write_curve(run, steps, ratios, segments=None, keys=None):
+    """A run folder whose validation record (eval/evaluations.npz, the arrays `cspr train` writes,
+    two validation episodes each) holds these RMS ratios to the baseline; `keys`: only these arrays
+    (an older record)."""
+    (run / "eval").mkdir(parents=True)
+    n = len(steps)
+    record = {"timesteps": np.asarray(steps, np.int64), "results": np.full((n, 2), 1000.0),
+              "ep_lengths": np.full((n, 2), 500), "segment": np.asarray(segments if segments is not None else
+                                                                         np.zeros(n), np.int64),
+              "wall_time_s": np.asarray(steps) / 1000, "rms_position_mm": 10 * np.asarray(ratios, float),
+              "ratio_rms_position": np.asarray(ratios, float),
+              "ratio_rms_position_episodes": np.repeat(np.asarray(ratios, float)[:, None], 2, axis=1)}
+    np.savez(run / "eval" / "evaluations.npz", **{k: v for k, v in record.items() if keys is None or k in keys})
 
 
 def test_wall_curve_compares_at_equal_wall_time_and_finds_the_break_even_rate(tmp_path):
@@ -204,36 +221,40 @@ def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
     _write_curve(tmp_path / "a", steps, np.full(5, 0.5))
     _write_curve(tmp_path / "b", steps, np.full(5, 0.4))
     (tmp_path / "empty").mkdir()
-    _write_curve(tmp_path / "bad", steps, np.full(5, 0.4))
-    text = (tmp_path / "bad" / "learning_curve.csv").read_text().splitlines()
-    text[2] = text[2].rsplit(",", 1)[0] + ",nan?"
-    (tmp_path / "bad" / "learning_curve.csv").write_text("\n".join(text) + "\n")
-    (tmp_path / "old").mkdir()  # an older run's curve: reward against steps only
-    (tmp_path / "old" / "learning_curve.csv").write_text("timesteps,validation_mean_reward\n40000,1000\n")
-    (tmp_path / "huge").mkdir()
-    with open(tmp_path / "huge" / "learning_curve.csv", "wb") as f:  # sparse: refused before it is read
-        f.truncate(17 * 2**20)
+    _write_curve(tmp_path / "nan", steps, np.array([0.4, np.nan, 0.4, 0.4, 0.4]))
+    _write_curve(tmp_path / "old", steps, np.full(5, 0.4), keys=("timesteps", "results"))  # an older record
+    (tmp_path / "huge" / "eval").mkdir(parents=True)
+    with zipfile.ZipFile(tmp_path / "huge" / "eval" / "evaluations.npz", "w") as z:  # refused from its header
+        with z.open("timesteps.npy", "w") as f:
+            np.lib.format.write_array(f, steps)
+        with z.open("results.npy", "w") as f:
+            header = {"descr": "<f8", "fortran_order": False, "shape": (1 << 20, 1 << 20)}
+            np.lib.format.write_array_header_1_0(f, header)
+            f.write(b"\0" * 64)
     a, b = f"a={tmp_path / 'a'}", f"b={tmp_path / 'b'}"
     for args, message in (([a], "at least two groups are needed (the first is the reference); got 1"),
-                          ([a, b, "--window", "0"], "--window must be an integer in 1-20; got 0"),
+                          ([a, b, "--window", "0"], "--window must be a whole number in [1, 20]; got 0"),
                           ([a, b, "--window", "6"], "share 5 evaluation steps; --window 6 needs at least that many"),
-                          ([a, b, "--every", "101"], "--every must be an integer in 1-100; got 101"),
-                          ([a, b, "--boot", "10"], "--boot must be an integer in 100-100000; got 10"),
-                          ([a, "b"], "group 'b': expected LABEL=RUN[,RUN...]"),
+                          ([a, b, "--every", "101"], "--every must be a whole number in [1, 100]; got 101"),
+                          ([a, b, "--boot", "10"], "--boot must be a whole number in [100, 100000]; got 10"),
+                          ([a, "b"], "a lever is LABEL=RUN[,RUN...]; got 'b'"),
+                          ([a, "b="], "a lever is LABEL=RUN[,RUN...]; got 'b='"),
+                          ([a, f"={tmp_path / 'b'}"], f"a lever is LABEL=RUN[,RUN...]; got '={tmp_path / 'b'}'"),
                           ([a, a], "group labels must differ; got ['a', 'a']"),
                           ([a, b, "--rate", "c=2"], "--rate 'c=2': 'c' is not a group; groups are ['a', 'b']"),
                           ([a, b, "--rate", "b=-1"], "--rate 'b=-1': expected LABEL=X with X a positive number"),
                           ([a, b, "--rate", "b=fast"], "--rate 'b=fast': expected LABEL=X with X a positive number"),
-                          ([a, f"e={tmp_path / 'empty'}"],
-                           f"run {str(tmp_path / 'empty')!r} has no learning_curve.csv (a cspr train run folder)"),
-                          ([a, f"x={tmp_path / 'bad'}"], f"{str(tmp_path / 'bad' / 'learning_curve.csv')!r} line 3: "
-                           "timesteps '80000' and validation_ratio_rms_position 'nan?' must be a whole number and a "
-                           "number"),
                           ([a, b, "--rate", "b"], "--rate 'b': expected LABEL=X with X a positive number"),
-                          ([a, f"o={tmp_path / 'old'}"], f"{str(tmp_path / 'old' / 'learning_curve.csv')!r} has no "
-                           "'timesteps' and 'validation_ratio_rms_position' columns (an older run)"),
-                          ([a, f"h={tmp_path / 'huge'}"], f"{str(tmp_path / 'huge' / 'learning_curve.csv')!r} is "
-                           f"{17 * 2**20} bytes; a learning curve is at most {16 * 2**20}")):
+                          ([a, f"e={tmp_path / 'empty'}"],
+                           f"run {str(tmp_path / 'empty')!r} has no validation record (eval/evaluations.npz of a "
+                           "cspr train run folder, from its first evaluation on)"),
+                          ([a, f"e={tmp_path / 'nowhere'}"], f"run {str(tmp_path / 'nowhere')!r} has no validation "
+                           "record"),
+                          ([a, f"x={tmp_path / 'nan'}"], f"run {str(tmp_path / 'nan')!r}: its validation record has "
+                           "no RMS ratio to the baseline at step(s) [80000] (a record of an older cspr_gym)"),
+                          ([a, f"o={tmp_path / 'old'}"], f"run {str(tmp_path / 'old')!r}: its validation record has "
+                           "no RMS ratio to the baseline at step(s) [40000, 80000, 120000, 160000, 200000]"),
+                          ([a, f"h={tmp_path / 'huge'}"], "arrays declare more than")):
         code, _, err = _wall_curve(*args)
         assert code == 2, (args, err)
         assert message in err, (args, err)
@@ -261,12 +282,28 @@ def test_wall_curve_keeps_the_later_row_of_a_step_a_resumed_run_evaluated_twice(
     step: the curve keeps the second (segment 1), the one on the run's final history."""
     steps = np.arange(1, 6) * 40_000
     _write_curve(tmp_path / "ref", steps, np.full(5, 0.5))
-    _write_curve(tmp_path / "resumed", steps, np.array([0.5, 0.5, 0.9, 0.5, 0.5]))
-    path = tmp_path / "resumed" / "learning_curve.csv"
-    lines = path.read_text().splitlines()
-    lines.insert(4, "120000,1,120.0,1000,10,5,0.300000")  # the resumed segment's evaluation of step 120,000
-    path.write_text("\n".join(lines) + "\n")
+    _write_curve(tmp_path / "resumed", [40_000, 80_000, 120_000, 120_000, 160_000, 200_000],
+                 [0.5, 0.5, 0.9, 0.3, 0.5, 0.5], segments=[0, 0, 0, 1, 1, 1])
     code, out, err = _wall_curve(f"ref={tmp_path / 'ref'}", f"resumed={tmp_path / 'resumed'}", "--window", "1",
                                  "--every", "1", "--boot", "100")
     assert code == 0, err
     assert "| 120,000 | 0.500 [0.500, 0.500] | 0.300 [0.300, 0.300] |" in out.splitlines(), out
+
+
+def test_wall_curve_reads_a_run_as_cspr_train_records_it_and_a_run_in_progress(tmp_path, pi_run):
+    """A real (tiny) `cspr train` run's record: the curve printed is the record's own RMS ratios,
+    step for step, read by hand from eval/evaluations.npz; the same without learning_curve.csv
+    (a run in progress, which writes that file only as it ends)."""
+    import shutil
+
+    with np.load(pi_run / "eval" / "evaluations.npz") as record:
+        by_hand = dict(zip(record["timesteps"].tolist(), record["ratio_rms_position"].tolist()))
+    assert sorted(by_hand) == [256, 512]
+    in_progress = tmp_path / "in_progress"
+    shutil.copytree(pi_run, in_progress, symlinks=True)
+    (in_progress / "learning_curve.csv").unlink()
+    for run in (pi_run, in_progress):
+        code, out, err = _wall_curve(f"a={run}", f"b={run}", "--window", "1", "--every", "1", "--boot", "100")
+        assert code == 0, err
+        for step, ratio in by_hand.items():
+            assert f"| {step:,} | {ratio:.3f} [{ratio:.3f}, {ratio:.3f}] | {ratio:.3f} [" in out, out

@@ -515,3 +515,14 @@ def test_saved_statistics_normalise_as_sb3s_vecnormalize(tiny_run):
     np.testing.assert_allclose(stats.normalize_obs(obs), venv.normalize_obs(obs), rtol=1e-6, atol=1e-6)
     assert np.abs(stats.normalize_obs(obs)).max() == pytest.approx(stats.clip_obs)  # some entries clipped
     venv.close()
+
+
+def test_final_history_keeps_the_last_evaluation_of_each_step():
+    """A run killed after its evaluation at 1536 steps and resumed from its checkpoint at 1024
+    evaluates 1536 again: by hand, the final history is 512 and 1024 of the first segment, then
+    1536 and 2048 of the second (record rows 0, 1, 3, 4)."""
+    from cspr_gym.training.runs import final_history
+
+    assert final_history([512, 1024, 1536, 1536, 2048]).tolist() == [0, 1, 3, 4]
+    assert final_history([512, 1024, 1536, 2048, 1536, 2048, 2560]).tolist() == [0, 1, 4, 5, 6]
+    assert final_history([]).tolist() == []

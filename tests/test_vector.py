@@ -612,6 +612,27 @@ def test_benchmarks_refuse_bad_arguments_by_name_before_any_work(monkeypatch, sc
         module.main()
 
 
+def test_bench_policy_lag_reads_the_lagged_config_only_where_a_lagged_variant_runs(monkeypatch):
+    """With --variants dummy,batched a config without policy_lag 1 as --lagged-config is not
+    refused: the rounds start (stood in for here), timing --config alone."""
+    import sys
+
+    module = _benchmark("bench_policy_lag.py")
+
+    def first_run(config, vec_env, *rest):
+        raise RuntimeError(f"a round started: {config} on {vec_env}")
+
+    monkeypatch.setattr(module, "cycle_rate", first_run)
+    monkeypatch.setattr(sys, "argv", ["bench_policy_lag.py", "--variants", "dummy,batched", "--lagged-config",
+                                      "configs/combined.yaml", "--rounds", "1"])
+    with pytest.raises(RuntimeError, match="a round started: configs/combined.yaml on dummy"):
+        module.main()
+    monkeypatch.setattr(sys, "argv", ["bench_policy_lag.py", "--variants", "dummy,nice", "--lagged-config",
+                                      "configs/combined.yaml"])
+    with pytest.raises(SystemExit, match="has cspr.policy_lag 0; give a config with policy_lag: 1"):
+        module.main()
+
+
 # torch's own deprecation, raised as the compile lever imports its compiler
 @pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
 def test_the_learners_levers_are_on_in_the_update_and_off_after_it():

@@ -280,6 +280,13 @@ def read_evaluations(run: pathlib.Path) -> dict:
     return record
 
 
+def final_history(steps) -> np.ndarray:
+    """Indices of a record's evaluations on the run's final history, in record order: a resumed
+    segment may evaluate a step again, and the last evaluation of each step counts."""
+    steps = np.asarray(steps)
+    return np.array([i for i in range(len(steps)) if not np.any(steps[i + 1:] == steps[i])], int)
+
+
 def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None:
     """The validation curve as learning_curve.csv: against steps and active wall time."""
     d = read_evaluations(pathlib.Path(run_dir))

@@ -56,15 +56,14 @@ METRICS = (  # (column, heading, what it is)
 def trial_scores(trial: dict) -> dict | None:
     """Per trial: the final and best validation reward and RMS ratio, per validation plant and
     pooled (None before its first evaluation)."""
-    from cspr_gym.training.runs import read_evaluations
+    from cspr_gym.training.runs import final_history, read_evaluations
 
     d = pathlib.Path(trial["dir"])
     if not (d / "eval" / "evaluations.npz").is_file():
         return None
     rec = read_evaluations(d)
     steps = np.asarray(rec["timesteps"])
-    # a resumed segment may evaluate a step again: the last evaluation of each step counts
-    keep = np.array([i for i in range(len(steps)) if not np.any(steps[i + 1:] == steps[i])], int)
+    keep = final_history(steps)
     results = np.asarray(rec["results"], float)[keep]
     ratios = np.asarray(rec["ratio_rms_position_episodes"], float)[keep]
     pooled = np.asarray(rec["ratio_rms_position"], float)[keep]

@@ -124,11 +124,12 @@ def _is_lever_markdown(path: pathlib.Path) -> bool:
 
 
 def parse_lever(text: str) -> tuple[str, list[str]]:
-    """LABEL=RUN[,RUN...] from the command line."""
-    if "=" not in text:
+    """LABEL=RUN[,RUN...] from the command line: a label and at least one run."""
+    label, sep, runs = text.partition("=")
+    folders = [r for r in runs.split(",") if r]
+    if not sep or not label or not folders:
         raise ValueError(f"a lever is LABEL=RUN[,RUN...]; got {text!r}")
-    label, runs = text.split("=", 1)
-    return label, [r for r in runs.split(",") if r]
+    return label, folders
 
 
 def main(argv=None) -> int:
@@ -159,8 +160,6 @@ def main(argv=None) -> int:
     missing = [r for runs in spec.values() for r in runs if not (pathlib.Path(r) / "agent.json").is_file()]
     if missing:
         ap.error(f"no finished run at {missing}: remake it with the sweep command of docs/levers.md")
-    if any(not runs for runs in spec.values()):
-        ap.error("every lever needs at least one run")
     unique = list(dict.fromkeys(r for runs in spec.values() for r in runs))  # each run scored once
     if args.jobs == 1:
         done = [score(r, args.plants, args.against, args.leaves) for r in unique]

@@ -1,13 +1,14 @@
-"""Validation curves of groups of `cspr train` runs (their learning_curve.csv), set side by side at
+"""Validation curves of groups of `cspr train` runs (their validation records), set side by side at
 equal wall time: is a trainer that makes more steps a second but worse steps worth it?
 
     python docs/levers/wall_curve.py LABEL=RUN[,RUN...] LABEL=RUN[,RUN...] [--rate LABEL=X ...]
         [--window 3] [--every 5] [--boot 2000]
 
 Each group is one trainer, its runs its seeds; the first group is the reference. A run's curve is
-the RMS ratio to the baseline at each validation (`validation_ratio_rms_position`: the same
-validation plants at every evaluation, few episodes each, so each point is smoothed over
-`--window` consecutive evaluations). `--rate LABEL=X` is the group's training rate relative to the
+the RMS ratio to the baseline at each validation (`ratio_rms_position` of its validation record,
+eval/evaluations.npz, read as `cspr train` reads it on resume, so a run still in progress counts
+too: the same validation plants at every evaluation, few episodes each, so each point is smoothed
+over `--window` consecutive evaluations). `--rate LABEL=X` is the group's training rate relative to the
 others (env steps per second, measured side by side: benchmarks/bench_policy_lag.py); groups not
 named have rate 1. Wall time is steps / rate, so the curves are compared at steps x rate.
 
@@ -22,41 +23,35 @@ The run folders are read, never written.
 from __future__ import annotations
 
 import argparse
-import csv
 import pathlib
 import sys
 
 import numpy as np
 
-COLUMN = "validation_ratio_rms_position"
-MAX_CSV_BYTES = 16 * 2**20  # checked before a file is read: a run's curve is a few kB
+from cspr_gym.core.errors import check_int
+from cspr_gym.training.runs import final_history, read_evaluations
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from lever_table import parse_lever  # noqa: E402  (the lever table's LABEL=RUN[,RUN...])
 
 
 def read_curve(run: pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
-    """(timesteps, ratio) of a run's learning_curve.csv, in step order. A step evaluated twice (a
-    run resumed from a checkpoint before that evaluation) keeps the later row, the one on the run's
-    final history. Refused by name: no file, a file over MAX_CSV_BYTES, no such column, a value
-    that is not a number."""
-    path = run / "learning_curve.csv"
-    if not path.is_file():
-        raise ValueError(f"run {str(run)!r} has no learning_curve.csv (a cspr train run folder)")
-    size = path.stat().st_size
-    if size > MAX_CSV_BYTES:
-        raise ValueError(f"{str(path)!r} is {size} bytes; a learning curve is at most {MAX_CSV_BYTES}")
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows or COLUMN not in rows[0] or "timesteps" not in rows[0]:
-        raise ValueError(f"{str(path)!r} has no 'timesteps' and {COLUMN!r} columns (an older run)")
-    by_step = {}
-    for line, r in enumerate(rows, start=2):
-        try:
-            step, ratio = int(r["timesteps"]), float(r[COLUMN])
-        except (TypeError, ValueError):
-            raise ValueError(f"{str(path)!r} line {line}: timesteps {r['timesteps']!r} and {COLUMN} "
-                             f"{r[COLUMN]!r} must be a whole number and a number") from None
-        by_step[step] = ratio
-    steps = np.array(sorted(by_step))
-    return steps, np.array([by_step[t] for t in steps])
+    """(timesteps, ratio) of a run's validation record, in step order, on the run's final history
+    (a step a resumed segment evaluated again keeps its last evaluation). The record is checked
+    from its arrays' headers before it is read (read_evaluations). Refused by name: no record, a
+    record with no RMS ratio at some step (an older cspr_gym's)."""
+    record = read_evaluations(run)
+    if not record:
+        raise ValueError(f"run {str(run)!r} has no validation record (eval/evaluations.npz of a cspr train "
+                         f"run folder, from its first evaluation on)")
+    keep = final_history(record["timesteps"])
+    steps, ratio = np.asarray(record["timesteps"])[keep].astype(int), np.asarray(record["ratio_rms_position"])[keep]
+    missing = steps[~np.isfinite(ratio)]
+    if len(missing):
+        raise ValueError(f"run {str(run)!r}: its validation record has no RMS ratio to the baseline at step(s) "
+                         f"{missing[:5].tolist()} (a record of an older cspr_gym)")
+    order = np.argsort(steps, kind="stable")
+    return steps[order], ratio[order]
 
 
 def group_curves(runs: list[pathlib.Path], window: int) -> tuple[np.ndarray, np.ndarray]:
@@ -97,10 +92,8 @@ def first_reach(steps: np.ndarray, mean_curve: np.ndarray, level: float) -> floa
 
 
 def parse_group(text: str) -> tuple[str, list[pathlib.Path]]:
-    label, sep, runs = text.partition("=")
-    if not sep or not label or not runs:
-        raise ValueError(f"group {text!r}: expected LABEL=RUN[,RUN...]")
-    return label, [pathlib.Path(r) for r in runs.split(",") if r]
+    label, runs = parse_lever(text)
+    return label, [pathlib.Path(r) for r in runs]
 
 
 def parse_rate(text: str, labels: list[str]) -> tuple[str, float]:
@@ -125,13 +118,12 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=5, help="print every Nth smoothed evaluation (1-100)")
     ap.add_argument("--boot", type=int, default=2000, help="bootstrap resamples (100-100000)")
     args = ap.parse_args(argv)
-    for name, value, lo, hi in (("--window", args.window, 1, 20), ("--every", args.every, 1, 100),
-                                ("--boot", args.boot, 100, 100000)):
-        if not lo <= value <= hi:
-            ap.error(f"{name} must be an integer in {lo}-{hi}; got {value}")
     if len(args.groups) < 2:
         ap.error(f"at least two groups are needed (the first is the reference); got {len(args.groups)}")
     try:
+        check_int("--window", args.window, low=1, high=20)
+        check_int("--every", args.every, low=1, high=100)
+        check_int("--boot", args.boot, low=100, high=100000)
         groups = dict(parse_group(g) for g in args.groups)
         if len(groups) != len(args.groups):
             raise ValueError(f"group labels must differ; got {[parse_group(g)[0] for g in args.groups]!r}")
