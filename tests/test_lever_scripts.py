@@ -260,21 +260,23 @@ def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
         assert message in err, (args, err)
 
 
-def test_every_lever_config_loads_and_half_the_epochs_moves_only_the_epochs():
+def test_every_lever_config_loads_and_the_epochs_levers_move_only_the_epochs():
     """Each docs/levers/*.yaml loads as `cspr train` reads it (a lever's record must stay
-    retrainable), and combined_epochs5.yaml is the committed recipe with n_epochs 5, nothing else."""
+    retrainable), and combined_epochs5.yaml and combined_epochs3.yaml are the committed recipe
+    with n_epochs 5 and 3, nothing else."""
     from cspr_gym.training.config import load_config
 
     levers = sorted((ROOT / "docs" / "levers").glob("*.yaml"))
     assert levers
     for path in levers:
         load_config(str(path))
-    recipe = load_config(str(ROOT / "configs" / "combined.yaml"))
-    lever = load_config(str(ROOT / "docs" / "levers" / "combined_epochs5.yaml"))
-    assert lever["zoo"]["n_epochs"] == 5 and recipe["zoo"]["n_epochs"] == 10
-    lever["zoo"]["n_epochs"] = 10
-    assert lever.pop("text") != recipe.pop("text")  # the file's own text (its comments differ)
-    assert lever == recipe
+    for epochs in (5, 3):
+        recipe = load_config(str(ROOT / "configs" / "combined.yaml"))
+        lever = load_config(str(ROOT / "docs" / "levers" / f"combined_epochs{epochs}.yaml"))
+        assert lever["zoo"]["n_epochs"] == epochs and recipe["zoo"]["n_epochs"] == 10
+        lever["zoo"]["n_epochs"] = 10
+        assert lever.pop("text") != recipe.pop("text")  # the file's own text (its comments differ)
+        assert lever == recipe
 
 
 def test_wall_curve_keeps_the_later_row_of_a_step_a_resumed_run_evaluated_twice(tmp_path):
