@@ -284,7 +284,8 @@ def final_history(steps) -> np.ndarray:
     """Indices of a record's evaluations on the run's final history, in record order: a resumed
     segment may evaluate a step again, and the last evaluation of each step counts."""
     steps = np.asarray(steps)
-    return np.array([i for i in range(len(steps)) if not np.any(steps[i + 1:] == steps[i])], int)
+    _, last_from_end = np.unique(steps[::-1], return_index=True)  # each step's last row, counted from the end
+    return np.sort(len(steps) - 1 - last_from_end).astype(int)
 
 
 def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None:
