@@ -526,3 +526,8 @@ def test_final_history_keeps_the_last_evaluation_of_each_step():
     assert final_history([512, 1024, 1536, 1536, 2048]).tolist() == [0, 1, 3, 4]
     assert final_history([512, 1024, 1536, 2048, 1536, 2048, 2560]).tolist() == [0, 1, 4, 5, 6]
     assert final_history([]).tolist() == []
+    rng = np.random.default_rng(0)
+    for _ in range(200):  # against a scan by hand: row i counts where no later row has its step
+        steps = rng.integers(0, 20, size=rng.integers(0, 30))
+        by_hand = [i for i in range(len(steps)) if not any(steps[j] == steps[i] for j in range(i + 1, len(steps)))]
+        assert final_history(steps).tolist() == by_hand
