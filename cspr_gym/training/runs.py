@@ -285,7 +285,7 @@ def final_history(steps) -> np.ndarray:
     segment may evaluate a step again, and the last evaluation of each step counts."""
     steps = np.asarray(steps)
     _, last_from_end = np.unique(steps[::-1], return_index=True)  # each step's last row, counted from the end
-    return np.sort(len(steps) - 1 - last_from_end).astype(int)
+    return np.sort(len(steps) - 1 - last_from_end)
 
 
 def write_learning_curve(run_dir: pathlib.Path, agent_dir: pathlib.Path) -> None:
