@@ -177,9 +177,9 @@ def _write_curve(run, steps, ratios, segments=None, keys=None):
     (an older record)."""
     (run / "eval").mkdir(parents=True)
     n = len(steps)
+    segments = np.zeros(n) if segments is None else segments
     record = {"timesteps": np.asarray(steps, np.int64), "results": np.full((n, 2), 1000.0),
-              "ep_lengths": np.full((n, 2), 500), "segment": np.asarray(segments if segments is not None else
-                                                                         np.zeros(n), np.int64),
+              "ep_lengths": np.full((n, 2), 500), "segment": np.asarray(segments, np.int64),
               "wall_time_s": np.asarray(steps) / 1000, "rms_position_mm": 10 * np.asarray(ratios, float),
               "ratio_rms_position": np.asarray(ratios, float),
               "ratio_rms_position_episodes": np.repeat(np.asarray(ratios, float)[:, None], 2, axis=1)}
