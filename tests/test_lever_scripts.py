@@ -262,15 +262,15 @@ def test_wall_curve_refuses_bad_inputs_by_name(tmp_path):
 
 def test_every_lever_config_loads_and_the_epochs_levers_move_only_the_epochs():
     """Each docs/levers/*.yaml loads as `cspr train` reads it (a lever's record must stay
-    retrainable), and combined_epochs5.yaml, combined_epochs3.yaml and combined_epochs2.yaml are
-    the committed recipe with n_epochs 5, 3 and 2, nothing else."""
+    retrainable), and combined_epochs5.yaml, combined_epochs3.yaml, combined_epochs2.yaml and
+    combined_epochs1.yaml are the committed recipe with n_epochs 5, 3, 2 and 1, nothing else."""
     from cspr_gym.training.config import load_config
 
     levers = sorted((ROOT / "docs" / "levers").glob("*.yaml"))
     assert levers
     for path in levers:
         load_config(str(path))
-    for epochs in (5, 3, 2):
+    for epochs in (5, 3, 2, 1):
         recipe = load_config(str(ROOT / "configs" / "combined.yaml"))
         lever = load_config(str(ROOT / "docs" / "levers" / f"combined_epochs{epochs}.yaml"))
         assert lever["zoo"]["n_epochs"] == epochs and recipe["zoo"]["n_epochs"] == 10
