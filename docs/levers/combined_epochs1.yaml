@@ -8,7 +8,7 @@ cspr_gym/Combined-v0:
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[128, 128], vf=[128, 128]))"
   n_steps: 1024
   batch_size: 256
-  n_epochs: 1                     # the lever: 2 epochs (docs/levers/combined_epochs2.yaml) was a pilot that could not be told from 3
+  n_epochs: 1                     # the lever: 2 epochs (docs/levers/combined_epochs2.yaml, six seeds) ended above 3 epochs
   gamma: 0.98
   gae_lambda: 0.95
   learning_rate: 3.0e-4

@@ -1,4 +1,4 @@
-# Lever tried (not shipped): configs/combined.yaml with 2 epochs a rollout instead of 10 (a two-seed pilot): fewer passes still than combined_epochs3.yaml.
+# Lever tried (not shipped): configs/combined.yaml with 2 epochs a rollout instead of 10 (six seeds, docs/levers.md): fewer passes still than combined_epochs3.yaml; it ended above 3 epochs and below 10.
 # RL Zoo format: `rl_zoo3.train --algo ppo --env cspr_gym/Combined-v0 --gym-packages cspr_gym -conf docs/levers/combined_epochs2.yaml`
 cspr_gym/Combined-v0:
   n_timesteps: 2000000
