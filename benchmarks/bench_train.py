@@ -41,7 +41,8 @@ import statistics
 import time
 
 
-def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None = None):
+def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None = None, algo=None):
+    """(model, env) of the config with SB3's own PPO (its collector too), or `algo` (bench_collector.py's LeanPPO)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import Logger
@@ -58,7 +59,7 @@ def _build(config: str, vec_env: str | None, seed: int = 0, n_envs: int | None =
     venv = make_env(cfg["env_id"], int(zoo.get("n_envs", 1)), dict(zoo.get("env_kwargs") or {}), seed,
                     vec_env or cs["vec_env"], "train")
     venv = VecNormalize(venv, **normalize_kwargs(zoo))
-    algo = PPO
+    algo = algo or PPO
     if cs["policy_lag"]:  # the config's own learner: PPO with each update beside the next rollout
         from cspr_gym.training.algorithms import learner_classes
 
@@ -260,10 +261,10 @@ def process_lagged_rollouts(model, rollouts: int, config: str, seed: int, n_envs
     return seconds
 
 
-def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None = None) -> dict:
+def split(config: str, rollouts: int, vec_env: str = "dummy", n_envs: int | None = None, algo=None) -> dict:
     """Seconds in env stepping, in PPO updates and in the rest, over `rollouts` rollouts after one
     untimed warm-up rollout."""
-    model, venv = _build(config, vec_env, n_envs=n_envs)
+    model, venv = _build(config, vec_env, n_envs=n_envs, algo=algo)
     inner = venv.venv
     timers = {"env": 0.0, "update": 0.0}
     step_wait = inner.step_wait

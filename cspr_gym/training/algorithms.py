@@ -83,12 +83,21 @@ def algorithm_of(cfg: dict) -> Algorithm:
 def learner_classes(cfg: dict):
     """(algorithm class, policy class) that a loaded config trains and loads with: its algo's, or
     with `cspr: policy_lag: 1` (PPO only, load_config checks) LaggedPPO, PPO with each update
-    beside the next rollout (lagged.py), DecoupledLaggedPPO with `lag_correction: decoupled`."""
+    beside the next rollout (lagged.py), DecoupledLaggedPPO with `lag_correction: decoupled`; and
+    for PPO with `cspr: collector: lean` (its default), the same learner with collector.py's
+    rollouts, SB3's bit for bit (LeanPPO, LeanLaggedPPO, LeanDecoupledLaggedPPO)."""
     algo, policy = algorithm_of(cfg).load()
+    lean = cfg["cspr"].get("collector") == "lean"
     if cfg["cspr"].get("policy_lag", 0):
-        from cspr_gym.training.lagged import DecoupledLaggedPPO, LaggedPPO
+        from cspr_gym.training import lagged
 
-        algo = DecoupledLaggedPPO if cfg["cspr"].get("lag_correction") == "decoupled" else LaggedPPO
+        decoupled = cfg["cspr"].get("lag_correction") == "decoupled"
+        algo = {(False, False): lagged.LaggedPPO, (True, False): lagged.DecoupledLaggedPPO,
+                (False, True): lagged.LeanLaggedPPO, (True, True): lagged.LeanDecoupledLaggedPPO}[(decoupled, lean)]
+    elif lean:
+        from cspr_gym.training.collector import LeanPPO
+
+        algo = LeanPPO
     return algo, policy
 
 

@@ -20,6 +20,8 @@
                                     # (collected with the weights one update old; lagged.py)
       lag_correction: none          # with policy_lag 1, decoupled: PPO's clip about the weights the
                                     # update starts from, each sample weighted pi_prox / pi_behav
+      collector: lean               # PPO's rollouts with less Python a step, SB3's bit for bit
+                                    # (collector.py; the default for ppo), or sb3: SB3's own
 
 `rl_zoo3.train --algo ppo --env cspr_gym/Ellipse-v0 --gym-packages cspr_gym -conf FILE` reads
 the env block as it is (with the config's algo as --algo).
@@ -40,10 +42,11 @@ from cspr_gym.values import read_yaml
 
 ZOO_KEYS = {"n_timesteps", "policy", "n_envs", "normalize", "policy_kwargs", "env_kwargs"}
 CSPR_KEYS = {"algo", "vec_env", "seed", "eval_freq", "eval_episodes", "checkpoint_freq", "torch_threads", "init_from",
-             "max_wall_time_s", "policy_lag", "lag_correction"}
+             "max_wall_time_s", "policy_lag", "lag_correction", "collector"}
 CSPR_DEFAULTS = {"algo": None, "vec_env": "dummy", "seed": 0, "eval_freq": 20000, "eval_episodes": 4,
                  "checkpoint_freq": 50000, "torch_threads": 1, "init_from": None, "max_wall_time_s": None,
-                 "policy_lag": 0, "lag_correction": "none"}
+                 "policy_lag": 0, "lag_correction": "none", "collector": None}
+COLLECTORS = ("lean", "sb3")  # cspr.collector's values (training/collector.py's docstring)
 LAG_CORRECTIONS = ("none", "decoupled")  # cspr.lag_correction's values (training/lagged.py's docstring)
 NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
 
@@ -130,6 +133,7 @@ RULES = {
     "max_wall_time_s": _optional(_positive()),
     "policy_lag": lambda k, v: check_int(k, v, low=0, high=1),
     "lag_correction": lambda k, v: check_choice(k, v, LAG_CORRECTIONS),
+    "collector": _optional(lambda k, v: check_choice(k, v, COLLECTORS)),  # None: lean for ppo, else sb3
 }
 
 
@@ -390,6 +394,11 @@ def load_config(path: str | pathlib.Path, check_env: bool = False) -> dict:
     if cspr.get("policy_lag") == 1 and cspr["algo"] != "ppo":
         raise ConfigError(f"config file {str(path)!r}: cspr.policy_lag 1 (the update beside the next rollout, "
                           f"lagged.py) is built for cspr.algo 'ppo'; got algo {cspr['algo']!r}: set policy_lag: 0")
+    if cspr["collector"] is None:  # lean where it is built (PPO), SB3's own for the other learners
+        cspr["collector"] = "lean" if cspr["algo"] == "ppo" else "sb3"
+    if cspr["collector"] == "lean" and cspr["algo"] != "ppo":
+        raise ConfigError(f"config file {str(path)!r}: cspr.collector 'lean' (collector.py) is built for "
+                          f"cspr.algo 'ppo'; got algo {cspr['algo']!r}: set collector: sb3, or leave it out")
     if cspr.get("lag_correction", "none") != "none" and cspr.get("policy_lag") != 1:
         raise ConfigError(f"config file {str(path)!r}: cspr.lag_correction {cspr['lag_correction']!r} corrects "
                           f"for a policy lag, and policy_lag is {cspr.get('policy_lag', 0)!r}: set policy_lag: 1, "

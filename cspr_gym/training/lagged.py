@@ -56,6 +56,7 @@ from stable_baselines3 import PPO
 from cspr_gym.core.atomic import atomic_write
 from cspr_gym.core.errors import check_int
 from cspr_gym.core.files import load_npz
+from cspr_gym.training.collector import LeanCollector
 
 ROLLOUT_FIELDS = ("observations", "actions", "rewards", "returns", "episode_starts", "values", "log_probs",
                   "advantages")  # a RolloutBuffer's arrays that PPO's update reads
@@ -299,6 +300,14 @@ class DecoupledLaggedPPO(LaggedPPO):
     this module's docstring)."""
 
     lag_correction = "decoupled"
+
+
+class LeanLaggedPPO(LeanCollector, LaggedPPO):
+    """LaggedPPO with collector.py's rollouts (`cspr: collector: lean`, the default)."""
+
+
+class LeanDecoupledLaggedPPO(LeanCollector, DecoupledLaggedPPO):
+    """DecoupledLaggedPPO with collector.py's rollouts (`cspr: collector: lean`, the default)."""
 
 
 # ---------------------------------------------------------------------- a checkpoint's pending rollout

@@ -329,6 +329,7 @@ def train(config_path: str | None, timesteps: int | None = None, seed: int | Non
         "vec_env": cfg["cspr"]["vec_env"],
         "vec_env_threads": vec_env_threads(venv),
         "policy_lag": int(cfg["cspr"]["policy_lag"]),
+        "collector": cfg["cspr"]["collector"],
         "lag_correction": cfg["cspr"]["lag_correction"],
         "stopped_by_wall_time_limit": stopped_by_wall_time,
     }
