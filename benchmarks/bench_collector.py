@@ -9,7 +9,8 @@ collect_rollouts, on the dummy and the batched env, side by side in one run.
 2. The same weights: the lean and SB3 runs of each env, after the same steps, compared bit for bit.
 3. The split of a rollout-and-update, per env step, on each env with each collector (bench_train.py's
    split: env time inside the vectorised env, the update inside PPO.train, the rest is the
-   rollout's own Python), in alternation.
+   rollout's own Python), in alternation; and the env's time on dummy over its time batched, round
+   by round (the batched env's share of a run).
 
     python benchmarks/bench_collector.py [--config configs/combined.yaml] [--rounds 6] [--rollouts 2]
 """
@@ -76,7 +77,8 @@ def main():
             model, venv = _build(args.config, vec, algo=algos[collector])
         if collector == "lean" and lean_reason(model) is not None:
             raise SystemExit(f"{args.config}: the lean collector stands aside here ({lean_reason(model)})")
-            model.learn(model.n_steps * model.n_envs)  # warm-up: compile, first allocations
+        with own[(vec, collector)]:
+            model.learn(model.n_steps * model.n_envs)  # warm-up, untimed: first allocations, first resets
         runs[(vec, collector)] = model
     per = model.n_steps * model.n_envs * args.rollouts
     print(f"{args.config}; {os.cpu_count()} cores; n_envs {model.n_envs}, {per} env steps a run a round, "
@@ -112,12 +114,17 @@ def main():
     for model in runs.values():
         model.env.close()
     print("3. per env step (us), in alternation (2 rounds): env, update, rest (the rollout's own Python)")
+    env_us = {}
     for r in range(2):
         for vec, collector in VARIANTS:
             s = split(args.config, args.rollouts, vec, algo=algos[collector])
             n = s["steps"]
+            env_us[(r, vec, collector)] = 1e6 * s["env_s"] / n
             print(f"   round {r} {vec}+{collector}: env {1e6 * s['env_s'] / n:.0f}, update "
                   f"{1e6 * s['update_s'] / n:.0f}, rest {1e6 * s['rest_s'] / n:.0f}", flush=True)
+    for collector in ("sb3", "lean"):  # the env's own share of a run: its step on dummy over its step batched
+        print(f"   env time, dummy / batched, with {collector}'s collector: " + ", ".join(
+            f"round {r} {env_us[(r, 'dummy', collector)] / env_us[(r, 'batched', collector)]:.2f}x" for r in range(2)))
 
 
 if __name__ == "__main__":
