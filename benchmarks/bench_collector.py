@@ -10,7 +10,9 @@ collect_rollouts, on the dummy and the batched env, side by side in one run.
 3. The split of a rollout-and-update, per env step, on each env with each collector (bench_train.py's
    split: env time inside the vectorised env, the update inside PPO.train, the rest is the
    rollout's own Python), in alternation; and the env's time on dummy over its time batched, round
-   by round (the batched env's share of a run).
+   by round (the batched env's share of a run); and the most the learner may take per env step
+   for 1.6x were the batched env's step a perfect cores-times the dummy env's (bench_train.py's
+   learner_needed), beside what the update and the rest took.
 
     python benchmarks/bench_collector.py [--config configs/combined.yaml] [--rounds 6] [--rollouts 2]
 """
@@ -58,7 +60,7 @@ class _OwnRandom:
 
 def main():
     import torch
-    from bench_train import _build, split
+    from bench_train import _build, learner_needed, split
 
     from cspr_gym.training.collector import LeanPPO, lean_reason
 
@@ -114,17 +116,25 @@ def main():
     for model in runs.values():
         model.env.close()
     print("3. per env step (us), in alternation (2 rounds): env, update, rest (the rollout's own Python)")
-    env_us = {}
+    env_us, learner_us = {}, {}
     for r in range(2):
         for vec, collector in VARIANTS:
             s = split(args.config, args.rollouts, vec, algo=algos[collector])
             n = s["steps"]
             env_us[(r, vec, collector)] = 1e6 * s["env_s"] / n
+            learner_us[(r, vec, collector)] = (1e6 * s["update_s"] / n, 1e6 * s["rest_s"] / n)
             print(f"   round {r} {vec}+{collector}: env {1e6 * s['env_s'] / n:.0f}, update "
                   f"{1e6 * s['update_s'] / n:.0f}, rest {1e6 * s['rest_s'] / n:.0f}", flush=True)
     for collector in ("sb3", "lean"):  # the env's own share of a run: its step on dummy over its step batched
         print(f"   env time, dummy / batched, with {collector}'s collector: " + ", ".join(
             f"round {r} {env_us[(r, 'dummy', collector)] / env_us[(r, 'batched', collector)]:.2f}x" for r in range(2)))
+    cores = len(os.sched_getaffinity(0))
+    for r in range(2):  # Amdahl, with the batched env's step a perfect `cores` times the dummy env's
+        need = learner_needed(env_us[(r, "dummy", "lean")], cores)
+        update, rest = learner_us[(r, "batched", "lean")]
+        print(f"   round {r}: with the env's step {cores}x faster batched, 1.6x needs the learner (update and rest) "
+              f"at {need:.0f} us per env step at most (from dummy+lean's env); batched+lean's update alone took "
+              f"{update:.0f}, its rest {rest:.0f}")
 
 
 if __name__ == "__main__":
