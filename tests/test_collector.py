@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch as th
 from conftest import TINY
+from stable_baselines3.common.callbacks import BaseCallback
 
 import cspr_gym  # noqa: F401 (registers the envs)
 from cspr_gym.training.collector import LeanPPO, _Forward, _rms_update, lean_reason
@@ -18,25 +19,19 @@ BUFFER_FIELDS = ("observations", "actions", "rewards", "returns", "episode_start
                  "advantages")
 
 
-class _Seen:
+class _Seen(BaseCallback):
     """A callback that keeps what SB3's collector gives its callbacks: each step's truncations
     (from the locals' infos and dones) and the names of the locals."""
 
-    def __new__(cls):
-        from stable_baselines3.common.callbacks import BaseCallback
+    def __init__(self):
+        super().__init__()
+        self.truncations, self.names = 0, set()
 
-        class Seen(BaseCallback):
-            def __init__(self):
-                super().__init__()
-                self.truncations, self.names = 0, set()
-
-            def _on_step(self):
-                self.names |= set(self.locals)
-                self.truncations += sum(bool(d) and bool(i.get("TimeLimit.truncated")) for d, i in
-                                        zip(self.locals["dones"], self.locals["infos"]))
-                return True
-
-        return Seen()
+    def _on_step(self):
+        self.names |= set(self.locals)
+        self.truncations += sum(bool(d) and bool(i.get("TimeLimit.truncated")) for d, i in
+                                zip(self.locals["dones"], self.locals["infos"]))
+        return True
 
 
 def _model(algo, vec_env: str, seed: int = 3, norm_reward: bool = False, policy_kwargs=None, norm_obs: bool = True,

@@ -144,11 +144,10 @@ def _rms_update(rms, arr: np.ndarray) -> None:
 
 
 def _normalized(vn, obs: np.ndarray) -> np.ndarray:
-    """VecNormalize.normalize_obs of an array observation."""
+    """VecNormalize.normalize_obs of an array observation, without its deepcopy of the batch."""
     if not vn.norm_obs:
         return obs.copy()
-    return np.clip((obs - vn.obs_rms.mean) / np.sqrt(vn.obs_rms.var + vn.epsilon), -vn.clip_obs,
-                   vn.clip_obs).astype(np.float32)
+    return vn._normalize_obs(obs, vn.obs_rms).astype(np.float32)
 
 
 def _normalize_step(vn, obs, rewards, dones, infos):
